@@ -1,0 +1,1 @@
+"""Diagram builders, scenarios, the command line and figure runners."""

@@ -1,0 +1,1 @@
+"""What the world is: body parameters, the reduced LIP + flywheel model, the humanoid."""

@@ -1,0 +1,267 @@
+"""Parameters of the body, the push and the MPC scheme, as validated dataclasses.
+
+Every length is in metres, time in seconds, mass in kilograms, angle in radians,
+force in newtons. The sagittal axis x points forward, z up; the trunk angle theta is a
+pitch about y, positive when the trunk bends forward (the paper's convention: theta_max
+is the forward limit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+from balance_mpc.models.errors import require
+
+GRAVITY = 9.81
+"""Norm of gravity (m/s^2): the value the paper's numbers are consistent with."""
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)
+
+
+@dataclass
+class BodyParameters:
+    """The human-sized body of Table I, plus what the paper leaves unstated.
+
+    Table I gives H, m, h, the foot length, the trunk limits, j and tau_max. The others
+    are our choices, documented here and in the README:
+
+    - `ankle_from_heel_m`: 0.25 of the foot length. Winter's anthropometric tables put
+      the ankle at about a quarter of the foot from the heel (0.039 H above the sole).
+    - `com_from_heel_m`: where the standing CoM projects onto the sole. We stand the body
+      with the CoM above mid-foot (0.5 of the foot). In quiet human standing the CoM
+      projects a few centimetres in front of the ankle, close to mid-foot. This is also
+      what the paper's ankle-only limit of 0.37 m/s fits: the capture point may move
+      about 0.12-0.13 m ahead of the CoM, i.e. half a foot. With the CoM above the
+      ankle it would be about 0.58 m/s.
+    - `leg_reach_max_m` (l_max of (15)): the largest horizontal distance between the
+      CoM and a foot on the ground. It is 0.5 m: a leg of 0.53 H = 0.933 m (Winter's
+      hip height) reaches 0.5 m at a hip lowered by 15 %, the depth of a large
+      recovery lunge.
+    - `swing_acceleration_max_mps2` (the bound of (16)): 50 m/s^2, i.e. about 5 g. The
+      swing foot of a fast human step peaks at several g. See notebooks/fig1 for how
+      the optimal step duration depends on it.
+
+    Attributes:
+        height_m: body height H (m).
+        mass_kg: body mass m (kg).
+        com_height_m: CoM height h (m), 0.575 H.
+        foot_length_m: foot length (m), 0.152 H.
+        ankle_from_heel_m: horizontal distance heel -> ankle (m).
+        com_from_heel_m: standing CoM projection measured from the heel (m).
+        theta_max_rad: forward trunk rotation limit (rad).
+        theta_min_rad: backward trunk rotation limit (rad), negative.
+        trunk_inertia_kgm2: trunk inertia j about the hip's pitch axis (kg m^2).
+        hip_torque_max_Nm: hip torque limit tau_max (N m).
+        leg_reach_max_m: l_max of (15) (m).
+        swing_acceleration_max_mps2: bound of (16) on the swing foot (m/s^2).
+        gravity_mps2: g (m/s^2).
+    """
+
+    height_m: float = 1.76
+    mass_kg: float = 76.0
+    com_height_m: float = 1.012
+    foot_length_m: float = 0.268
+    ankle_from_heel_m: float = 0.067
+    com_from_heel_m: float = 0.134
+    theta_max_rad: float = math.pi / 2
+    theta_min_rad: float = -math.pi / 3
+    trunk_inertia_kgm2: float = 8.0
+    hip_torque_max_Nm: float = 190.0
+    leg_reach_max_m: float = 0.5
+    swing_acceleration_max_mps2: float = 50.0
+    gravity_mps2: float = GRAVITY
+
+    def __post_init__(self):
+        for f in ("height_m", "mass_kg", "com_height_m", "foot_length_m",
+                  "trunk_inertia_kgm2", "hip_torque_max_Nm", "leg_reach_max_m",
+                  "swing_acceleration_max_mps2", "gravity_mps2"):
+            v = getattr(self, f)
+            require(_finite(v) and v > 0, f"BodyParameters.{f}", v, "a finite number > 0")
+        for f in ("ankle_from_heel_m", "com_from_heel_m"):
+            v = getattr(self, f)
+            require(_finite(v) and 0 <= v <= self.foot_length_m, f"BodyParameters.{f}", v,
+                    f"within the foot, 0 <= {f} <= foot_length_m = {self.foot_length_m}")
+        require(_finite(self.theta_max_rad) and self.theta_max_rad > 0,
+                "BodyParameters.theta_max_rad", self.theta_max_rad, "a finite number > 0")
+        require(_finite(self.theta_min_rad) and self.theta_min_rad < 0,
+                "BodyParameters.theta_min_rad", self.theta_min_rad, "a finite number < 0")
+        require(self.theta_min_rad < self.theta_max_rad, "BodyParameters.theta_min_rad",
+                self.theta_min_rad, f"< theta_max_rad = {self.theta_max_rad}")
+
+    @property
+    def omega(self) -> float:
+        """Natural frequency sqrt(g / h) of the LIP (1/s)."""
+        return math.sqrt(self.gravity_mps2 / self.com_height_m)
+
+    @property
+    def heel_from_ankle_m(self) -> float:
+        """Heel x minus ankle x (m), negative."""
+        return -self.ankle_from_heel_m
+
+    @property
+    def toe_from_ankle_m(self) -> float:
+        """Toe x minus ankle x (m), positive."""
+        return self.foot_length_m - self.ankle_from_heel_m
+
+    @property
+    def sole_center_from_ankle_m(self) -> float:
+        """Centre of the sole minus ankle x (m): the F of the (21) centring term."""
+        return 0.5 * self.foot_length_m - self.ankle_from_heel_m
+
+    @property
+    def standing_com_from_ankle_m(self) -> float:
+        """Standing CoM x minus ankle x (m)."""
+        return self.com_from_heel_m - self.ankle_from_heel_m
+
+
+@dataclass
+class CostWeights:
+    """The weights alpha_1..alpha_6 of the cost (21), Table I defaults.
+
+    A term is divided by alpha^2, so a smaller alpha penalises more. `alpha3=None` means
+    the swing foot is not modelled at all: no acceleration cost and no bound (16), the
+    setting of the paper's "no penalisation" curves (and of its reference [28]).
+
+    Attributes:
+        alpha1: CoM velocity (m/s).
+        alpha2: trunk angular velocity (rad/s).
+        alpha3: swing-foot acceleration (m/s^2), or None for no penalty.
+        alpha4: CoM jerk (m/s^3).
+        alpha5: trunk angular jerk (rad/s^3).
+        alpha6: CoP distance to the centre of the support (m).
+    """
+
+    alpha1: float = 1.0
+    alpha2: float = 10.0
+    alpha3: Optional[float] = 200.0
+    alpha4: float = 100.0
+    alpha5: float = 300.0
+    alpha6: float = 100.0
+
+    def __post_init__(self):
+        for f in ("alpha1", "alpha2", "alpha4", "alpha5", "alpha6"):
+            v = getattr(self, f)
+            require(_finite(v) and v > 0, f"CostWeights.{f}", v, "a finite number > 0")
+        if self.alpha3 is not None:
+            require(_finite(self.alpha3) and self.alpha3 > 0, "CostWeights.alpha3",
+                    self.alpha3, "a finite number > 0, or None for no penalty")
+
+
+@dataclass
+class MpcParameters:
+    """The prediction horizon, the gait model and the solver settings.
+
+    Attributes:
+        horizon_intervals: N, the number of intervals of length T in the horizon.
+        period_s: T (s), also the planner's re-planning period.
+        stepping: whether steps may be taken at all (False: the ankle and hip strategies
+            only, as in Fig 2).
+        hip_strategy: whether the trunk may rotate (False: the ankle strategy alone).
+        optimize_durations: whether the durations of the current and next steps are
+            decisions (section III); otherwise every step lasts `step_duration_s`.
+        step_duration_s: the step duration used when durations are not optimised, and the
+            first guess when they are (s).
+        min_step_duration_s: lower bound of a step's duration (s).
+        max_step_duration_s: upper bound of a step's duration (s).
+        step_threshold_m: a planned step shorter than this, from double support with the
+            feet together, is not taken: the body keeps standing (m).
+        duration_tolerance_s: the accuracy to which the production path locates the
+            optimal durations (s).
+    """
+
+    horizon_intervals: int = 20
+    period_s: float = 0.05
+    stepping: bool = True
+    hip_strategy: bool = True
+    optimize_durations: bool = True
+    step_duration_s: float = 0.3
+    min_step_duration_s: float = 0.15
+    max_step_duration_s: float = 0.6
+    step_threshold_m: float = 0.02
+    duration_tolerance_s: float = 0.002
+
+    def __post_init__(self):
+        require(isinstance(self.horizon_intervals, int) and self.horizon_intervals >= 1,
+                "MpcParameters.horizon_intervals", self.horizon_intervals,
+                "an integer >= 1")
+        for f in ("period_s", "step_duration_s", "min_step_duration_s",
+                  "max_step_duration_s", "duration_tolerance_s"):
+            v = getattr(self, f)
+            require(_finite(v) and v > 0, f"MpcParameters.{f}", v, "a finite number > 0")
+        require(_finite(self.step_threshold_m) and self.step_threshold_m >= 0,
+                "MpcParameters.step_threshold_m", self.step_threshold_m, "a number >= 0")
+        require(self.min_step_duration_s <= self.max_step_duration_s,
+                "MpcParameters.min_step_duration_s", self.min_step_duration_s,
+                f"<= max_step_duration_s = {self.max_step_duration_s}")
+        require(self.min_step_duration_s <= self.step_duration_s
+                <= self.max_step_duration_s or not self.optimize_durations,
+                "MpcParameters.step_duration_s", self.step_duration_s,
+                f"within [min_step_duration_s, max_step_duration_s] = "
+                f"[{self.min_step_duration_s}, {self.max_step_duration_s}]")
+
+    @property
+    def horizon_s(self) -> float:
+        """Length N T of the prediction horizon (s)."""
+        return self.horizon_intervals * self.period_s
+
+
+@dataclass
+class PushParameters:
+    """A horizontal push: a constant force during a time window.
+
+    Attributes:
+        magnitude_body_weights: force as a multiple of the body weight m g (the paper's
+            Fig 4 push is 1.5); >= 0.
+        duration_s: how long the force acts (s), > 0.
+        start_time_s: when it starts (s), >= 0.
+        direction_W: unit-free direction in the world frame [x, y, z]; normalised on use.
+            [1, 0, 0] pushes forward, [-1, 0, 0] backward.
+        height_m: height above the ground where it is applied (m); None means the CoM
+            height.
+    """
+
+    magnitude_body_weights: float = 1.5
+    duration_s: float = 0.05
+    start_time_s: float = 0.1
+    direction_W: List[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])
+    height_m: Optional[float] = None
+
+    def __post_init__(self):
+        require(_finite(self.magnitude_body_weights) and self.magnitude_body_weights >= 0,
+                "PushParameters.magnitude_body_weights", self.magnitude_body_weights,
+                "a finite number >= 0")
+        require(_finite(self.duration_s) and self.duration_s > 0,
+                "PushParameters.duration_s", self.duration_s, "a finite number > 0")
+        require(_finite(self.start_time_s) and self.start_time_s >= 0,
+                "PushParameters.start_time_s", self.start_time_s, "a finite number >= 0")
+        d = self.direction_W
+        require(isinstance(d, (list, tuple)) and len(d) == 3 and all(_finite(x) for x in d)
+                and math.hypot(*d) > 0, "PushParameters.direction_W", d,
+                "three finite numbers, not all zero")
+        if self.height_m is not None:
+            require(_finite(self.height_m) and self.height_m >= 0,
+                    "PushParameters.height_m", self.height_m, "a number >= 0, or None")
+
+    def unit_direction_W(self) -> List[float]:
+        """The direction normalised to unit length."""
+        n = math.hypot(*self.direction_W)
+        return [x / n for x in self.direction_W]
+
+    def force_N(self, mass_kg: float, gravity_mps2: float = GRAVITY) -> List[float]:
+        """The force vector in W (N) for a body of `mass_kg`."""
+        f = self.magnitude_body_weights * mass_kg * gravity_mps2
+        return [f * x for x in self.unit_direction_W()]
+
+    def is_active(self, t: float) -> bool:
+        """Whether the force acts at time t (s): start <= t < start + duration."""
+        return self.start_time_s <= t < self.start_time_s + self.duration_s
+
+
+def replace(obj, **changes):
+    """dataclasses.replace that re-runs validation (a thin, named alias)."""
+    return dataclasses.replace(obj, **changes)
