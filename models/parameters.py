@@ -168,8 +168,9 @@ class MpcParameters:
             first guess when they are (s).
         min_step_duration_s: lower bound of a step's duration (s).
         max_step_duration_s: upper bound of a step's duration (s).
-        step_threshold_m: a planned step shorter than this, from double support with the
-            feet together, is not taken: the body keeps standing (m).
+        step_threshold_m: a planned step shorter than this is not taken (m).
+        step_cost_margin: a step is taken (or stepping goes on) only if it lowers the
+            optimal cost (21) by more than this fraction of the cost without it.
         duration_tolerance_s: the accuracy to which the production path locates the
             optimal durations (s).
     """
@@ -183,6 +184,7 @@ class MpcParameters:
     min_step_duration_s: float = 0.15
     max_step_duration_s: float = 0.6
     step_threshold_m: float = 0.02
+    step_cost_margin: float = 1e-3
     duration_tolerance_s: float = 0.002
 
     def __post_init__(self):
@@ -195,6 +197,8 @@ class MpcParameters:
             require(_finite(v) and v > 0, f"MpcParameters.{f}", v, "a finite number > 0")
         require(_finite(self.step_threshold_m) and self.step_threshold_m >= 0,
                 "MpcParameters.step_threshold_m", self.step_threshold_m, "a number >= 0")
+        require(_finite(self.step_cost_margin) and 0 <= self.step_cost_margin < 1,
+                "MpcParameters.step_cost_margin", self.step_cost_margin, "in [0, 1)")
         require(self.min_step_duration_s <= self.max_step_duration_s,
                 "MpcParameters.min_step_duration_s", self.min_step_duration_s,
                 f"<= max_step_duration_s = {self.max_step_duration_s}")

@@ -58,15 +58,18 @@ def acceleration_map(s, duration: float) -> np.ndarray:
     """
     s = np.atleast_1d(np.asarray(s, float))
     D = float(duration)
-    # x'' = 2 c2 + 6 c3 t + 12 c4 t^2 + 20 c5 t^3 with t = s D, expanded in (p0, v0, a0, pf)
-    # through the closed form of quintic_coefficients.
-    rows = np.zeros((s.size, 4))
-    basis = np.eye(4)
-    for k in range(4):
-        p0, v0, a0, pf = basis[k]
-        c = quintic_coefficients(p0, v0, a0, pf, D)
-        t = s * D
-        rows[:, k] = 2 * c[2] + 6 * c[3] * t + 12 * c[4] * t**2 + 20 * c[5] * t**3
+    # x''(sD) of quintic_coefficients, collected by boundary value (closed form):
+    # p0 and pf enter through dp = pf - p0 - v0 D - a0 D^2 / 2, v0 through dv, a0 also
+    # through 2 c2 and da.
+    s2, s3 = s * s, s * s * s
+    k_dp = (60 * s - 180 * s2 + 120 * s3) / D**2          # d x'' / d dp
+    k_dv = (-24 * s + 84 * s2 - 60 * s3) / D              # d x'' / d dv
+    k_da = (3 * s - 12 * s2 + 10 * s3)                    # d x'' / d da
+    rows = np.empty((s.size, 4))
+    rows[:, 0] = -k_dp
+    rows[:, 3] = k_dp
+    rows[:, 1] = -k_dp * D - k_dv
+    rows[:, 2] = 1.0 - k_dp * D * D / 2 - k_dv * D - k_da
     return rows
 
 
