@@ -1,0 +1,197 @@
+"""PushSource: the external push of the scenarios, as a force and as a plant input.
+
+A push (`PushParameters`) is a constant force of `magnitude_body_weights` m g along
+`direction_W`, acting during [start, start + duration) and zero otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
+from pydrake.multibody.tree import BodyIndex
+from pydrake.systems.framework import (
+    BasicVector,
+    Context,
+    EventStatus,
+    LeafSystem,
+    OutputPort,
+)
+
+from balance_mpc.models.errors import require
+from balance_mpc.models.humanoid import HumanoidNames
+from balance_mpc.models.parameters import GRAVITY, PushParameters, replace
+
+_TIME_ROUND_OFF_S = 1e-9
+"""Simulation times are sums of steps and carry round-off; a time within this of the
+window's start counts as in it, within this of its end as after it (s). It is far below
+any time step and far above the round-off of times below 1e6 s."""
+
+
+class PushSource(LeafSystem):
+    """A push during a time window, for a plant's `applied_spatial_force` input.
+
+    Output ports:
+        force: the force f_W (N), 3-vector in the world frame: m g magnitude along the
+            push direction while start <= t < start + duration, zero otherwise.
+        spatial_forces: (only when a plant is given) a list of one
+            ExternallyAppliedSpatialForce, that force applied at the point Bq of body B
+            (no torque about Bq), for the plant's `applied_spatial_force` input port.
+
+    Timing. The force is a function of time alone, and the window's start and end are
+    declared as events (a periodic event of period `duration_s` and offset
+    `start_time_s`; after the window it keeps firing and does nothing). A variable-step
+    integrator therefore ends a step at each edge of the window and never steps over
+    it. A discrete MultibodyPlant samples its inputs once per step, at the step's start
+    time: a step starting in [start, start + duration) applies the whole force for the
+    whole step, so the impulse is exactly f_W duration when start and duration are
+    multiples of the plant's time step (the 1 ms plant and the default push: 50 steps),
+    and within one step's worth otherwise.
+
+    Application point. `p_BoBq_B` (m) is the point Bq in body B's frame. By default it
+    is the point of B that, in the plant's default context, is at the model's standing
+    whole-body CoM: x and y of the CoM of B's model instance, z = `push.height_m`, or
+    the CoM height if that is None. For the humanoid in its default (straight
+    standing) pose this is a point of the trunk 1.027 m above the ground, straight
+    above the CoM. The point is fixed in B: if B rotates, it moves with B.
+    """
+
+    def __init__(self, push: PushParameters, mass_kg: float, *,
+                 plant: Optional[MultibodyPlant] = None,
+                 body_index: Optional[BodyIndex] = None,
+                 p_BoBq_B: Optional[Sequence[float]] = None,
+                 gravity_mps2: float = GRAVITY):
+        """Declares the ports and the window's events.
+
+        Args:
+            push: the push; validated again here (it is a plain dataclass, so fields
+                may have been changed since it was made).
+            mass_kg: the body mass m that scales the push (kg), > 0.
+            plant: the finalized plant to push, or None for the `force` port only.
+            body_index: the pushed body B; None means the humanoid's trunk.
+            p_BoBq_B: the application point in B (m); None means the default above.
+            gravity_mps2: the g of "m g" (m/s^2), > 0; the paper's 9.81 by default,
+                whatever gravity the plant has.
+
+        Raises:
+            ParameterError: naming the field, for a bad push, mass, gravity, body or
+                point, or a body or point given without a plant.
+        """
+        super().__init__()
+        require(isinstance(push, PushParameters), "push", push, "a PushParameters")
+        self._push = replace(push)
+        require(_finite(mass_kg) and mass_kg > 0, "mass_kg", mass_kg, "a finite number > 0")
+        require(_finite(gravity_mps2) and gravity_mps2 > 0, "gravity_mps2", gravity_mps2,
+                "a finite number > 0")
+        self._f_W = np.array(self._push.force_N(mass_kg, gravity_mps2))
+        self._start_s = self._push.start_time_s
+        self._end_s = self._push.start_time_s + self._push.duration_s
+
+        self._force_port = self.DeclareVectorOutputPort(
+            "force", 3, self._CalcForce, prerequisites_of_calc={self.time_ticket()})
+        self.DeclarePeriodicPublishEvent(period_sec=self._push.duration_s,
+                                         offset_sec=self._start_s,
+                                         publish=self._OnWindowEdge)
+
+        self._spatial_forces_port = None
+        self._body_index = None
+        self._p_BoBq_B = None
+        if plant is None:
+            require(body_index is None, "body_index", body_index,
+                    "None when no plant is given")
+            require(p_BoBq_B is None, "p_BoBq_B", p_BoBq_B, "None when no plant is given")
+            return
+        require(isinstance(plant, MultibodyPlant) and plant.is_finalized(), "plant", plant,
+                "a finalized MultibodyPlant, or None")
+        self._body_index = _ResolveBody(plant, body_index)
+        if p_BoBq_B is None:
+            self._p_BoBq_B = _DefaultApplicationPoint(plant, self._body_index,
+                                                      self._push.height_m)
+        else:
+            require(len(p_BoBq_B) == 3 and all(_finite(float(x)) for x in p_BoBq_B),
+                    "p_BoBq_B", p_BoBq_B, "three finite numbers (m)")
+            self._p_BoBq_B = np.array(p_BoBq_B, dtype=float)
+        self._spatial_forces_port = self.DeclareAbstractOutputPort(
+            "spatial_forces",
+            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+            self._CalcSpatialForces, prerequisites_of_calc={self.time_ticket()})
+
+    def get_force_output_port(self) -> OutputPort:
+        """The `force` output port (3-vector, N, in W)."""
+        return self._force_port
+
+    def get_spatial_forces_output_port(self) -> OutputPort:
+        """The `spatial_forces` output port (list of ExternallyAppliedSpatialForce).
+
+        Raises:
+            ParameterError: if this source was made without a plant.
+        """
+        require(self._spatial_forces_port is not None, "plant", None,
+                "given to PushSource for it to have a spatial_forces port")
+        return self._spatial_forces_port
+
+    @property
+    def push(self) -> PushParameters:
+        """The (validated) push."""
+        return self._push
+
+    @property
+    def body_index(self) -> Optional[BodyIndex]:
+        """The pushed body, or None without a plant."""
+        return self._body_index
+
+    @property
+    def p_BoBq_B(self) -> Optional[np.ndarray]:
+        """The application point Bq in the pushed body's frame (m), or None."""
+        return None if self._p_BoBq_B is None else self._p_BoBq_B.copy()
+
+    def force_W(self, t: float) -> np.ndarray:
+        """The force in W (N) at time t (s)."""
+        active = self._start_s - _TIME_ROUND_OFF_S <= t < self._end_s - _TIME_ROUND_OFF_S
+        return self._f_W.copy() if active else np.zeros(3)
+
+    def _CalcForce(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self.force_W(context.get_time()))
+
+    def _CalcSpatialForces(self, context: Context, output: AbstractValue) -> None:
+        force = ExternallyAppliedSpatialForce()
+        force.body_index = self._body_index
+        force.p_BoBq_B = self._p_BoBq_B
+        force.F_Bq_W = SpatialForce(np.zeros(3), self.force_W(context.get_time()))
+        output.set_value([force])
+
+    def _OnWindowEdge(self, context: Context) -> EventStatus:
+        # The event exists for its time (it ends integration steps at the edges of
+        # the window); the force needs no state.
+        return EventStatus.DidNothing()
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _ResolveBody(plant: MultibodyPlant, body_index: Optional[BodyIndex]) -> BodyIndex:
+    if body_index is None:
+        require(plant.HasBodyNamed(HumanoidNames.TRUNK), "body_index", body_index,
+                f"a body of the plant, or None when the plant has a body named "
+                f"'{HumanoidNames.TRUNK}'")
+        return plant.GetBodyByName(HumanoidNames.TRUNK).index()
+    require(isinstance(body_index, BodyIndex) and 0 < int(body_index) < plant.num_bodies(),
+            "body_index", body_index, f"a BodyIndex of a body of the plant other than "
+            f"the world, 1 .. {plant.num_bodies() - 1}")
+    return body_index
+
+
+def _DefaultApplicationPoint(plant: MultibodyPlant, body_index: BodyIndex,
+                             height_m: Optional[float]) -> np.ndarray:
+    """p_BoBq_B of the point of B at the standing CoM (default context), at height_m."""
+    context = plant.CreateDefaultContext()
+    body = plant.get_body(body_index)
+    p_WCcm = plant.CalcCenterOfMassPositionInWorld(context, [body.model_instance()])
+    p_WQ = np.array([p_WCcm[0], p_WCcm[1], p_WCcm[2] if height_m is None else height_m])
+    return body.EvalPoseInWorld(context).inverse() @ p_WQ
+
