@@ -6,7 +6,6 @@ pitch about y, positive when the trunk bends forward (the paper's convention: th
 is the forward limit).
 """
 
-from __future__ import annotations
 
 import dataclasses
 import math

@@ -33,7 +33,7 @@ from scipy.optimize import minimize_scalar
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.lip_flywheel import cop_coefficients, integrate
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_problem import MeasuredState, MpcProblem, Qp
+from balance_mpc.systems.mpc_problem import LANDING_FREEZE_S, MeasuredState, MpcProblem, Qp
 from balance_mpc.systems.mpc_schedule import Schedule, build_schedule
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
                                       STATUS_UNRECOVERABLE, BalancePlan, PlannedStep)
@@ -155,8 +155,12 @@ class BalanceMpcCore:
         m = self.mpc
         if gait.swing_foot != DOUBLE_SUPPORT:
             elapsed = t - gait.liftoff_time_s
-            lo1 = max(1e-3, m.min_step_duration_s - elapsed)
-            hi1 = max(lo1, m.max_step_duration_s - elapsed)
+            left = gait.touchdown_time_s - t
+            if left < LANDING_FREEZE_S:
+                lo1 = hi1 = max(1e-3, left)
+            else:
+                lo1 = max(LANDING_FREEZE_S, m.min_step_duration_s - elapsed)
+                hi1 = max(lo1, m.max_step_duration_s - elapsed)
         else:
             lo1, hi1 = m.min_step_duration_s, m.max_step_duration_s
         return (lo1, hi1), (m.min_step_duration_s, m.max_step_duration_s)
@@ -378,7 +382,7 @@ class BalanceMpcCore:
         if gait.swing_foot != DOUBLE_SUPPORT:
             stance_x = feet_x[1 - gait.swing_foot]
             if gait.grouping:
-                d1 = max(1e-3, gait.touchdown_time_s - t)
+                d1 = max(1e-3, gait.touchdown_time_s - t)  # a grouping step keeps its time
                 return self.solve_schedule(state, self.schedule_for(
                     gait, t, d1, d1, gait.swing_foot, False,
                     fixed_landing_m=float(stance_x)), d1, d1)

@@ -41,7 +41,9 @@ from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParame
 from balance_mpc.systems.mpc_schedule import Schedule
 
 _FOOT_REGULARISATION = 1e-4  # residual weight on step lengths: makes F-bar unique (m^-1)
-_LANDED_S = 0.01  # a swing with less time left than this is landing: target frozen (s)
+LANDING_FREEZE_S = 0.02
+"""A swing with less time left than this (s) is landing: its target and touch-down time
+are frozen, so that no re-plan races the swing-foot interpolator at touch-down."""
 
 
 @dataclass
@@ -286,7 +288,7 @@ class MpcProblem:
             # Step-length regularisation (tiny): keeps F-bar unique without alpha3.
             R_blocks.append((_FOOT_REGULARISATION * (e - p0row))[None, :])
             r_blocks.append(np.array([-_FOOT_REGULARISATION * p0c]))
-            if s.in_progress and D < _LANDED_S:
+            if s.in_progress and D < LANDING_FREEZE_S + 1e-9:
                 target = state.swing_target_m if state.swing_target_m is not None \
                     else float(state.feet[s.foot, 0])
                 add_rows("landing_frozen", e, target, target)

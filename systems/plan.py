@@ -123,3 +123,12 @@ class BalancePlan:
     def shifted_copy(self, status: str, message: str) -> "BalancePlan":
         """The same plan relabelled (kept for a failed tick): times stay absolute."""
         return dataclasses.replace(self, status=status, message=message)
+
+
+def empty_plan() -> BalancePlan:
+    """A plan with one still interval and no step, status "not_started"."""
+    zeros = np.zeros((2, 3))
+    return BalancePlan(start_time_s=0.0, node_times_s=np.array([0.0, 1.0]), com=zeros,
+                       trunk=zeros.copy(), com_jerk=np.zeros(1), trunk_jerk=np.zeros(1),
+                       cop=np.zeros(2), support_min=np.zeros(2), support_max=np.zeros(2),
+                       status=STATUS_NOT_STARTED)

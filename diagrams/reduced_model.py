@@ -1,0 +1,304 @@
+"""The paper's own simulation: planner + swing feet + LIP/flywheel + push, in a Diagram.
+
+    PushSource --force--> LipFlywheelPlant <--cop_reference, trunk_torque_reference--+
+                               |  com_state, trunk_state                             |
+                               v                                                     |
+    SwingFootInterpolator --feet_state--> BalanceMpcPlanner -------------------------+
+            ^                                     | plan
+            +-------------------------------------+
+
+The CoP and hip torque the plan asks for are applied to the reduced model as they are:
+the paper's simulation. (The whole-body humanoid has to realise them with its joints.)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+
+from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.lip_flywheel import capture_point
+from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
+from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
+from balance_mpc.systems.plan import STATUS_OK, STATUS_UNRECOVERABLE
+from balance_mpc.systems.plan_logger import PlanLogger
+from balance_mpc.systems.push_source import PushSource
+from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
+
+LOG_PERIOD_S = 0.005
+
+
+@dataclass
+class ReducedSimulation:
+    """What MakeReducedModelSimulation returns: the Diagram and handles to its parts."""
+
+    diagram: Diagram
+    plant: LipFlywheelPlant
+    planner: BalanceMpcPlanner
+    feet: SwingFootInterpolator
+    push: PushSource
+    plan_logger: PlanLogger
+    loggers: Dict[str, VectorLogSink]
+    scenario: Scenario
+
+
+def MakeReducedModelSimulation(scenario: Scenario, meshcat=None) -> ReducedSimulation:
+    """Builds the reduced-model push-recovery Diagram for `scenario`.
+
+    Args:
+        scenario: the scenario (its model field is ignored: this is the reduced model).
+        meshcat: unused (the reduced model has no geometry); accepted for symmetry with
+            the whole-body builder.
+
+    Returns:
+        The Diagram and handles; the initial state is set by `simulate_reduced`.
+    """
+    b = scenario.body
+    builder = DiagramBuilder()
+    x0 = b.standing_com_from_ankle_m
+    plant = builder.AddNamedSystem("lip_flywheel", LipFlywheelPlant(
+        b, [x0, scenario.initial_com_velocity_mps, 0.0, 0.0]))
+    planner = builder.AddNamedSystem("planner", BalanceMpcPlanner(
+        b, scenario.weights, scenario.mpc, initial_com_m=x0))
+    feet = builder.AddNamedSystem("swing_feet", SwingFootInterpolator(
+        (0.0, 0.0), update_period_s=scenario.mpc.period_s / 10))
+    push = builder.AddNamedSystem("push", PushSource(scenario.push, b.mass_kg))
+    plan_logger = builder.AddNamedSystem("plan_logger", PlanLogger(scenario.mpc.period_s))
+    builder.Connect(push.get_force_output_port(), plant.get_push_force_input_port())
+    builder.Connect(planner.get_cop_reference_output_port(), plant.get_cop_input_port())
+    builder.Connect(planner.get_trunk_torque_reference_output_port(),
+                    plant.get_trunk_torque_input_port())
+    builder.Connect(plant.get_com_state_output_port(), planner.get_com_state_input_port())
+    builder.Connect(plant.get_trunk_state_output_port(),
+                    planner.get_trunk_state_input_port())
+    builder.Connect(feet.get_feet_state_output_port(), planner.get_feet_state_input_port())
+    builder.Connect(planner.get_plan_output_port(), feet.get_plan_input_port())
+    builder.Connect(planner.get_plan_output_port(), plan_logger.get_plan_input_port())
+    loggers = {
+        "com": LogVectorOutput(plant.get_com_state_output_port(), builder, LOG_PERIOD_S),
+        "trunk": LogVectorOutput(plant.get_trunk_state_output_port(), builder,
+                                 LOG_PERIOD_S),
+        "cop": LogVectorOutput(planner.get_cop_reference_output_port(), builder,
+                               LOG_PERIOD_S),
+        "hip_torque": LogVectorOutput(planner.get_trunk_torque_reference_output_port(),
+                                      builder, LOG_PERIOD_S),
+        "feet": LogVectorOutput(feet.get_feet_state_output_port(), builder, LOG_PERIOD_S),
+        "ground_force": LogVectorOutput(plant.get_ground_force_output_port(), builder,
+                                        LOG_PERIOD_S),
+        "push_force": LogVectorOutput(push.get_force_output_port(), builder, LOG_PERIOD_S),
+    }
+    for name, logger in loggers.items():
+        logger.set_name(f"log_{name}")
+    diagram = builder.Build()
+    diagram.set_name("reduced_push_recovery")
+    return ReducedSimulation(diagram, plant, planner, feet, push, plan_logger, loggers,
+                             scenario)
+
+
+@dataclass
+class StepRecord:
+    """A step as it happened in simulation."""
+
+    foot: int
+    liftoff_time_s: float
+    touchdown_time_s: float
+    start_m: float
+    landing_m: float
+
+    @property
+    def length_m(self) -> float:
+        return self.landing_m - self.start_m
+
+    @property
+    def duration_s(self) -> float:
+        return self.touchdown_time_s - self.liftoff_time_s
+
+
+@dataclass
+class ReducedResult:
+    """What a reduced-model run produced.
+
+    Attributes:
+        times_s: log times (s).
+        com: (k, 3) CoM [x, xdot, xddot].
+        trunk: (k, 3) trunk [theta, thetadot, thetaddot].
+        cop: (k,) CoP x applied (m).
+        hip_torque: (k,) hip torque applied (N m).
+        feet: (k, 8) feet [x, xdot, xddot, contact] left then right.
+        ground_force: (k,) horizontal ground force (N).
+        push_force: (k,) horizontal push (N).
+        steps: the steps taken, from the feet log.
+        recovered: whether the body came to rest without falling.
+        fall_time_s: when it fell (s), or None.
+        rest_time_s: from when on the CoM speed stayed below the rest speed (s), or None.
+        planner_ticks: per-tick (time, status, solve time, cost) of the planner.
+        wall_time_s: wall time of the simulation (s).
+        verdict: one line, "recovered ..." or "fell at t = ... s ...".
+    """
+
+    times_s: np.ndarray
+    com: np.ndarray
+    trunk: np.ndarray
+    cop: np.ndarray
+    hip_torque: np.ndarray
+    feet: np.ndarray
+    ground_force: np.ndarray
+    push_force: np.ndarray
+    steps: List[StepRecord]
+    recovered: bool
+    fall_time_s: Optional[float]
+    rest_time_s: Optional[float]
+    planner_ticks: list
+    wall_time_s: float
+    verdict: str = ""
+
+    def ankle_torque(self, mass_kg: float, gravity_mps2: float) -> np.ndarray:
+        """Ankle torque of the stance foot, m g (z - ankle x) (N m) (single-foot view).
+
+        With both feet on the ground it is the total over both ankles, taken about the
+        mean ankle position.
+        """
+        on = self.feet[:, [3, 7]] > 0.5
+        xs = self.feet[:, [0, 4]]
+        ankle = np.where(on.all(axis=1), xs.mean(axis=1),
+                         np.where(on[:, 0], xs[:, 0], xs[:, 1]))
+        return mass_kg * gravity_mps2 * (self.cop - ankle)
+
+
+def _steps_from_feet_log(t: np.ndarray, feet: np.ndarray) -> List[StepRecord]:
+    steps = []
+    for foot in (0, 1):
+        contact = feet[:, 4 * foot + 3] > 0.5
+        x = feet[:, 4 * foot]
+        k = 1
+        while k < len(t):
+            if contact[k - 1] and not contact[k]:
+                start = k
+                while k < len(t) and not contact[k]:
+                    k += 1
+                land = min(k, len(t) - 1)
+                steps.append(StepRecord(foot, float(t[start - 1]), float(t[land]),
+                                        float(x[start - 1]), float(x[land])))
+            k += 1
+    return sorted(steps, key=lambda s: s.liftoff_time_s)
+
+
+class _FallMonitor:
+    """Ends a simulation when the reduced body has fallen.
+
+    Fallen: the CoM is farther than l_max from every foot on the ground (no leg can
+    reach it), the trunk is past its limits by more than 0.1 rad, or the planner has
+    found no feasible schedule for 0.25 s.
+    """
+
+    def __init__(self, sim: ReducedSimulation):
+        self.sim = sim
+        self.fall_time_s: Optional[float] = None
+        self.reason = ""
+        self._unrecoverable_since: Optional[float] = None
+
+    def __call__(self, root_context) -> EventStatus:
+        s = self.sim
+        b = s.scenario.body
+        t = root_context.get_time()
+        com = s.plant.get_com_state_output_port().Eval(
+            s.plant.GetMyContextFromRoot(root_context))
+        trunk = s.plant.get_trunk_state_output_port().Eval(
+            s.plant.GetMyContextFromRoot(root_context))
+        feet = s.feet.get_feet_state_output_port().Eval(
+            s.feet.GetMyContextFromRoot(root_context))
+        plan = s.planner.GetPlan(s.planner.GetMyContextFromRoot(root_context))
+        grounded = [feet[4 * f] for f in (0, 1) if feet[4 * f + 3] > 0.5] or \
+            [feet[0], feet[4]]
+        reason = ""
+        if min(abs(com[0] - x) for x in grounded) > b.leg_reach_max_m:
+            reason = "the CoM left the reach of the legs"
+        elif not (b.theta_min_rad - 0.1 <= trunk[0] <= b.theta_max_rad + 0.1):
+            reason = "the trunk went past its limits"
+        if plan.status == STATUS_UNRECOVERABLE or (plan.status != STATUS_OK and
+                                                   plan.end_time_s <= t):
+            self._unrecoverable_since = self._unrecoverable_since or t
+            if t - self._unrecoverable_since >= 0.25:
+                reason = reason or "no plan can keep the body up"
+        elif plan.status == STATUS_OK:
+            self._unrecoverable_since = None
+        if reason:
+            self.fall_time_s, self.reason = t, reason
+            return EventStatus.ReachedTermination(None, f"fell: {reason}")
+        return EventStatus.Succeeded()
+
+
+def simulate_reduced(scenario: Scenario, *,
+                     progress: Optional[Callable[[float, float], None]] = None
+                     ) -> ReducedResult:
+    """Runs the reduced-model simulation of `scenario` to its end or to a fall.
+
+    Args:
+        scenario: the scenario.
+        progress: called as progress(t, duration) about every 0.1 s of simulated time.
+
+    Returns:
+        The ReducedResult.
+    """
+    sim = MakeReducedModelSimulation(scenario)
+    simulator = Simulator(sim.diagram)
+    integrator = simulator.get_mutable_integrator()
+    integrator.set_target_accuracy(1e-9)
+    integrator.set_maximum_step_size(LOG_PERIOD_S)
+    monitor = _FallMonitor(sim)
+    simulator.set_monitor(monitor)
+    start = time.perf_counter()
+    simulator.Initialize()
+    t, T = 0.0, scenario.duration_s
+    while t < T - 1e-12:
+        t = min(T, t + 0.1)
+        status = simulator.AdvanceTo(t)
+        if progress is not None:
+            progress(simulator.get_context().get_time(), T)
+        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+            break
+    wall = time.perf_counter() - start
+    root = simulator.get_context()
+    logs = {k: v.FindLog(root) for k, v in sim.loggers.items()}
+    times = logs["com"].sample_times()
+    com = logs["com"].data().T
+    trunk = logs["trunk"].data().T
+    feet = logs["feet"].data().T
+    steps = _steps_from_feet_log(times, feet)
+    b = scenario.body
+    speed = np.abs(com[:, 1])
+    moving = np.nonzero(speed >= scenario.rest_speed_mps)[0]
+    rest_time = None
+    if monitor.fall_time_s is None:
+        if len(moving) == 0:
+            rest_time = float(times[0])
+        elif moving[-1] < len(times) - 1:
+            rest_time = float(times[moving[-1] + 1])
+    grounded = [feet[-1, 4 * f] for f in (0, 1) if feet[-1, 4 * f + 3] > 0.5]
+    xi = capture_point(com[-1, 0], com[-1, 1], b)
+    inside = bool(grounded) and (min(grounded) + b.heel_from_ankle_m - 1e-6 <= xi
+                                 <= max(grounded) + b.toe_from_ankle_m + 1e-6)
+    recovered = monitor.fall_time_s is None and rest_time is not None and inside \
+        and abs(trunk[-1, 1]) < 0.2
+    if recovered:
+        verdict = (f"recovered: at rest from t = {rest_time:.2f} s after "
+                   f"{len(steps)} step(s)")
+    elif monitor.fall_time_s is not None:
+        verdict = f"fell at t = {monitor.fall_time_s:.3f} s: {monitor.reason}"
+    else:
+        verdict = (f"not recovered by t = {times[-1]:.2f} s: CoM speed "
+                   f"{speed[-1]:.3f} m/s")
+    return ReducedResult(
+        times_s=times, com=com, trunk=trunk, cop=logs["cop"].data()[0],
+        hip_torque=logs["hip_torque"].data()[0], feet=feet,
+        ground_force=logs["ground_force"].data()[0],
+        push_force=logs["push_force"].data()[0], steps=steps, recovered=recovered,
+        fall_time_s=monitor.fall_time_s, rest_time_s=rest_time,
+        planner_ticks=list(sim.plan_logger.records), wall_time_s=wall, verdict=verdict)

@@ -1,0 +1,155 @@
+"""Scenarios: what to simulate, as a dataclass loadable from YAML.
+
+A scenario file holds any subset of the fields below; missing ones keep their defaults
+(the paper's Fig 4 push on the reduced model). Example:
+
+    name: fig4_backward
+    push: {magnitude_body_weights: 1.0, direction_W: [-1.0, 0.0, 0.0]}
+    weights: {alpha3: 300.0}
+    duration_s: 3.0
+"""
+
+
+import dataclasses
+import math
+import os
+import typing
+from dataclasses import dataclass, field
+from typing import Optional
+
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+
+from balance_mpc.models.errors import ParameterError, ScenarioError, require
+from balance_mpc.models.parameters import (BodyParameters, CostWeights, MpcParameters,
+                                           PushParameters)
+
+MODELS = ("reduced", "whole_body")
+
+
+@dataclass
+class Scenario:
+    """One push-recovery simulation.
+
+    Attributes:
+        name: a label for outputs.
+        model: "reduced" (the paper's LIP + flywheel) or "whole_body" (the humanoid).
+        push: the push (force, duration, start, direction).
+        initial_com_velocity_mps: a CoM velocity at t = 0 (m/s), the paper's
+            "post-impact velocity" of Figs 2 and 3; 0 for a push scenario.
+        body: body parameters.
+        weights: cost weights.
+        mpc: MPC options.
+        duration_s: simulated time (s), > 0.
+        rest_speed_mps: CoM speed below which the body counts as at rest (m/s).
+    """
+
+    name: str = "fig4"
+    model: str = "reduced"
+    push: PushParameters = field(default_factory=PushParameters)
+    initial_com_velocity_mps: float = 0.0
+    body: BodyParameters = field(default_factory=BodyParameters)
+    weights: CostWeights = field(default_factory=CostWeights)
+    mpc: MpcParameters = field(default_factory=MpcParameters)
+    duration_s: float = 3.0
+    rest_speed_mps: float = 0.05
+
+    def __post_init__(self):
+        require(self.model in MODELS, "Scenario.model", self.model, f"one of {MODELS}")
+        require(isinstance(self.duration_s, (int, float)) and math.isfinite(self.duration_s)
+                and self.duration_s > 0, "Scenario.duration_s", self.duration_s,
+                "a finite number > 0")
+        require(isinstance(self.initial_com_velocity_mps, (int, float))
+                and math.isfinite(self.initial_com_velocity_mps),
+                "Scenario.initial_com_velocity_mps", self.initial_com_velocity_mps,
+                "a finite number")
+        require(self.rest_speed_mps > 0, "Scenario.rest_speed_mps", self.rest_speed_mps,
+                "> 0")
+
+
+def validate(obj, path: str = "") -> None:
+    """Re-runs the validation of a dataclass and of every dataclass inside it.
+
+    (yaml_load_typed assigns fields on a default instance, so __post_init__ must be
+    re-run to check what the file gave.)
+    """
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            validate(v, f"{path}{f.name}.")
+    try:
+        obj.__post_init__()
+    except ParameterError as e:
+        raise ParameterError(f"{path}{e}" if path else str(e)) from None
+
+
+def _type_problem(schema, data, path: str) -> Optional[str]:
+    """The first key of `data` whose value does not fit `schema`, described."""
+    if not isinstance(data, dict):
+        return None
+    hints = typing.get_type_hints(schema)
+    for key, value in data.items():
+        if key not in hints:
+            return None  # unknown keys are reported by yaml_load_typed itself
+        tp = hints[key]
+        name = f"{path}{key}"
+        origin = typing.get_origin(tp)
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if origin is typing.Union and len(args) == 1:
+            if value is None:
+                continue
+            tp, origin = args[0], typing.get_origin(args[0])
+        if dataclasses.is_dataclass(tp):
+            if not isinstance(value, dict):
+                return f"'{name}' must be a mapping of {tp.__name__} fields, got {value!r}"
+            inner = _type_problem(tp, value, name + ".")
+            if inner:
+                return inner
+        elif tp is float and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            return f"'{name}' must be a number, got {value!r}"
+        elif tp is int and (isinstance(value, bool) or not isinstance(value, int)):
+            return f"'{name}' must be an integer, got {value!r}"
+        elif tp is bool and not isinstance(value, bool):
+            return f"'{name}' must be true or false, got {value!r}"
+        elif tp is str and not isinstance(value, str):
+            return f"'{name}' must be a string, got {value!r}"
+        elif origin in (list, typing.List) and not isinstance(value, list):
+            return f"'{name}' must be a list, got {value!r}"
+    return None
+
+
+def load_scenario(path: Optional[str] = None, *, data: Optional[str] = None) -> Scenario:
+    """Reads a Scenario from a YAML file (or from YAML text in `data`).
+
+    Raises:
+        ScenarioError: naming the file and the key that is unknown, of the wrong type,
+            or out of range, and what is allowed.
+    """
+    where = path if path is not None else "<scenario text>"
+    if path is not None:
+        if not os.path.isfile(path):
+            raise ScenarioError(f"{path}: no such scenario file")
+        with open(path, encoding="utf-8") as f:
+            data = f.read()
+    try:
+        parsed = yaml.safe_load(data or "{}") or {}
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{where}: not valid YAML: {e}") from e
+    if not isinstance(parsed, dict):
+        raise ScenarioError(f"{where}: a scenario must be a mapping of keys, got {parsed!r}")
+    problem = _type_problem(Scenario, parsed, "")
+    if problem:
+        raise ScenarioError(f"{where}: {problem}")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=data or "{}")
+        validate(scenario)
+        return scenario
+    except ParameterError as e:
+        raise ScenarioError(f"{where}: {e}") from e
+    except (RuntimeError, ValueError, TypeError) as e:
+        msg = str(e)
+        if "unknown to the schema" in msg:
+            fields = ", ".join(f.name for f in dataclasses.fields(Scenario))
+            msg += (f". Allowed top-level keys: {fields}; nested keys are the fields of "
+                    "PushParameters, BodyParameters, CostWeights and MpcParameters")
+        raise ScenarioError(f"{where}: {msg}") from e
