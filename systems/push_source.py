@@ -56,8 +56,8 @@ class PushSource(LeafSystem):
     is the point of B that, in the plant's default context, is at the model's standing
     whole-body CoM: x and y of the CoM of B's model instance, z = `push.height_m`, or
     the CoM height if that is None. For the humanoid in its default (straight
-    standing) pose this is a point of the trunk 1.027 m above the ground, straight
-    above the CoM. The point is fixed in B: if B rotates, it moves with B.
+    standing) pose this is the point of the trunk at the whole-body CoM, 1.027 m above
+    the ground and 2 mm in front of the hips. The point is fixed in B: it moves with B.
     """
 
     def __init__(self, push: PushParameters, mass_kg: float, *,
