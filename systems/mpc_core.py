@@ -24,8 +24,8 @@ import dataclasses
 import logging
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Callable, List, Optional, Tuple
+from dataclasses import dataclass
+from typing import Optional, Tuple
 
 import numpy as np
 from scipy.optimize import minimize_scalar

@@ -36,7 +36,7 @@ from typing import Optional
 import numpy as np
 
 from balance_mpc.models import quintic
-from balance_mpc.models.lip_flywheel import cop_coefficients, transition
+from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_schedule import Schedule
 

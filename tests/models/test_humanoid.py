@@ -1,13 +1,10 @@
 """Tests of the whole-body humanoid model and its loader (balance_mpc.models.humanoid)."""
 
-import hashlib
-import json
 import math
 import os
 from pathlib import Path
 
 import numpy as np
-import pydrake
 import pytest
 from pydrake.geometry import Role, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
@@ -36,31 +33,8 @@ from balance_mpc.models.parameters import BodyParameters, replace
 TABLE_I = BodyParameters()
 
 
-def DenyNetwork(monkeypatch, cache_dir: Path) -> None:
-    """Denies Drake all networking (DRAKE_ALLOW_NETWORK=none) from now on.
-
-    With that setting Drake's default PackageMap (so every Parser) refuses to be built
-    unless the remote package `drake_models` is already in Drake's download cache. A
-    private cache at `cache_dir` holding an empty stand-in for it lets a Parser be
-    built and leaves every file of drake_models missing: a test that passes needs
-    neither the network nor drake_models. Drake names a cached package
-    `<sha256>-<sha256 of strip_prefix>` (1.51 to 1.58) and used `<sha256>` before; the
-    stand-in has both names.
-    """
-    remote = json.loads((Path(pydrake.getDrakePath()) / "multibody" / "parsing"
-                         / "drake_models.json").read_text())
-    prefix_sha256 = hashlib.sha256(remote.get("strip_prefix", "").encode()).hexdigest()
-    for name in (remote["sha256"], f"{remote['sha256']}-{prefix_sha256}"):
-        (cache_dir / "drake" / "package_map" / name).mkdir(parents=True, exist_ok=True)
-    monkeypatch.setenv("DRAKE_ALLOW_NETWORK", "none")
-    monkeypatch.setenv("XDG_CACHE_HOME", str(cache_dir))
-    monkeypatch.delenv("TEST_TMPDIR", raising=False)
 
 
-@pytest.fixture(autouse=True)
-def offline_drake(monkeypatch, tmp_path):
-    """Every test runs with Drake's networking denied."""
-    DenyNetwork(monkeypatch, tmp_path)
 
 
 def MakePlant(parameters=None, time_step_s=1e-3):
@@ -72,11 +46,9 @@ def MakePlant(parameters=None, time_step_s=1e-3):
 
 
 @pytest.fixture(scope="module")
-def humanoid(tmp_path_factory):
-    """A finalized plant with the planar humanoid, built with networking denied."""
-    with pytest.MonkeyPatch.context() as monkeypatch:
-        DenyNetwork(monkeypatch, tmp_path_factory.mktemp("cache"))
-        return MakePlant()
+def humanoid():
+    """A finalized plant with the planar humanoid (networking denied by conftest)."""
+    return MakePlant()
 
 
 def test_loads_with_networking_denied():

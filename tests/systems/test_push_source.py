@@ -1,12 +1,8 @@
 """Tests of PushSource (balance_mpc.systems.push_source)."""
 
-import hashlib
-import json
 import math
-from pathlib import Path
 
 import numpy as np
-import pydrake
 import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
@@ -29,23 +25,6 @@ PUSH = PushParameters()               # 1.5 m g forward, from 0.1 s for 0.05 s
 F_PUSH = 1.5 * MASS * GRAVITY         # 1118.34 N
 
 
-@pytest.fixture(autouse=True)
-def offline_drake(monkeypatch, tmp_path):
-    """Every test runs with Drake's networking denied (DRAKE_ALLOW_NETWORK=none).
-
-    Drake's default PackageMap (so every Parser) then refuses to be built unless the
-    remote package drake_models is in Drake's download cache; a private cache holding
-    an empty stand-in for it (under both names Drake has used for a cached package)
-    lets a Parser be built and leaves every file of drake_models missing.
-    """
-    remote = json.loads((Path(pydrake.getDrakePath()) / "multibody" / "parsing"
-                         / "drake_models.json").read_text())
-    prefix_sha256 = hashlib.sha256(remote.get("strip_prefix", "").encode()).hexdigest()
-    for name in (remote["sha256"], f"{remote['sha256']}-{prefix_sha256}"):
-        (tmp_path / "drake" / "package_map" / name).mkdir(parents=True)
-    monkeypatch.setenv("DRAKE_ALLOW_NETWORK", "none")
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    monkeypatch.delenv("TEST_TMPDIR", raising=False)
 
 
 def MakeHumanoid(gravity=True, add_ground=True):

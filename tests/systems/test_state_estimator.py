@@ -1,12 +1,8 @@
 """Tests of HumanoidStateEstimator (balance_mpc.systems.state_estimator)."""
 
-import hashlib
-import json
 import math
-from pathlib import Path
 
 import numpy as np
-import pydrake
 import pytest
 from pydrake.geometry import (
     AddCompliantHydroelasticProperties,
@@ -37,28 +33,8 @@ E = HumanoidStateEstimator
 THIGH_M = 0.245 * TABLE_I.height_m     # hip -> knee (Winter: 0.245 H)
 
 
-def DenyNetwork(monkeypatch, cache_dir: Path) -> None:
-    """Denies Drake all networking (DRAKE_ALLOW_NETWORK=none) from now on.
-
-    Drake's default PackageMap (so every Parser) then refuses to be built unless the
-    remote package drake_models is in Drake's download cache; a private cache at
-    `cache_dir` holding an empty stand-in for it (under both names Drake has used for a
-    cached package) lets a Parser be built and leaves every file of drake_models missing.
-    """
-    remote = json.loads((Path(pydrake.getDrakePath()) / "multibody" / "parsing"
-                         / "drake_models.json").read_text())
-    prefix_sha256 = hashlib.sha256(remote.get("strip_prefix", "").encode()).hexdigest()
-    for name in (remote["sha256"], f"{remote['sha256']}-{prefix_sha256}"):
-        (cache_dir / "drake" / "package_map" / name).mkdir(parents=True, exist_ok=True)
-    monkeypatch.setenv("DRAKE_ALLOW_NETWORK", "none")
-    monkeypatch.setenv("XDG_CACHE_HOME", str(cache_dir))
-    monkeypatch.delenv("TEST_TMPDIR", raising=False)
 
 
-@pytest.fixture(autouse=True)
-def offline_drake(monkeypatch, tmp_path):
-    """Every test runs with Drake's networking denied."""
-    DenyNetwork(monkeypatch, tmp_path)
 
 
 def MakePlant(contact_model="point"):
@@ -92,12 +68,10 @@ class Estimate:
 
 
 @pytest.fixture(scope="module")
-def humanoid(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as monkeypatch:
-        DenyNetwork(monkeypatch, tmp_path_factory.mktemp("cache"))
-        _, plant, _, instance = MakePlant()
-        plant.Finalize()
-        return plant, instance
+def humanoid():
+    _, plant, _, instance = MakePlant()
+    plant.Finalize()
+    return plant, instance
 
 
 def test_ports(humanoid):
