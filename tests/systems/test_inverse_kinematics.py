@@ -1,56 +1,51 @@
 """Tests of the whole-body IK (balance_mpc.systems.inverse_kinematics).
 
 Every check of a solution goes through the plant's own forward kinematics, never the
-IK's planar model. The models are built programmatically below: two equivalent planar
-humanoids with Winter-like segments and the joint names and limits of
-models/humanoid/planar_humanoid.urdf, one with a prismatic-x, prismatic-z, revolute-y
-base whose trunk frame is 0.3 m off the pitch axis, one with a PlanarJoint turned into
-the x-z plane.
+IK's planar model. Two models: the shipped humanoid (AddHumanoid, a PlanarJoint base),
+and a fixture built below with the same body and joint names and limits but another
+base (prismatic x, prismatic z, revolute y, with the trunk frame 0.3 m off the pitch
+axis), which checks that the IK reads any equivalent model through its names.
 """
 
 import math
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import (FixedOffsetFrame, PlanarJoint, PrismaticJoint,
-                                    RevoluteJoint, RotationalInertia, SpatialInertia)
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.tree import (FixedOffsetFrame, PrismaticJoint, RevoluteJoint,
+                                    RotationalInertia, SpatialInertia)
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
 
 from balance_mpc.models.errors import ParameterError
+from balance_mpc.models.humanoid import AddHumanoid, HumanoidPlantConfig
 from balance_mpc.systems.inverse_kinematics import (LEG_JOINT_NAMES, SagittalWholeBodyIk,
                                                     WholeBodyIk)
 
 ANKLE_Z = 0.07          # ankle height of the foot targets (m)
 PERIOD = 0.005          # IK update period (s)
-MODELS = ("fixture_prismatic_base", "fixture_planar_base")
+MODELS = ("humanoid", "fixture")
 
 
-def _add_fixture_humanoid(plant: MultibodyPlant, base: str):
-    """A sagittal humanoid named like models/humanoid (bodies, joints, limits)."""
-    instance = plant.AddModelInstance(f"fixture_humanoid_{base}")
+def _add_fixture_humanoid(plant: MultibodyPlant):
+    """A sagittal humanoid named like models/humanoid (bodies, joints, limits) on a
+    prismatic x, prismatic z, revolute y base whose pitch axis is 0.3 m below the
+    trunk frame."""
+    instance = plant.AddModelInstance("fixture_humanoid")
 
     def body(name, mass, p_BoBcm, inertia):
         return plant.AddRigidBody(name, instance, SpatialInertia.MakeFromCentralInertia(
             mass, np.asarray(p_BoBcm, float), RotationalInertia(*inertia)))
 
-    world = plant.world_frame()
     trunk = body("trunk", 51.5, [0, 0, 0.0], [2.5, 2.5, 0.5])
     pelvis = plant.AddFrame(FixedOffsetFrame("pelvis", trunk.body_frame(),
                                              RigidTransform([0, 0, -0.30])))
-    if base == "prismatic":
-        bx = plant.AddRigidBody("base_x_link", instance, SpatialInertia.Zero())
-        bz = plant.AddRigidBody("base_z_link", instance, SpatialInertia.Zero())
-        plant.AddJoint(PrismaticJoint("base_x", world, bx.body_frame(), [1, 0, 0]))
-        plant.AddJoint(PrismaticJoint("base_z", bx.body_frame(), bz.body_frame(), [0, 0, 1]))
-        plant.AddJoint(RevoluteJoint("base_pitch", bz.body_frame(), pelvis, [0, 1, 0]))
-    else:
-        # A PlanarJoint moves in its x-y plane about z: map x -> x, y -> z, z -> -y.
-        R = RotationMatrix(np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))
-        F = plant.AddFrame(FixedOffsetFrame("base_F", world, RigidTransform(R, [0, 0, 0])))
-        M = plant.AddFrame(FixedOffsetFrame("base_M", pelvis, RigidTransform(R, [0, 0, 0])))
-        plant.AddJoint(PlanarJoint("base", F, M, [0, 0, 0]))
+    bx = plant.AddRigidBody("base_x_link", instance, SpatialInertia.Zero())
+    bz = plant.AddRigidBody("base_z_link", instance, SpatialInertia.Zero())
+    plant.AddJoint(PrismaticJoint("base_x", plant.world_frame(), bx.body_frame(), [1, 0, 0]))
+    plant.AddJoint(PrismaticJoint("base_z", bx.body_frame(), bz.body_frame(), [0, 0, 1]))
+    plant.AddJoint(RevoluteJoint("base_pitch", bz.body_frame(), pelvis, [0, 1, 0]))
     for side, y in (("left", 0.084), ("right", -0.084)):
         thigh = body(f"thigh_{side}", 7.6, [0, 0, -0.187], [0.12, 0.12, 0.02])
         shank = body(f"shank_{side}", 3.5, [0, 0, -0.187], [0.05, 0.05, 0.005])
@@ -71,8 +66,12 @@ def _add_fixture_humanoid(plant: MultibodyPlant, base: str):
 
 
 def _make_plant(model: str) -> MultibodyPlant:
-    plant = MultibodyPlant(0.0)
-    _add_fixture_humanoid(plant, model.split("_")[1])
+    if model == "humanoid":
+        plant, _ = AddMultibodyPlant(HumanoidPlantConfig(), DiagramBuilder())
+        AddHumanoid(plant)
+    else:
+        plant = MultibodyPlant(0.0)
+        _add_fixture_humanoid(plant)
     plant.Finalize()
     return plant
 
