@@ -12,11 +12,14 @@ The gait model (section II-B, (19)), in the sagittal plane with two feet:
 - A "grouping" step is a first step whose landing is fixed beside the other foot, then
   standing: how a recovery ends with the feet side by side.
 
-The time grid is the uniform one (N intervals of T) with every touch-down time inserted,
-so that the support switches exactly at a touch-down whatever its duration. (A uniform
-grid alone gives the cost a +-15 % sawtooth in the duration, with false optima.) The
-cost is weighted by interval length (dt_i / T). That is a quadrature of the paper's sums,
-and it is continuous in the durations.
+The time grid has a node every T from the plan's start and again from every touch-down
+(a node itself), up to the horizon's end N T: the support switches exactly at a
+touch-down whatever its duration (a uniform grid alone gives the cost a +-15 % sawtooth
+in the duration, with false optima), and after each touch-down the CoP has a whole T to
+move onto the new sole, as on the paper's grid. (Inserting touch-downs into the uniform
+grid instead leaves arbitrarily short intervals after them, over which the CoP would
+have to jump: the optimal cost then jumps by up to 20 % with the duration.) The cost is
+weighted by interval length (dt_i / T), a quadrature of the paper's sums.
 """
 
 from __future__ import annotations
@@ -137,15 +140,25 @@ def build_schedule(*, horizon_intervals: int, period_s: float,
                 liftoff += d2_s
         else:
             keep_stepping = False
-    grid = T * np.arange(N + 1)
-    times = list(grid)
-    for s in steps:
-        if s.touchdown_s < H - _SNAP and np.min(np.abs(grid - s.touchdown_s)) > _SNAP:
-            times.append(s.touchdown_s)
-    times = np.array(sorted(times))
+    # The grid: nodes every T from the plan's start and again from every touch-down,
+    # which is a node itself. After a touch-down the CoP thus has a whole T to move onto
+    # the new sole (its path is continuous: c'' is), as on the paper's uniform grid;
+    # only the interval *before* a touch-down may be short. A touch-down within the
+    # last T of the horizon is treated as beyond it.
+    landing = [s.touchdown_s for s in steps if s.touchdown_s <= H - T + _SNAP]
+    times = [0.0]
+    for end in landing + [H]:
+        start = times[-1]
+        k = 1
+        while start + k * T < end - _SNAP:
+            times.append(start + k * T)
+            k += 1
+        if end - times[-1] > _SNAP:
+            times.append(end)
+    times = np.array(times)
     touchdown_node = []
     for s in steps:
-        if s.touchdown_s < H - _SNAP:
+        if s.touchdown_s <= H - T + _SNAP:
             k = int(np.argmin(np.abs(times - s.touchdown_s)))
             s.touchdown_s = float(times[k])  # a touch-down snapped onto a node
             touchdown_node.append(k)

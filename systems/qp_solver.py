@@ -168,10 +168,10 @@ class QpWorkspace:
                 self._osqp.warm_start(x=x0 / self._s, y=self._last_y)
             else:
                 self._osqp.warm_start(x=x0 / self._s)
-        res = self._osqp.solve()
+        res = self._osqp.solve(raise_error=False)
         if res.info.status_val in (1, 2) and res.info.status_polish != 1:
             self._osqp.update_settings(**TIGHT_SETTINGS)
-            res = self._osqp.solve()
+            res = self._osqp.solve(raise_error=False)
             self._osqp.update_settings(**{k: OSQP_SETTINGS[k] for k in TIGHT_SETTINGS})
         status = res.info.status
         ok = res.info.status_val in (1, 2) and res.x is not None \

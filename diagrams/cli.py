@@ -1,0 +1,181 @@
+"""The `balance-mpc` command line (also `python -m balance_mpc.diagrams`).
+
+    balance-mpc push --out DIR [--scenario FILE] [--magnitude X] [--push-duration S]
+                     [--direction forward|backward] [--alpha3 A | --no-swing-penalty]
+                     [--duration S]
+    balance-mpc figures --out DIR
+
+`push` runs one push-recovery simulation (default: the paper's Fig 4 push, 1.5 m g
+forward for 0.05 s at the CoM) and writes into DIR: summary.json, verdict.txt, log.csv,
+recovery.png (Fig 5-style plots) and replay.html (a self-contained Meshcat replay). Its
+exit status is 0 for a recovery and 1 for a fall. `figures` regenerates the paper's
+Figures 1, 2, 3 and 5 as PNG files with DIR/figures.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import logging
+import os
+import sys
+from typing import List, Optional
+
+import numpy as np
+
+from balance_mpc.diagrams.scenario import Scenario, load_scenario
+from balance_mpc.models.errors import BalanceMpcError
+
+
+def _progress(t: float, total: float) -> None:
+    width = 30
+    done = int(width * min(1.0, t / total))
+    sys.stderr.write(f"\r  simulating [{'#' * done}{'.' * (width - done)}] "
+                     f"{t:5.2f} / {total:.2f} s")
+    sys.stderr.flush()
+    if t >= total - 1e-9:
+        sys.stderr.write("\n")
+
+
+def write_log_csv(path: str, result) -> None:
+    """The run's time series as CSV (SI units; header names the columns)."""
+    cols = ["t_s", "com_x_m", "com_xdot_mps", "com_xddot_mps2", "trunk_theta_rad",
+            "trunk_thetadot_radps", "trunk_thetaddot_radps2", "cop_x_m", "hip_torque_Nm",
+            "left_x_m", "left_in_contact", "right_x_m", "right_in_contact", "push_x_N"]
+    rows = np.column_stack([result.times_s, result.com, result.trunk, result.cop,
+                            result.hip_torque, result.feet[:, 0], result.feet[:, 3],
+                            result.feet[:, 4], result.feet[:, 7], result.push_force])
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        w.writerows(rows.tolist())
+
+
+def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
+             meshcat=None) -> dict:
+    """Runs one push-recovery scenario and writes its outputs into `output_dir`.
+
+    Args:
+        scenario: the scenario.
+        output_dir: folder for summary.json, verdict.txt, log.csv, recovery.png and
+            replay.html (created if missing).
+        progress: progress(t, total) callback, or None.
+        meshcat: a Meshcat to also show the replay live in, or None.
+
+    Returns:
+        The summary (the content of summary.json).
+    """
+    from pydrake.geometry import Meshcat
+
+    from balance_mpc.diagrams.figures import plot_fig5, summarize_recovery
+    from balance_mpc.diagrams.reduced_model import simulate_reduced
+    from balance_mpc.diagrams.replay import record_reduced_replay
+
+    os.makedirs(output_dir, exist_ok=True)
+    if scenario.model != "reduced":
+        raise BalanceMpcError(
+            f"Scenario.model = {scenario.model!r}: this version simulates the reduced "
+            "model only ('reduced'); the whole-body humanoid is not wired yet")
+    result = simulate_reduced(scenario, progress=progress)
+    f5 = summarize_recovery(result, scenario)
+    plot_fig5(f5, scenario.body, os.path.join(output_dir, "recovery.png"))
+    write_log_csv(os.path.join(output_dir, "log.csv"), result)
+    meshcat = meshcat or Meshcat()
+    html = record_reduced_replay(result, scenario, meshcat)
+    with open(os.path.join(output_dir, "replay.html"), "w", encoding="utf-8") as f:
+        f.write(html)
+    simulated = float(result.times_s[-1])
+    summary = {
+        "model": scenario.model,
+        "scenario": scenario.name,
+        "recovered": bool(result.recovered),
+        "fall_time_s": result.fall_time_s,
+        "rest_time_s": result.rest_time_s,
+        "steps": [{"foot": "left" if s.foot == 0 else "right",
+                   "liftoff_time_s": s.liftoff_time_s,
+                   "touchdown_time_s": s.touchdown_time_s,
+                   "duration_s": s.duration_s, "length_m": s.length_m}
+                  for s in result.steps],
+        "final_trunk_angle_rad": float(result.trunk[-1, 0]),
+        "feet_grouped": f5.feet_grouped,
+        "cop_at_toes_fraction": f5.cop_at_toes_fraction,
+        "simulated_s": simulated,
+        "wall_s": result.wall_time_s,
+        "real_time_factor": simulated / result.wall_time_s if result.wall_time_s else None,
+        "planner_statuses": sorted({r.status for r in result.planner_ticks}),
+        "verdict": result.verdict,
+        "scenario_used": dataclasses.asdict(scenario),
+    }
+    with open(os.path.join(output_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    with open(os.path.join(output_dir, "verdict.txt"), "w") as f:
+        f.write(result.verdict + "\n")
+    return summary
+
+
+def _scenario_from_args(args) -> Scenario:
+    sc = load_scenario(args.scenario) if args.scenario else Scenario()
+    push = sc.push
+    if args.magnitude is not None:
+        push = dataclasses.replace(push, magnitude_body_weights=args.magnitude)
+    if args.push_duration is not None:
+        push = dataclasses.replace(push, duration_s=args.push_duration)
+    if args.direction is not None:
+        push = dataclasses.replace(push, direction_W=[1.0 if args.direction == "forward"
+                                                      else -1.0, 0.0, 0.0])
+    weights = sc.weights
+    if args.alpha3 is not None:
+        weights = dataclasses.replace(weights, alpha3=args.alpha3)
+    if args.no_swing_penalty:
+        weights = dataclasses.replace(weights, alpha3=None)
+    changes = dict(push=push, weights=weights)
+    if args.duration is not None:
+        changes["duration_s"] = args.duration
+    return dataclasses.replace(sc, **changes)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point; returns the exit status (0: recovered / done, 1: fell, 2: error)."""
+    parser = argparse.ArgumentParser(
+        prog="balance-mpc",
+        description="Push recovery with ankle, hip and stepping strategies from one MPC "
+                    "scheme (Aftab, Robert, Wieber 2012), on Drake.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("push", help="simulate one push and write its outputs")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--scenario", help="scenario YAML file (see diagrams/scenarios/)")
+    p.add_argument("--magnitude", type=float, help="push force in body weights (m g)")
+    p.add_argument("--push-duration", type=float, help="how long the push acts (s)")
+    p.add_argument("--direction", choices=["forward", "backward"])
+    p.add_argument("--alpha3", type=float, help="swing-foot weight alpha3 (m/s^2)")
+    p.add_argument("--no-swing-penalty", action="store_true",
+                   help="no swing-foot penalty (alpha3 = none)")
+    p.add_argument("--duration", type=float, help="simulated time (s)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    f = sub.add_parser("figures", help="regenerate the paper's Figures 1, 2, 3, 5")
+    f.add_argument("--out", required=True, help="output folder")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.ERROR, format="%(name)s: %(message)s")
+    try:
+        if args.command == "push":
+            scenario = _scenario_from_args(args)
+            summary = run_push(scenario=scenario, output_dir=args.out,
+                               progress=None if args.quiet else _progress)
+            print(summary["verdict"])
+            print(f"wrote {args.out}/summary.json, log.csv, recovery.png, replay.html")
+            return 0 if summary["recovered"] else 1
+        from balance_mpc.diagrams.figures import write_figures
+        data = write_figures(args.out, progress=lambda s: print(s, file=sys.stderr))
+        for k in ("fig1", "fig2", "fig3", "fig5"):
+            print(k, json.dumps({kk: vv for kk, vv in data[k].items()
+                                 if not isinstance(vv, dict) or k == "fig3"}))
+        return 0
+    except BalanceMpcError as e:
+        print(f"balance-mpc: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,439 @@
+"""The paper's Figures 1, 2, 3 and 5, regenerated from the package.
+
+Each `figN()` computes the figure's data (plain Python dataclasses/dicts, used by the
+notebooks and tests), `plot_figN()` draws it, and `write_figures(out_dir)` does all of
+them, writing PNGs and `figures.json` with our headline numbers beside the paper's.
+
+Slow work (velocity scans, bisections) is shrunk when the environment variable
+BALANCE_MPC_TEST_MODE is set (see `test_mode()`): coarser grids, same assertions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from balance_mpc.diagrams.reduced_model import ReducedResult, simulate_reduced
+from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.parameters import (BodyParameters, CostWeights, MpcParameters,
+                                           PushParameters)
+from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
+from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.plan import RIGHT
+
+PAPER = {
+    "fig1": {"alpha3": 300, "optimal_step_duration_s": 0.23},
+    "fig2": {"ankle_only_limit_mps": 0.37, "ankle_hip_limit_mps": 0.55},
+    "fig3": {"onset_mps": {
+        "none": "smallest push",
+        "10": "near the ankle+hip limit (0.55)",
+        "300": "between",
+        "1000": "below the ankle-only limit (0.37)"}},
+    "fig5": {"recovered": True, "step_durations_s": [0.35, 0.30],
+             "final_trunk_angle_rad": "close to pi/2 (bent forward)"},
+}
+"""The paper's numbers, under the keys figures.json uses for ours."""
+
+
+def test_mode() -> bool:
+    """Whether slow work is shrunk (environment variable BALANCE_MPC_TEST_MODE set)."""
+    return os.environ.get("BALANCE_MPC_TEST_MODE", "") not in ("", "0", "false", "False")
+
+
+def _no_push() -> PushParameters:
+    return PushParameters(magnitude_body_weights=0.0)
+
+
+# ---- Fig 1: cost vs fixed step duration ---------------------------------------------
+@dataclass
+class Fig1:
+    """Optimal cost (21) against a fixed step duration, one curve per alpha3.
+
+    Attributes:
+        velocity_mps: the post-impact CoM velocity.
+        durations_s: the step durations tried (every step of the horizon has it).
+        costs: {label: costs}, label "none" or the alpha3 value as text.
+        argmin_s: {label: the duration of least cost}.
+    """
+
+    velocity_mps: float
+    durations_s: np.ndarray
+    costs: Dict[str, np.ndarray]
+    argmin_s: Dict[str, float]
+
+
+def label(alpha3: Optional[float]) -> str:
+    """"none" for no penalty, else the alpha3 value as text ("300")."""
+    return "none" if alpha3 is None else f"{alpha3:g}"
+
+
+def fig1(alphas: Sequence[Optional[float]] = (None, 1000.0, 300.0, 100.0, 10.0), *,
+         velocity_mps: float = 1.0, body: Optional[BodyParameters] = None,
+         durations_s: Optional[np.ndarray] = None) -> Fig1:
+    """Fig 1: the optimal cost at t = 0, standing, CoM velocity `velocity_mps`.
+
+    All steps of the horizon last the same fixed duration; the first starts now.
+    """
+    body = body or BodyParameters()
+    if durations_s is None:
+        step = 0.02 if test_mode() else 0.005
+        durations_s = np.round(np.arange(0.10, 0.60 + 1e-9, step), 4)
+    state = MeasuredState(com=np.array([body.standing_com_from_ankle_m, velocity_mps, 0]),
+                          trunk=np.zeros(3), feet=np.zeros((2, 3)))
+    costs, argmin = {}, {}
+    for a3 in alphas:
+        core = BalanceMpcCore(body, CostWeights(alpha3=a3), MpcParameters())
+        c = []
+        for d in durations_s:
+            sch = core.schedule_for(GaitState(), 0.0, float(d), float(d), RIGHT)
+            c.append(core.solve_schedule(state, sch, d, d).cost)
+        c = np.array(c)
+        costs[label(a3)] = c
+        argmin[label(a3)] = float(durations_s[int(np.argmin(c))])
+    return Fig1(velocity_mps, np.asarray(durations_s), costs, argmin)
+
+
+# ---- closed-loop helpers ------------------------------------------------------------
+def run_velocity(velocity_mps: float, *, weights: CostWeights, mpc: MpcParameters,
+                 body: Optional[BodyParameters] = None,
+                 duration_s: float = 2.5) -> ReducedResult:
+    """A closed-loop reduced-model run from standing with an initial CoM velocity."""
+    sc = Scenario(name=f"v{velocity_mps:.3f}", push=_no_push(),
+                  initial_com_velocity_mps=velocity_mps, body=body or BodyParameters(),
+                  weights=weights, mpc=mpc, duration_s=duration_s)
+    return simulate_reduced(sc)
+
+
+def bisect(predicate: Callable[[float], bool], lo: float, hi: float,
+           tol: float) -> float:
+    """The boundary where a monotone `predicate` turns from True (at lo) to False."""
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if predicate(mid):
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+# ---- Fig 2: ankle and hip strategies without stepping -------------------------------
+@dataclass
+class Fig2:
+    """Peak ankle and hip torques vs post-impact velocity, feet kept on the ground.
+
+    Attributes:
+        velocities_mps: the velocities of the curves.
+        ankle_only: {"recovered", "peak_ankle_Nm", "peak_hip_Nm"} lists, trunk locked.
+        ankle_hip: the same with the trunk free.
+        ankle_only_limit_mps: largest recoverable velocity, ankle alone.
+        ankle_hip_limit_mps: largest recoverable velocity, ankle and hip.
+        ankle_torque_limit_Nm: m g times the CoP's reach ahead of the ankle.
+    """
+
+    velocities_mps: np.ndarray
+    ankle_only: Dict[str, list]
+    ankle_hip: Dict[str, list]
+    ankle_only_limit_mps: float
+    ankle_hip_limit_mps: float
+    ankle_torque_limit_Nm: float
+
+
+def _peaks(r: ReducedResult, body: BodyParameters):
+    ankle = r.ankle_torque(body.mass_kg, body.gravity_mps2)
+    return float(np.max(np.abs(ankle))), float(np.max(np.abs(r.hip_torque)))
+
+
+def fig2(*, body: Optional[BodyParameters] = None,
+         velocities_mps: Optional[np.ndarray] = None) -> Fig2:
+    """Fig 2: closed-loop runs without stepping, with and without the hip strategy."""
+    body = body or BodyParameters()
+    w = CostWeights()
+    if velocities_mps is None:
+        velocities_mps = np.round(np.arange(0.05, 0.66, 0.1 if test_mode() else 0.05), 3)
+    tol = 0.01 if test_mode() else 0.0025
+    out = {}
+    limits = {}
+    for key, hip in (("ankle_only", False), ("ankle_hip", True)):
+        mpc = MpcParameters(stepping=False, hip_strategy=hip)
+        curves = {"recovered": [], "peak_ankle_Nm": [], "peak_hip_Nm": []}
+        for v in velocities_mps:
+            r = run_velocity(float(v), weights=w, mpc=mpc, body=body)
+            a, h = _peaks(r, body)
+            curves["recovered"].append(bool(r.recovered))
+            curves["peak_ankle_Nm"].append(a)
+            curves["peak_hip_Nm"].append(h)
+        out[key] = curves
+        ok = [v for v, rec in zip(velocities_mps, curves["recovered"]) if rec]
+        bad = [v for v, rec in zip(velocities_mps, curves["recovered"]) if not rec]
+        lo = max(ok) if ok else 0.0
+        hi = min([v for v in bad if v > lo], default=lo + 0.5)
+        limits[key] = bisect(lambda v: run_velocity(v, weights=w, mpc=mpc,
+                                                    body=body).recovered, lo, hi, tol)
+    reach = body.toe_from_ankle_m
+    return Fig2(np.asarray(velocities_mps), out["ankle_only"], out["ankle_hip"],
+                limits["ankle_only"], limits["ankle_hip"],
+                body.mass_kg * body.gravity_mps2 * reach)
+
+
+# ---- Fig 3: step length vs velocity, fixed duration 0.3 s ---------------------------
+@dataclass
+class Fig3:
+    """Length of the first step vs post-impact velocity, step duration fixed.
+
+    Attributes:
+        velocities_mps: the velocities of the curves.
+        step_length_m: {label: first step lengths (0 when no step was taken)}.
+        recovered: {label: recovered flags}.
+        onset_mps: {label: the smallest velocity at which a step is taken}.
+        step_duration_s: the fixed duration.
+    """
+
+    velocities_mps: np.ndarray
+    step_length_m: Dict[str, list]
+    recovered: Dict[str, list]
+    onset_mps: Dict[str, float]
+    step_duration_s: float
+
+
+def first_step_length(r: ReducedResult) -> float:
+    """Length of the first step taken in a run (m), 0 if none."""
+    return abs(r.steps[0].length_m) if r.steps else 0.0
+
+
+def fig3(alphas: Sequence[Optional[float]] = (None, 10.0, 300.0, 1000.0), *,
+         body: Optional[BodyParameters] = None,
+         velocities_mps: Optional[np.ndarray] = None,
+         step_duration_s: float = 0.3) -> Fig3:
+    """Fig 3: closed-loop runs with steps of fixed duration, one curve per alpha3."""
+    body = body or BodyParameters()
+    if velocities_mps is None:
+        velocities_mps = np.round(np.arange(0.05, 0.86, 0.2 if test_mode() else 0.05), 3)
+    tol = 0.01 if test_mode() else 0.0025
+    mpc = MpcParameters(optimize_durations=False, step_duration_s=step_duration_s)
+    lengths, recovered, onset = {}, {}, {}
+    for a3 in alphas:
+        w = CostWeights(alpha3=a3)
+        ls, rs = [], []
+        for v in velocities_mps:
+            r = run_velocity(float(v), weights=w, mpc=mpc, body=body, duration_s=2.0)
+            ls.append(first_step_length(r))
+            rs.append(bool(r.recovered))
+        lengths[label(a3)], recovered[label(a3)] = ls, rs
+        steps = lambda v: first_step_length(run_velocity(
+            v, weights=w, mpc=mpc, body=body, duration_s=2.0)) >= mpc.step_threshold_m
+        first = next((i for i, l in enumerate(ls) if l >= mpc.step_threshold_m), None)
+        if first is None:
+            onset[label(a3)] = math.inf
+        elif first == 0:
+            onset[label(a3)] = float(velocities_mps[0])
+        else:
+            onset[label(a3)] = bisect(lambda v: not steps(v), velocities_mps[first - 1],
+                                      velocities_mps[first], tol)
+    return Fig3(np.asarray(velocities_mps), lengths, recovered, onset, step_duration_s)
+
+
+# ---- Fig 5: the Fig 4 push ------------------------------------------------------------
+@dataclass
+class Fig5:
+    """The paper's Fig 4/5 recovery on the reduced model.
+
+    Attributes:
+        result: the ReducedResult.
+        step_durations_s: durations of the steps taken, in order.
+        step_lengths_m: their lengths.
+        grouping: for each step, whether it ended beside the other foot.
+        final_trunk_angle_rad: theta at the end.
+        cop_at_toes_fraction: share of the braking phase (from the push to rest) with
+            the CoP within 1 cm of the front edge of the support.
+        feet_grouped: whether the feet end side by side (within 1 cm).
+    """
+
+    result: ReducedResult
+    step_durations_s: List[float]
+    step_lengths_m: List[float]
+    grouping: List[bool]
+    final_trunk_angle_rad: float
+    cop_at_toes_fraction: float
+    feet_grouped: bool
+
+
+def summarize_recovery(r: ReducedResult, sc: Scenario) -> Fig5:
+    """The Fig 5 numbers of a run: steps, grouping, final trunk angle, CoP at the toes."""
+    b = sc.body
+    feet_end = r.feet[-1, [0, 4]]
+    grouping = []
+    for s in r.steps:
+        k = min(int(np.searchsorted(r.times_s, s.touchdown_time_s)), len(r.times_s) - 1)
+        other = r.feet[k, 4 * (1 - s.foot)]
+        grouping.append(bool(abs(s.landing_m - other) < 0.01))
+    t0 = sc.push.start_time_s + sc.push.duration_s
+    t1 = r.rest_time_s if r.rest_time_s is not None else r.times_s[-1]
+    window = (r.times_s >= t0) & (r.times_s <= t1)
+    fraction = float("nan")
+    if window.any():
+        on = r.feet[:, [3, 7]] > 0.5
+        front = np.where(on, r.feet[:, [0, 4]], -np.inf).max(axis=1) + b.toe_from_ankle_m
+        fraction = float(np.mean(front[window] - r.cop[window] < 0.01))
+    return Fig5(r, [s.duration_s for s in r.steps], [s.length_m for s in r.steps],
+                grouping, float(r.trunk[-1, 0]), fraction,
+                bool(abs(feet_end[0] - feet_end[1]) < 0.01))
+
+
+def fig5(scenario: Optional[Scenario] = None) -> Fig5:
+    """Fig 5: 1.5 m g forward for 0.05 s at the CoM, Table I weights."""
+    sc = scenario or Scenario()
+    return summarize_recovery(simulate_reduced(sc), sc)
+
+
+# ---- plots ----------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def plot_fig1(f: Fig1, path: Optional[str] = None):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for k, c in f.costs.items():
+        ax.plot(f.durations_s, c, label=f"alpha3 = {k}" + (
+            f" (min at {f.argmin_s[k]:.3f} s)"))
+    ax.set_xlabel("fixed step duration (s)")
+    ax.set_ylabel("optimal cost (21)")
+    ax.set_title(f"Fig 1: post-impact CoM velocity {f.velocity_mps} m/s")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    if path:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_fig2(f: Fig2, path: Optional[str] = None):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    v = f.velocities_mps
+    for key, style, name in (("ankle_only", "--", "ankle only"),
+                             ("ankle_hip", "-", "ankle + hip")):
+        c = getattr(f, key)
+        rec = np.array(c["recovered"])
+        ax.plot(v[rec], np.array(c["peak_ankle_Nm"])[rec], "b" + style,
+                label=f"peak ankle torque, {name}")
+        if key == "ankle_hip":
+            ax.plot(v[rec], np.array(c["peak_hip_Nm"])[rec], "r" + style,
+                    label="peak hip torque, ankle + hip")
+    ax.axvline(f.ankle_only_limit_mps, color="b", ls=":", label=(
+        f"ankle-only limit {f.ankle_only_limit_mps:.3f} m/s (paper 0.37)"))
+    ax.axvline(f.ankle_hip_limit_mps, color="r", ls=":", label=(
+        f"ankle+hip limit {f.ankle_hip_limit_mps:.3f} m/s (paper 0.55)"))
+    ax.set_xlabel("post-impact CoM velocity (m/s)")
+    ax.set_ylabel("peak torque (N m)")
+    ax.set_title("Fig 2: ankle and hip strategies, no stepping")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    if path:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_fig3(f: Fig3, path: Optional[str] = None):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for k, ls in f.step_length_m.items():
+        ax.plot(f.velocities_mps, ls, "o-", ms=3,
+                label=f"alpha3 = {k} (onset {f.onset_mps[k]:.3f} m/s)")
+    ax.set_xlabel("post-impact CoM velocity (m/s)")
+    ax.set_ylabel("first step length (m)")
+    ax.set_title(f"Fig 3: step duration fixed to {f.step_duration_s} s")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    if path:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str] = None):
+    plt = _plt()
+    body = body or BodyParameters()
+    r = f.result
+    t = r.times_s
+    fig, axs = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    ax = axs[0, 0]
+    ax.plot(t, r.com[:, 0], "k", label="CoM")
+    ax.plot(t, r.cop, "b", label="CoP")
+    on = r.feet[:, [3, 7]] > 0.5
+    xs = r.feet[:, [0, 4]]
+    lo = np.where(on, xs, np.inf).min(axis=1) + body.heel_from_ankle_m
+    hi = np.where(on, xs, -np.inf).max(axis=1) + body.toe_from_ankle_m
+    ax.fill_between(t, lo, hi, color="0.85", label="support polygon")
+    for s in r.steps:
+        ax.axvline(s.liftoff_time_s, color="r" if s.foot else "b", lw=0.8)
+        ax.axvline(s.touchdown_time_s, color="r" if s.foot else "b", lw=0.8, ls="--")
+    ax.set_ylabel("x (m)")
+    ax.legend(fontsize=8)
+    axs[1, 0].plot(t, r.com[:, 1], "k")
+    axs[1, 0].set_ylabel("CoM velocity (m/s)")
+    axs[0, 1].plot(t, r.trunk[:, 2], "k")
+    axs[0, 1].set_ylabel("trunk acceleration (rad/s^2)")
+    axs[1, 1].plot(t, r.trunk[:, 0], "k")
+    axs[1, 1].axhline(body.theta_max_rad, color="0.5", ls=":")
+    axs[1, 1].set_ylabel("trunk angle (rad)")
+    for a in axs[1]:
+        a.set_xlabel("time (s)")
+    fig.suptitle("Fig 5: 1.5 m g for 0.05 s forward at the CoM; " + r.verdict)
+    fig.tight_layout()
+    if path:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+# ---- all of them ----------------------------------------------------------------------
+def headline(f1: Fig1, f2: Fig2, f3: Fig3, f5: Fig5) -> dict:
+    """The figures.json content: our numbers, with the paper's under "paper"."""
+    return {
+        "fig1": {"alpha3": 300, "optimal_step_duration_s": f1.argmin_s.get("300"),
+                 "argmin_s": f1.argmin_s, "velocity_mps": f1.velocity_mps},
+        "fig2": {"ankle_only_limit_mps": f2.ankle_only_limit_mps,
+                 "ankle_hip_limit_mps": f2.ankle_hip_limit_mps,
+                 "ankle_torque_limit_Nm": f2.ankle_torque_limit_Nm},
+        "fig3": {"onset_mps": {k: (None if math.isinf(v) else v)
+                               for k, v in f3.onset_mps.items()},
+                 "step_duration_s": f3.step_duration_s},
+        "fig5": {"recovered": bool(f5.result.recovered),
+                 "step_durations_s": f5.step_durations_s,
+                 "step_lengths_m": f5.step_lengths_m,
+                 "grouping_step": f5.grouping,
+                 "final_trunk_angle_rad": f5.final_trunk_angle_rad,
+                 "cop_at_toes_fraction": f5.cop_at_toes_fraction,
+                 "feet_grouped": f5.feet_grouped,
+                 "verdict": f5.result.verdict},
+        "paper": PAPER,
+    }
+
+
+def write_figures(out_dir: str, *, progress: Callable[[str], None] = print) -> dict:
+    """Regenerates Figs 1, 2, 3, 5 into `out_dir` (PNG) with `figures.json`."""
+    os.makedirs(out_dir, exist_ok=True)
+    progress("fig1: cost vs step duration ...")
+    f1 = fig1()
+    plot_fig1(f1, os.path.join(out_dir, "fig1_cost_vs_duration.png"))
+    progress("fig2: ankle and hip strategies (closed loop, bisection) ...")
+    f2 = fig2()
+    plot_fig2(f2, os.path.join(out_dir, "fig2_ankle_hip.png"))
+    progress("fig3: step length vs velocity ...")
+    f3 = fig3()
+    plot_fig3(f3, os.path.join(out_dir, "fig3_step_length.png"))
+    progress("fig5: the Fig 4 push ...")
+    f5 = fig5()
+    plot_fig5(f5, path=os.path.join(out_dir, "fig5_recovery.png"))
+    data = headline(f1, f2, f3, f5)
+    with open(os.path.join(out_dir, "figures.json"), "w") as f:
+        json.dump(data, f, indent=2)
+    progress(f"wrote {out_dir}/figures.json")
+    return data

@@ -1,0 +1,172 @@
+"""The QP of section II and the planner core: correctness, invariants, failures."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from balance_mpc.models.errors import ParameterError
+from balance_mpc.models.lip_flywheel import cop
+from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
+from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore, GaitState
+from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.mpc_schedule import build_schedule
+from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
+                                      STATUS_UNRECOVERABLE)
+
+B = BodyParameters()
+X0 = B.standing_com_from_ankle_m
+FEET = np.array([0, 0, 0, 1, 0, 0, 0, 1.0])
+
+
+def standing_state(v):
+    return MeasuredState(com=np.array([X0, v, 0.0]), trunk=np.zeros(3),
+                         feet=np.zeros((2, 3)))
+
+
+def core(alpha3=300.0, **mpc):
+    return BalanceMpcCore(B, CostWeights(alpha3=alpha3), MpcParameters(**mpc))
+
+
+@pytest.mark.parametrize("v, d", [(0.3, 0.3), (1.0, 0.23), (1.0, 0.4), (0.8, 0.17)])
+def test_osqp_matches_clarabel(v, d):
+    """The warm-started OSQP fast path and Drake's Clarabel (through the same
+    MathematicalProgram) find the same optimum: cost within 1e-6 relative."""
+    c = core()
+    sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
+    cand = c.solve_schedule(standing_state(v), sch)
+    ws = c.solvers.workspace(sch.key(), cand.qp.num_variables, cand.qp.num_constraints)
+    ref = ws.solve_drake("clarabel")
+    assert cand.solution.success and ref.success
+    assert cand.solution.cost == pytest.approx(ref.cost, rel=1e-6)
+    assert cand.qp.max_violation(cand.solution.x) < 1e-6
+
+
+def test_touchdowns_are_on_the_grid():
+    """Every touch-down inside the horizon is a node of the time grid, whatever the
+    duration (no sawtooth from a uniform grid), and durations are kept exactly."""
+    for d in (0.17, 0.23, 0.3, 0.41):
+        sch = build_schedule(horizon_intervals=20, period_s=0.05, first_swing_foot=RIGHT,
+                             d1_s=d, d2_s=d)
+        for s, k in zip(sch.steps, sch.touchdown_node):
+            if k >= 0:
+                assert sch.node_times_s[k] == pytest.approx(s.touchdown_s, abs=1e-12)
+                assert s.touchdown_s - s.liftoff_s == pytest.approx(d, abs=1e-9)
+        assert [s.foot for s in sch.steps[:3]] == [RIGHT, LEFT, RIGHT]
+
+
+def test_fig1_cost_is_continuous_in_duration():
+    """Weighting by interval length makes the optimal cost continuous in the step
+    duration: 1 ms apart, costs differ by < 1 %, even across grid nodes."""
+    c = core()
+    costs = []
+    for d in np.arange(0.195, 0.306, 0.001):
+        sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
+        costs.append(c.solve_schedule(standing_state(1.0), sch).cost)
+    costs = np.array(costs)
+    assert np.max(np.abs(np.diff(costs)) / costs[:-1]) < 0.01
+
+
+def test_invariants_over_the_horizon():
+    """The plan keeps (13)-(17) at every node: CoP inside the support of that node,
+    theta in bounds, |j theta''| <= tau_max, |c - f| <= l_max for grounded feet."""
+    c = core()
+    plan, gait = c.plan(0.0, [X0, 1.0, 0.0], np.zeros(3), FEET, GaitState())
+    assert plan.status == STATUS_OK and plan.steps
+    z = cop(plan.com, plan.trunk, B)
+    np.testing.assert_allclose(z, plan.cop, atol=1e-9)
+    assert np.all(z[1:] >= plan.support_min[1:] - 1e-6)
+    assert np.all(z[1:] <= plan.support_max[1:] + 1e-6)
+    assert np.all(plan.trunk[:, 0] <= B.theta_max_rad + 1e-6)
+    assert np.all(plan.trunk[:, 0] >= B.theta_min_rad - 1e-6)
+    assert np.all(np.abs(B.trunk_inertia_kgm2 * plan.trunk[:, 2])
+                  <= B.hip_torque_max_Nm + 1e-4)
+    for s in plan.steps:  # at touch-down the landing foot is within reach
+        if s.touchdown_time_s < plan.end_time_s:
+            assert abs(plan.com_at(s.touchdown_time_s)[0] - s.position_m) \
+                <= B.leg_reach_max_m + 1e-6
+
+
+def test_cost_equals_equation_21():
+    """The QP's optimal value equals (21) recomputed from the plan by hand: the sums
+    over the uniform nodes of c'^2/a1^2 + th'^2/a2^2 + jerks^2/a4^2, a5^2 + (z - F)^2
+    /a6^2, plus the swing term (1/T) int f''^2 / a3^2 = 120/7 L^2 / (T D^3 a3^2)."""
+    w = CostWeights(alpha3=300.0)
+    c = BalanceMpcCore(B, w, MpcParameters())
+    d = 0.25   # touch-downs at 0.25, 0.5, 0.75: on the uniform grid
+    sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
+    cand = c.solve_schedule(standing_state(0.9), sch)
+    plan = c.assemble_plan(0.0, cand, cand.qp.state)
+    assert sch.n == 20
+    T = 0.05
+    total = np.sum(plan.com[1:, 1] ** 2) / w.alpha1 ** 2
+    total += np.sum(plan.trunk[1:, 1] ** 2) / w.alpha2 ** 2
+    total += np.sum(plan.com_jerk ** 2) / w.alpha4 ** 2
+    total += np.sum(plan.trunk_jerk ** 2) / w.alpha5 ** 2
+    # Support centre per node: the stance foot's sole centre.
+    feet = {LEFT: 0.0, RIGHT: 0.0}
+    centre = []
+    times = plan.node_times_s
+    for i in range(1, 21):
+        mid = 0.5 * (times[i - 1] + times[i])
+        for s in plan.steps:
+            if s.touchdown_time_s <= mid:
+                feet[s.foot] = s.position_m
+        swinging = [s.foot for s in plan.steps if s.liftoff_time_s < mid < s.touchdown_time_s]
+        stance = 1 - swinging[0]
+        centre.append(feet[stance] + B.sole_center_from_ankle_m)
+        feet = {LEFT: 0.0, RIGHT: 0.0}
+    total += np.sum((plan.cop[1:] - np.array(centre)) ** 2) / w.alpha6 ** 2
+    start = {LEFT: 0.0, RIGHT: 0.0}
+    for s in plan.steps:
+        L = s.position_m - start[s.foot]
+        total += 120 / 7 * L ** 2 / (T * d ** 3 * w.alpha3 ** 2)
+        total += (1e-4 * L) ** 2  # the documented step-length regularisation
+        start[s.foot] = s.position_m
+    assert cand.cost == pytest.approx(total, rel=1e-6)
+
+
+def test_no_penalty_prefers_quick_steps():
+    """Without the swing penalty (alpha3 none), quicker steps always lower the cost
+    (the ill behaviour of section III)."""
+    c = core(alpha3=None)
+    costs = [c.solve_schedule(standing_state(1.0),
+                              c.schedule_for(GaitState(), 0.0, d, d, RIGHT)).cost
+             for d in (0.15, 0.2, 0.3, 0.4)]
+    assert all(a < b for a, b in zip(costs, costs[1:]))
+
+
+def test_standing_still_plans_no_step():
+    """At rest, standing, the planner takes no step and keeps the CoP under the CoM."""
+    plan, gait = core().plan(0.0, [X0, 0.0, 0.0], np.zeros(3), FEET, GaitState())
+    assert plan.status == STATUS_OK and not plan.steps
+    assert gait.swing_foot == DOUBLE_SUPPORT
+    np.testing.assert_allclose(plan.cop, X0, atol=1e-6)
+
+
+def test_nan_input_names_the_port():
+    """A NaN in an input raises ParameterError naming the port."""
+    with pytest.raises(ParameterError, match="com_state"):
+        core().plan(0.0, [np.nan, 0, 0], np.zeros(3), FEET, GaitState())
+    with pytest.raises(ParameterError, match="feet_state"):
+        core().plan(0.0, [X0, 0, 0], np.zeros(3), FEET[:5], GaitState())
+
+
+def test_unsolvable_tick_keeps_the_last_plan(caplog):
+    """A state no plan can save (the CoM 1 m ahead of the feet, at 3 m/s) does not
+    raise: it keeps the last good plan, flags it and logs a line; with no plan to
+    keep, it is reported unrecoverable."""
+    c = core(stepping=False)
+    good, gait = c.plan(0.0, [X0, 0.1, 0.0], np.zeros(3), FEET, GaitState())
+    with caplog.at_level(logging.WARNING, logger="balance_mpc.planner"):
+        kept, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, good)
+    assert kept.status == STATUS_KEPT_LAST_PLAN and kept.start_time_s == 0.0
+    assert "keeping the last good plan" in caplog.text
+    lost, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, None)
+    assert lost.status == STATUS_UNRECOVERABLE
+
+
+def test_bad_parameters_refused_at_construction():
+    """The core refuses objects of the wrong type, naming the argument."""
+    with pytest.raises(ParameterError, match="weights"):
+        BalanceMpcCore(B, {"alpha1": 1}, MpcParameters())
