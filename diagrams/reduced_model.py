@@ -13,14 +13,13 @@ the paper's simulation. (The whole-body humanoid has to realise them with its jo
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from balance_mpc.diagrams.scenario import Scenario
@@ -87,6 +86,8 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None) -> ReducedSimul
                                  LOG_PERIOD_S),
         "cop": LogVectorOutput(planner.get_cop_reference_output_port(), builder,
                                LOG_PERIOD_S),
+        "com_reference": LogVectorOutput(planner.get_com_reference_output_port(), builder,
+                                         LOG_PERIOD_S),
         "hip_torque": LogVectorOutput(planner.get_trunk_torque_reference_output_port(),
                                       builder, LOG_PERIOD_S),
         "feet": LogVectorOutput(feet.get_feet_state_output_port(), builder, LOG_PERIOD_S),
@@ -134,6 +135,7 @@ class ReducedResult:
         feet: (k, 8) feet [x, xdot, xddot, contact] left then right.
         ground_force: (k,) horizontal ground force (N).
         push_force: (k,) horizontal push (N).
+        com_reference: (k, 3) the plan's CoM [x, xdot, xddot] at the log times.
         steps: the steps taken, from the feet log.
         recovered: whether the body came to rest without falling.
         fall_time_s: when it fell (s), or None.
@@ -151,6 +153,7 @@ class ReducedResult:
     feet: np.ndarray
     ground_force: np.ndarray
     push_force: np.ndarray
+    com_reference: np.ndarray
     steps: List[StepRecord]
     recovered: bool
     fall_time_s: Optional[float]
@@ -299,6 +302,7 @@ def simulate_reduced(scenario: Scenario, *,
         times_s=times, com=com, trunk=trunk, cop=logs["cop"].data()[0],
         hip_torque=logs["hip_torque"].data()[0], feet=feet,
         ground_force=logs["ground_force"].data()[0],
-        push_force=logs["push_force"].data()[0], steps=steps, recovered=recovered,
+        push_force=logs["push_force"].data()[0],
+        com_reference=logs["com_reference"].data().T, steps=steps, recovered=recovered,
         fall_time_s=monitor.fall_time_s, rest_time_s=rest_time,
         planner_ticks=list(sim.plan_logger.records), wall_time_s=wall, verdict=verdict)

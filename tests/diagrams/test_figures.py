@@ -1,0 +1,129 @@
+"""The paper's figures, regenerated: their claims, against the paper's numbers.
+
+Runs in test mode (BALANCE_MPC_TEST_MODE, set by conftest): coarser velocity grids and
+looser bisection, the same claims.
+"""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from balance_mpc.diagrams import figures as F
+
+PAPER = F.PAPER
+
+
+@pytest.fixture(scope="module")
+def fig1():
+    return F.fig1()
+
+
+@pytest.fixture(scope="module")
+def fig2():
+    return F.fig2()
+
+
+@pytest.fixture(scope="module")
+def fig3():
+    return F.fig3()
+
+
+@pytest.fixture(scope="module")
+def fig5():
+    return F.fig5()
+
+
+def test_fig1_no_penalty_prefers_ever_shorter_steps(fig1):
+    """Fig 1, no penalty: the optimal cost decreases strictly toward short steps (over
+    the feasible durations; only the longest ones, whose first step cannot reach the
+    CoM, are infeasible)."""
+    c = fig1.costs["none"]
+    ok = np.isfinite(c)
+    assert ok[:10].all() and np.all(ok[:np.argmin(ok) if not ok.all() else len(ok)])
+    assert np.all(np.diff(c[ok]) > 0)
+    assert fig1.argmin_s["none"] == fig1.durations_s[0]
+
+
+def test_fig1_penalty_gives_an_interior_minimum(fig1):
+    """Fig 1, with the penalty: an interior minimum, which moves to longer steps as
+    alpha3 falls (a stronger penalty); alpha3 = 300 within 0.05 s of the paper's
+    0.23 s."""
+    d = fig1.durations_s
+    for k in ("1000", "300", "100", "10"):
+        assert d[0] < fig1.argmin_s[k] < d[-1], k
+    order = [fig1.argmin_s[k] for k in ("1000", "300", "100", "10")]
+    assert all(a <= b for a, b in zip(order, order[1:])) and order[-1] > order[0]
+    assert fig1.argmin_s["300"] == pytest.approx(PAPER["fig1"]["optimal_step_duration_s"],
+                                                 abs=0.05)
+
+
+def test_fig2_limits_match_the_paper(fig2):
+    """Fig 2: largest recoverable post-impact CoM velocity without stepping is
+    0.37 +- 0.03 m/s with the ankle alone and 0.55 +- 0.07 m/s with ankle and hip."""
+    assert fig2.ankle_only_limit_mps == pytest.approx(0.37, abs=0.03)
+    assert fig2.ankle_hip_limit_mps == pytest.approx(0.55, abs=0.07)
+    assert fig2.ankle_hip_limit_mps > fig2.ankle_only_limit_mps + 0.05
+
+
+def test_fig2_ankle_saturates_before_the_hip_rises(fig2):
+    """Fig 2: the peak ankle torque rises with the push until it saturates at the CoP
+    limit (m g times the toe's reach); where it first saturates the hip torque is
+    still below 5 % of tau_max; the hip torque then grows with the push."""
+    c = fig2.ankle_hip
+    v = fig2.velocities_mps
+    rec = np.array(c["recovered"])
+    ankle = np.array(c["peak_ankle_Nm"])[rec]
+    hip = np.array(c["peak_hip_Nm"])[rec]
+    limit = fig2.ankle_torque_limit_Nm
+    assert np.all(np.diff(ankle) >= -1e-6) and np.all(ankle <= limit * 1.01)
+    sat = int(np.argmax(ankle >= 0.99 * limit))
+    assert ankle[sat] >= 0.99 * limit and sat > 0
+    assert hip[sat] < 0.05 * 190.0
+    assert np.all(np.diff(hip[sat:]) > 0) and hip[-1] > 5 * max(hip[sat], 1.0)
+    assert np.all(np.array(fig2.ankle_only["peak_hip_Nm"]) < 1e-6)  # trunk locked
+
+
+def test_fig3_stepping_onsets(fig3, fig2):
+    """Fig 3 (steps of 0.3 s): without penalty a step is taken for small pushes (onset
+    below 0.2 m/s); alpha3 = 10 steps only near the ankle+hip limit (within 0.07 m/s);
+    the onsets are ordered none < 1000 <= 300 < 10."""
+    o = fig3.onset_mps
+    assert o["none"] < 0.2
+    assert abs(o["10"] - fig2.ankle_hip_limit_mps) < 0.07
+    assert o["none"] < o["1000"] <= o["300"] < o["10"]
+
+
+def test_fig3_lengths_are_ordered(fig3):
+    """Fig 3: at every velocity, step lengths are ordered none >= 1000 >= 300 >= 10
+    (to 5 mm)."""
+    L = {k: np.array(v) for k, v in fig3.step_length_m.items()}
+    for a, b in (("none", "1000"), ("1000", "300"), ("300", "10")):
+        assert np.all(L[a] >= L[b] - 0.005), (a, b, L[a], L[b])
+
+
+def test_fig5_recovery(fig5):
+    """Fig 5: the push of 1.5 m g for 0.05 s is recovered; the trunk stays within its
+    bounds and ends bent forward; the CoP sits at the toes most of the braking phase;
+    the feet end grouped side by side."""
+    assert fig5.result.recovered, fig5.result.verdict
+    assert fig5.final_trunk_angle_rad > 0.3
+    assert fig5.cop_at_toes_fraction > 0.5
+    assert fig5.feet_grouped and fig5.grouping[-1]
+
+
+def test_figures_json(tmp_path, fig1, fig2, fig3, fig5):
+    """figures.json carries our headline numbers and the paper's under "paper"."""
+    data = F.headline(fig1, fig2, fig3, fig5)
+    path = tmp_path / "figures.json"
+    path.write_text(json.dumps(data))
+    back = json.loads(path.read_text())
+    assert back["fig1"]["alpha3"] == 300 and back["fig1"]["optimal_step_duration_s"] > 0
+    assert set(back["fig3"]["onset_mps"]) == {"none", "10", "300", "1000"}
+    assert back["fig5"]["recovered"] is True
+    assert back["paper"]["fig2"] == {"ankle_only_limit_mps": 0.37,
+                                     "ankle_hip_limit_mps": 0.55}
+    for k in ("fig1", "fig2", "fig3", "fig5"):
+        assert k in back["paper"]

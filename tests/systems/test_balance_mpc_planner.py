@@ -1,0 +1,118 @@
+"""BalanceMpcPlanner as a Drake system: its ports, values and failure behaviour."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from balance_mpc.models.errors import ParameterError
+from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
+from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
+from balance_mpc.systems.plan import BalancePlan, STATUS_OK
+from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
+
+B = BodyParameters()
+X0 = B.standing_com_from_ankle_m
+
+
+def test_ports_are_the_documented_api():
+    """Port names and sizes are the documented ones, reachable through getters."""
+    p = BalanceMpcPlanner()
+    assert [p.get_input_port(i).get_name() for i in range(p.num_input_ports())] == \
+        ["com_state", "trunk_state", "feet_state"]
+    assert [p.get_input_port(i).size() for i in range(3)] == [3, 3, 8]
+    names = [p.get_output_port(i).get_name() for i in range(p.num_output_ports())]
+    assert names == ["plan", "com_reference", "trunk_reference", "cop_reference",
+                     "trunk_torque_reference"]
+    assert p.get_com_reference_output_port().size() == 3
+    assert p.get_cop_reference_output_port().size() == 1
+    assert p.get_feet_state_input_port().get_name() == "feet_state"
+    assert p.get_plan_output_port().get_name() == "plan"
+
+
+def fixed_context(planner, com, trunk=(0, 0, 0), feet=(0, 0, 0, 1, 0, 0, 0, 1)):
+    ctx = planner.CreateDefaultContext()
+    planner.get_com_state_input_port().FixValue(ctx, np.asarray(com, float))
+    planner.get_trunk_state_input_port().FixValue(ctx, np.asarray(trunk, float))
+    planner.get_feet_state_input_port().FixValue(ctx, np.asarray(feet, float))
+    return ctx
+
+
+def initialize(planner, ctx):
+    """Runs the planner's initialisation event (its first plan) on ctx."""
+    Simulator(planner, ctx).Initialize()
+
+
+def test_fixvalue_then_eval_standing():
+    """Standing at rest: after the initialisation update, the plan is OK, has no step,
+    and the references at t = 0 are the measured state (CoP under the CoM, no hip
+    torque)."""
+    p = BalanceMpcPlanner()
+    ctx = fixed_context(p, [X0, 0, 0])
+    initialize(p, ctx)
+    plan = p.get_plan_output_port().Eval(ctx)
+    assert isinstance(plan, BalancePlan) and plan.status == STATUS_OK and not plan.steps
+    np.testing.assert_allclose(p.get_com_reference_output_port().Eval(ctx), [X0, 0, 0],
+                               atol=1e-9)
+    assert p.get_cop_reference_output_port().Eval(ctx)[0] == pytest.approx(X0, abs=1e-6)
+    assert p.get_trunk_torque_reference_output_port().Eval(ctx)[0] == \
+        pytest.approx(0, abs=1e-6)
+
+
+def test_pushed_plan_brakes_with_the_toes():
+    """With a forward CoM velocity of 0.3 m/s the plan's first CoP moves towards the
+    toes (ahead of the CoM) to brake, and the CoM reference slows down."""
+    p = BalanceMpcPlanner()
+    ctx = fixed_context(p, [X0, 0.3, 0])
+    initialize(p, ctx)
+    plan = p.get_plan_output_port().Eval(ctx)
+    assert plan.cop[1] > X0 + 0.1
+    assert plan.com_at(0.5)[1] < 0.3
+
+
+def test_nan_in_a_port_is_a_clear_error():
+    """A NaN on an input port raises ParameterError naming that port."""
+    p = BalanceMpcPlanner()
+    ctx = fixed_context(p, [X0, 0, 0], trunk=[np.nan, 0, 0])
+    with pytest.raises(ParameterError, match="trunk_state"):
+        initialize(p, ctx)
+
+
+def test_bad_parameters_are_refused_at_construction():
+    """Bad parameters fail when the planner is made, naming the field."""
+    with pytest.raises(ParameterError, match="horizon_intervals"):
+        BalanceMpcPlanner(mpc=MpcParameters(horizon_intervals=0))
+    with pytest.raises(ParameterError, match="mass_kg"):
+        BalanceMpcPlanner(body=BodyParameters(mass_kg=-3))
+
+
+def test_outputs_have_no_direct_feedthrough():
+    """The outputs read only the plan state and time: no algebraic loop when the
+    planner's references feed a plant whose outputs feed the planner."""
+    p = BalanceMpcPlanner()
+    for i in range(p.num_output_ports()):
+        for j in range(p.num_input_ports()):
+            assert not p.HasDirectFeedthrough(j, i)
+
+
+def test_drops_into_a_users_diagram():
+    """The README's example: the planner wired to a LIP plant in a user's Diagram."""
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(LipFlywheelPlant(B, [X0, 0.2, 0, 0]))
+    planner = builder.AddSystem(BalanceMpcPlanner(B, CostWeights(), MpcParameters(
+        stepping=False), initial_com_m=X0))
+    builder.Connect(plant.get_com_state_output_port(), planner.get_com_state_input_port())
+    builder.Connect(plant.get_trunk_state_output_port(),
+                    planner.get_trunk_state_input_port())
+    builder.Connect(planner.get_cop_reference_output_port(), plant.get_cop_input_port())
+    builder.Connect(planner.get_trunk_torque_reference_output_port(),
+                    plant.get_trunk_torque_input_port())
+    builder.ExportInput(planner.get_feet_state_input_port(), "feet")
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    diagram.get_input_port(0).FixValue(sim.get_mutable_context(),
+                                       np.array([0, 0, 0, 1, 0, 0, 0, 1.0]))
+    sim.AdvanceTo(2.0)
+    com = plant.get_com_state_output_port().Eval(
+        plant.GetMyContextFromRoot(sim.get_context()))
+    assert abs(com[1]) < 0.01 and com[0] < B.toe_from_ankle_m
