@@ -82,10 +82,15 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     f5 = summarize_recovery(result, scenario)
     plot_fig5(f5, scenario.body, os.path.join(output_dir, "recovery.png"))
     write_log_csv(os.path.join(output_dir, "log.csv"), result)
-    meshcat = meshcat or Meshcat()
-    html = record_reduced_replay(result, scenario, meshcat)
-    with open(os.path.join(output_dir, "replay.html"), "w", encoding="utf-8") as f:
-        f.write(html)
+    replay = "replay.html"
+    try:
+        meshcat = meshcat or Meshcat()
+    except RuntimeError as e:  # e.g. DRAKE_ALLOW_NETWORK forbids Meshcat's server
+        replay = f"skipped: {e}"
+    else:
+        html = record_reduced_replay(result, scenario, meshcat)
+        with open(os.path.join(output_dir, "replay.html"), "w", encoding="utf-8") as f:
+            f.write(html)
     simulated = float(result.times_s[-1])
     summary = {
         "model": scenario.model,
@@ -106,6 +111,7 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
         "real_time_factor": simulated / result.wall_time_s if result.wall_time_s else None,
         "planner_statuses": sorted({r.status for r in result.planner_ticks}),
         "verdict": result.verdict,
+        "replay": replay,
         "scenario_used": dataclasses.asdict(scenario),
     }
     with open(os.path.join(output_dir, "summary.json"), "w") as f:

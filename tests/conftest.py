@@ -37,3 +37,13 @@ def pytest_configure(config):
     deny_drake_network(Path(tempfile.mkdtemp(prefix="balance_mpc_drake_cache_")))
     os.environ.setdefault("BALANCE_MPC_TEST_MODE", "1")
     os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def allow_meshcat(monkeypatch):
+    """Allows Drake's Meshcat (a localhost server) and nothing else of the network:
+    DRAKE_ALLOW_NETWORK lists allowed components; package downloads stay denied."""
+    monkeypatch.setenv("DRAKE_ALLOW_NETWORK", "meshcat")

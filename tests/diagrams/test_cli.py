@@ -1,0 +1,69 @@
+"""The command line, used as a user would: files written, verdicts, exit codes."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from balance_mpc.diagrams.cli import main
+
+
+def test_push_writes_its_outputs(tmp_path, allow_meshcat):
+    """`balance-mpc push --out DIR` (the main job) recovers from the Fig 4 push, exits
+    0, and writes summary.json (recovered, fall_time_s, steps with touch-down times and
+    lengths, real_time_factor), verdict.txt, log.csv, recovery.png and a
+    self-contained replay.html."""
+    out = tmp_path / "out"
+    assert main(["push", "--out", str(out), "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["recovered"] is True and s["fall_time_s"] is None
+    assert s["steps"] and {"touchdown_time_s", "length_m"} <= set(s["steps"][0])
+    assert s["real_time_factor"] > 0
+    assert (out / "verdict.txt").read_text().startswith("recovered")
+    header = (out / "log.csv").read_text().splitlines()[0]
+    assert header.startswith("t_s,com_x_m") and len((out / "log.csv").read_text()) > 1000
+    assert (out / "recovery.png").read_bytes()[:4] == b"\x89PNG"
+    html = (out / "replay.html").read_text()
+    assert "<html" in html.lower() and "meshcat" in html.lower()
+    assert len(html) > 100_000  # the meshcat client and the recorded animation inline
+
+
+def test_fall_exits_nonzero_with_the_message(tmp_path, capsys, allow_meshcat):
+    """A push far too large (4 m g for 0.1 s) ends in a reported fall and exit 1."""
+    code = main(["push", "--out", str(tmp_path), "--magnitude", "4",
+                 "--push-duration", "0.1", "--quiet"])
+    assert code == 1
+    assert "fell at t = " in capsys.readouterr().out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["recovered"] is False and s["fall_time_s"] > 0.1
+
+
+def test_without_meshcat_the_replay_is_skipped_not_fatal(tmp_path):
+    """With Drake's network (so Meshcat) denied, the job still runs and says why the
+    replay is missing in summary.json."""
+    assert os.environ["DRAKE_ALLOW_NETWORK"] == "none"
+    assert main(["push", "--out", str(tmp_path), "--quiet", "--duration", "1.5"]) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["replay"].startswith("skipped") and not (tmp_path / "replay.html").exists()
+
+
+def test_bad_scenario_names_the_key(tmp_path, capsys):
+    """A scenario with an unknown key, a wrong type or a negative duration is refused
+    with exit 2 and a message naming the key."""
+    for text, key in (("pushh: {}\n", "pushh"), ("duration_s: abc\n", "duration_s"),
+                      ("push: {duration_s: -0.1}\n", "duration_s")):
+        f = tmp_path / "bad.yaml"
+        f.write_text(text)
+        assert main(["push", "--out", str(tmp_path / "o"), "--scenario", str(f),
+                     "--quiet"]) == 2
+        assert key in capsys.readouterr().err
+
+
+def test_console_script_is_installed(tmp_path):
+    """The `python -m balance_mpc.diagrams` entry point runs (as the console script
+    does) and shows its help."""
+    r = subprocess.run([sys.executable, "-m", "balance_mpc.diagrams", "--help"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "push" in r.stdout and "figures" in r.stdout
