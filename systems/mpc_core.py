@@ -43,6 +43,7 @@ _log = logging.getLogger("balance_mpc.planner")
 
 DOUBLE_SUPPORT = -1
 _INFEASIBLE_COST = 1e9
+_WARM_BRACKET_S = 0.04  # half-width of the warm duration search around the last optimum
 
 
 @dataclass
@@ -116,7 +117,7 @@ class BalanceMpcCore:
             raise ParameterError(f"mpc = {mpc!r} must be a MpcParameters")
         self.body, self.weights, self.mpc = body, weights, mpc
         self.problem = MpcProblem(body, weights, mpc)
-        self.solvers = QpSolverCache()
+        self.solvers = QpSolverCache(self.problem.structural_masks())
         self.stats = TickStats()
 
     # ---- one QP -----------------------------------------------------------------------
@@ -209,27 +210,38 @@ class BalanceMpcCore:
             guess = (gait.durations_s[0] - elapsed, gait.durations_s[1])
         d1 = float(np.clip(guess[0], lo1, hi1))
         d2 = float(np.clip(guess[1], lo2, hi2))
+        half = _WARM_BRACKET_S
         if cold_scan:
-            grid = np.linspace(lo2, hi2, 10)
+            grid = np.linspace(lo2, hi2, 8)
             vals = [value(np.clip(g, lo1, hi1), g) for g in grid]
             k = int(np.argmin(vals))
             d1, d2 = float(np.clip(grid[k], lo1, hi1)), float(grid[k])
-        for coordinate in ((0, 1, 0) if keep_stepping else (0,)):
+            half = grid[1] - grid[0]  # the basin is within one grid spacing
+        # Brent in a bracket around the start (the scan's best point, or the last tick's
+        # optimum, which moves little in one tick), widened to the whole range when the
+        # optimum lands on the bracket's edge; D1, D2 (and D1 again after a scan).
+        sweeps = ((0, 1, 0) if cold_scan else (0, 1)) if keep_stepping else (0,)
+        for coordinate in sweeps:
+            lo, hi = (lo1, hi1) if coordinate == 0 else (lo2, hi2)
+            current = d1 if coordinate == 0 else d2
+            f = (lambda x: value(x, d2)) if coordinate == 0 else (lambda x: value(d1, x))
+            for width in ((half, None) if half is not None else (None,)):
+                a, b = (lo, hi) if width is None else (max(lo, current - width),
+                                                       min(hi, current + width))
+                if b - a < tol:
+                    break
+                res = minimize_scalar(f, bounds=(a, b), method="bounded",
+                                      options=dict(xatol=tol))
+                # Brent can miss an optimum lying on a bound: compare with the start.
+                x = float(min([(f(res.x), res.x), (f(current), current)])[1])
+                on_edge = (x - a < 2 * tol and a > lo) or (b - x < 2 * tol and b < hi)
+                current = x
+                if not on_edge:
+                    break
             if coordinate == 0:
-                lo, hi, f = lo1, hi1, (lambda s: value(s, d2))
+                d1 = current
             else:
-                lo, hi, f = lo2, hi2, (lambda s: value(d1, s))
-            if hi - lo < tol:
-                continue
-            res = minimize_scalar(f, bounds=(lo, hi), method="bounded",
-                                  options=dict(xatol=tol))
-            # Brent can miss an optimum lying on a bound: compare with the start point.
-            best = min([(f(res.x), res.x), (f(d1 if coordinate == 0 else d2),
-                                            d1 if coordinate == 0 else d2)])
-            if coordinate == 0:
-                d1 = float(best[1])
-            else:
-                d2 = float(best[1])
+                d2 = current
         best = evaluate(d1, d2)
         if not best.solution.success:
             # Re-check the best schedule with the second solver before calling it failed.
@@ -390,10 +402,19 @@ class BalanceMpcCore:
             side = 1
             if keep.solution.success:
                 side = 1 if keep.solution.x[keep.qp.layout.foot(0)] >= stance_x else -1
-            stop = self.solve_step(state, gait, t, gait.swing_foot, cold=False,
-                                   keep_stepping=False, direction=side)
+            # Stopping after this step, first at the same landing time: if even that
+            # beats stepping on, or stepping on is not worth it, optimise its timing.
+            stop = self.solve_schedule(state, self.schedule_for(
+                gait, t, keep.d1 or self.fixed_time_left(gait, t), keep.d2 or 0.3,
+                gait.swing_foot, False, direction=side), keep.d1, keep.d2)
             if self.second_length(keep) >= threshold and better(keep, stop):
                 return keep
+            if m.optimize_durations:
+                optimised = self.solve_step(state, gait, t, gait.swing_foot, cold=False,
+                                            keep_stepping=False, direction=side)
+                if optimised.solution.success and (not stop.solution.success
+                                                   or optimised.cost <= stop.cost):
+                    stop = optimised
             return stop if stop.solution.success else keep
         stand = self.standing(state, gait, t)
         if not m.stepping:

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+import scipy.sparse as sp
 
 from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients
@@ -41,6 +42,7 @@ from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParame
 from balance_mpc.systems.mpc_schedule import Schedule
 
 _FOOT_REGULARISATION = 1e-4  # residual weight on step lengths: makes F-bar unique (m^-1)
+_PADDING_REGULARISATION = 1e-3  # residual weight on padding variables (in no constraint)
 LANDING_FREEZE_S = 0.02
 """A swing with less time left than this (s) is landing: its target and touch-down time
 are frozen, so that no re-plan races the swing-foot interpolator at touch-down."""
@@ -122,22 +124,35 @@ class Qp:
 class Layout:
     """Where each quantity sits in the decision vector of a QP.
 
-    x = [X (n + 1 nodes x 6: c, c', c'', theta, theta', theta''), U (n x 2: CoM jerk,
-    trunk jerk), F (M landing positions)].
+    x = [X (n_max + 1 nodes x 6: c, c', c'', theta, theta', theta''), U (n_max x 2: CoM
+    jerk, trunk jerk), F (M_max landing positions)]: blocks at fixed offsets, sized for
+    the largest schedule the MPC parameters allow. A schedule uses the first n + 1
+    nodes, n intervals and M steps; the rest are padding (lightly regularised, in no
+    constraint), so that every QP of a gait has one shape and one warm workspace.
     """
 
-    def __init__(self, n: int, M: int):
+    def __init__(self, n: int, M: int, n_max: int = None, M_max: int = None):
         self.n, self.M = n, M
-        self.nx = 6 * (n + 1) + 2 * n + M
+        self.n_max = n if n_max is None else max(n, n_max)
+        self.M_max = M if M_max is None else max(M, M_max)
+        self.nx = 6 * (self.n_max + 1) + 2 * self.n_max + self.M_max
 
     def state(self, node, k):
         return 6 * np.asarray(node) + k
 
     def jerk(self, interval, k):
-        return 6 * (self.n + 1) + 2 * np.asarray(interval) + k
+        return 6 * (self.n_max + 1) + 2 * np.asarray(interval) + k
 
     def foot(self, j):
-        return 6 * (self.n + 1) + 2 * self.n + np.asarray(j)
+        return 6 * (self.n_max + 1) + 2 * self.n_max + np.asarray(j)
+
+    def unused(self) -> np.ndarray:
+        """Indices of the padding variables."""
+        used = np.zeros(self.nx, bool)
+        used[:6 * (self.n + 1)] = True
+        used[self.jerk(0, 0):self.jerk(self.n, 0)] = True
+        used[self.foot(0):self.foot(self.M)] = True
+        return np.nonzero(~used)[0]
 
 
 class MpcProblem:
@@ -153,6 +168,73 @@ class MpcProblem:
         self.body = body
         self.weights = weights
         self.mpc = mpc
+        # The largest schedule: steps that fit in the horizon at the shortest duration
+        # (plus the one in progress and one crossing the end), each adding a node.
+        H = mpc.horizon_intervals * mpc.period_s
+        self.max_steps = int(np.ceil(H / mpc.min_step_duration_s)) + 2
+        self.max_intervals = mpc.horizon_intervals + self.max_steps
+        # Rows: initial 6, dynamics 6 n, CoP 2 n, trunk 2 n, reach 2 n + M, swing
+        # bound |PEAK_FRACTIONS| M, fixed/frozen landing 2, feet order 1.
+        n, M = self.max_intervals, self.max_steps
+        blocks = (("initial_state", 6), ("dynamics", 6 * n), ("cop_rear", n),
+                  ("cop_front", n), ("trunk_angle", n), ("hip_torque", n),
+                  ("leg_reach", 2 * n + M),
+                  ("swing_acceleration", len(quintic.PEAK_FRACTIONS) * M),
+                  ("landing_frozen", 1), ("landing_fixed", 1), ("feet_order", 1))
+        self.row_blocks = {}
+        start = 0
+        for name, size in blocks:
+            self.row_blocks[name] = (start, size)
+            start += size
+        self.row_blocks["trunk_locked"] = self.row_blocks["trunk_angle"]
+        self.max_rows = start
+
+    def structural_masks(self):
+        """Boolean masks (P upper triangle, A) of every entry any schedule can fill.
+
+        A workspace set up with them never needs a new factorisation pattern: each tick
+        is an update of values only.
+        """
+        n, M = self.max_intervals, self.max_steps
+        L = Layout(n, M, n, M)
+        A = np.zeros((self.max_rows, L.nx), bool)
+        feet = L.foot(np.arange(M))
+        off = self.row_blocks
+        o, _ = off["initial_state"]
+        A[o + np.arange(6), L.state(0, np.arange(6))] = True
+        o, _ = off["dynamics"]
+        for i in range(n):
+            for axis in (0, 1):
+                r = o + 6 * i + 3 * axis + np.arange(3)
+                cols = np.concatenate([L.state(i, 3 * axis + np.arange(3)),
+                                       L.state(i + 1, 3 * axis + np.arange(3)),
+                                       [L.jerk(i, axis)]])
+                A[np.ix_(r, cols)] = True
+        for name in ("cop_rear", "cop_front"):
+            o, _ = off[name]
+            for i in range(n):
+                A[o + i, L.state(i + 1, np.array([0, 2, 5]))] = True
+                A[o + i, feet] = True
+        o, _ = off["trunk_angle"]
+        for i in range(n):
+            A[o + i, [L.state(i + 1, 3), L.jerk(i, 1)]] = True
+        o, _ = off["hip_torque"]
+        A[o + np.arange(n), L.state(np.arange(1, n + 1), 5)] = True
+        o, k = off["leg_reach"]
+        rows = o + np.arange(k)
+        A[np.ix_(rows, L.state(np.arange(n + 1), 0))] = True
+        A[np.ix_(rows, feet)] = True
+        for name in ("swing_acceleration", "landing_frozen", "landing_fixed", "feet_order"):
+            o, k = off[name]
+            A[np.ix_(o + np.arange(k), feet)] = True
+        R = np.zeros((n + 2, L.nx), bool)
+        for i in range(n):
+            R[i, L.state(i + 1, np.array([0, 2, 5]))] = True
+            R[i, feet] = True
+        R[n, feet] = True
+        P = (R.T.astype(int) @ R.astype(int)) > 0
+        P[np.diag_indices(L.nx)] = True
+        return np.triu(P), A
 
     def foot_expression(self, schedule: Schedule, state: MeasuredState,
                         layout: Layout, foot: int, t: float):
@@ -175,7 +257,7 @@ class MpcProblem:
         """The QP for `state` under `schedule` (sparse form: node states are variables)."""
         b, w, mpc = self.body, self.weights, self.mpc
         n, M = schedule.n, len(schedule.steps)
-        L = Layout(n, M)
+        L = Layout(n, M, self.max_intervals, self.max_steps)
         nx = L.nx
         dt = schedule.dt
         T = mpc.period_s
@@ -183,14 +265,21 @@ class MpcProblem:
         heel, toe = b.heel_from_ankle_m, b.toe_from_ankle_m
         center = b.sole_center_from_ankle_m
         nodes = np.arange(1, n + 1)
-        A_rows, l_rows, u_rows, names = [], [], [], []
+        A = np.zeros((self.max_rows, nx))
+        lo_all = np.full(self.max_rows, -np.inf)
+        hi_all = np.full(self.max_rows, np.inf)
+        names = []
 
         def add_rows(name, Mm, lo, hi):
-            start = sum(a.shape[0] for a in A_rows)
-            A_rows.append(np.atleast_2d(Mm))
-            k = A_rows[-1].shape[0]
-            l_rows.append(np.broadcast_to(np.asarray(lo, float), (k,)).copy())
-            u_rows.append(np.broadcast_to(np.asarray(hi, float), (k,)).copy())
+            """Rows in their fixed block (unused rows of a block stay free)."""
+            Mm = np.atleast_2d(Mm)
+            start, size = self.row_blocks[name]
+            k = Mm.shape[0]
+            if k > size:
+                raise AssertionError(f"{name}: {k} rows, block holds {size}")
+            A[start:start + k] = Mm
+            lo_all[start:start + k] = lo
+            hi_all[start:start + k] = hi
             names.append((name, start, start + k))
 
         def sel(cols, scale):
@@ -303,6 +392,10 @@ class MpcProblem:
             swing_rows.append(np.outer(g[:, 0], p0row) + np.outer(g[:, 3], e))
             swing_consts.append(g[:, 0] * p0c + g[:, 1] * v0 + g[:, 2] * a0)
 
+        unused = L.unused()
+        if unused.size:
+            R_blocks.append(sel(unused, _PADDING_REGULARISATION))
+            r_blocks.append(np.zeros(unused.size))
         R = np.vstack(R_blocks)
         r0 = np.concatenate(r_blocks)
 
@@ -349,8 +442,10 @@ class MpcProblem:
             cc = np.concatenate(swing_consts)
             add_rows("swing_acceleration", np.vstack(swing_rows), -amax - cc, amax - cc)
 
-        return Qp(P=2.0 * R.T @ R, q=2.0 * R.T @ r0, const=float(r0 @ r0),
-                  A=np.vstack(A_rows), l=np.concatenate(l_rows), u=np.concatenate(u_rows),
+        Rs = sp.csr_matrix(R)  # R is mostly zeros: its Gram matrix is cheap sparse
+        return Qp(P=2.0 * (Rs.T @ Rs).toarray(), q=2.0 * (Rs.T @ r0),
+                  const=float(r0 @ r0),
+                  A=A, l=lo_all, u=hi_all,
                   schedule=schedule, layout=L, state=state, row_names=names, R=R, r0=r0)
 
 

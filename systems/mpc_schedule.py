@@ -87,9 +87,10 @@ class Schedule:
         return self.node_times_s.size - 1
 
     def key(self):
-        """What fixes the QP's shape: interval and step counts, and the gait."""
-        return (self.n, len(self.steps), self.keep_stepping,
-                tuple(s.fixed_landing_m is not None for s in self.steps))
+        """The QP workspace this schedule uses (its shape is fixed by the padding):
+        one per gait, keep stepping / stop / grouping / standing."""
+        return (self.keep_stepping, bool(self.steps),
+                any(s.fixed_landing_m is not None for s in self.steps))
 
     def latest_landing(self, foot: int, t: float) -> Optional[int]:
         """Index of `foot`'s last step landed at or before t (s), None if none."""

@@ -36,15 +36,14 @@ _log = logging.getLogger("balance_mpc.planner")
 
 OSQP_SETTINGS = dict(
     verbose=False, eps_abs=1e-3, eps_rel=1e-3, eps_prim_inf=1e-7, eps_dual_inf=1e-7,
-    max_iter=20000, polishing=True, polish_refine_iter=5, scaling=10, adaptive_rho=True,
+    max_iter=4000, polishing=True, polish_refine_iter=5, scaling=10, adaptive_rho=True,
     check_termination=5,
 )
 """ADMM to a moderate tolerance, then OSQP's polishing: a KKT solve on the active set
 that makes the solution exact (3e-9 relative to Clarabel on the planner's QPs) in ~40
-iterations instead of ~500 at eps = 1e-7. A solve whose polishing fails is redone with
-tight tolerances. (Loose tolerances without polishing understate the limits.)"""
-
-TIGHT_SETTINGS = dict(eps_abs=1e-7, eps_rel=1e-7, polishing=False)
+iterations instead of ~500 at eps = 1e-7. A solve whose polishing fails (about 1 in 8)
+is redone by Clarabel, which costs a few ms where tight OSQP tolerances cost hundreds.
+(Loose tolerances without polishing understate the limits.)"""
 
 _INF = 1e20
 
@@ -61,6 +60,8 @@ class QpSolution:
         status: the solver's own status text.
         iterations: solver iterations (-1 if unknown).
         solve_time_s: wall time (s).
+        polished: OSQP's polishing succeeded (the solution is exact); always True for
+            the interior-point solvers.
     """
 
     success: bool
@@ -70,6 +71,7 @@ class QpSolution:
     status: str
     iterations: int
     solve_time_s: float
+    polished: bool = True
 
 
 def _pattern(mask: np.ndarray):
@@ -82,7 +84,9 @@ def _pattern(mask: np.ndarray):
 class QpWorkspace:
     """One QP shape: its MathematicalProgram and its persistent OSQP workspace."""
 
-    def __init__(self, nx: int, nc: int):
+    def __init__(self, nx: int, nc: int, masks=None):
+        """Args: nx, nc: the QP's size; masks: optional (P upper, A) boolean structural
+        patterns to set OSQP up with, so that later coefficients never widen it."""
         self.nx, self.nc = nx, nc
         self.prog = MathematicalProgram()
         self.x = self.prog.NewContinuousVariables(nx, "x")
@@ -90,8 +94,8 @@ class QpWorkspace:
                                                is_convex=True)
         self.constraint = self.prog.AddLinearConstraint(
             np.zeros((nc, nx)), -np.inf * np.ones(nc), np.inf * np.ones(nc), self.x)
-        self._p_mask = np.zeros((nx, nx), bool)
-        self._a_mask = np.zeros((nc, nx), bool)
+        self._p_mask = np.zeros((nx, nx), bool) if masks is None else masks[0].copy()
+        self._a_mask = np.zeros((nc, nx), bool) if masks is None else masks[1].copy()
         self._p_rows = self._p_cols = self._a_rows = self._a_cols = None
         self.setups = 0
         self._osqp: Optional[osqp.OSQP] = None
@@ -169,10 +173,6 @@ class QpWorkspace:
             else:
                 self._osqp.warm_start(x=x0 / self._s)
         res = self._osqp.solve(raise_error=False)
-        if res.info.status_val in (1, 2) and res.info.status_polish != 1:
-            self._osqp.update_settings(**TIGHT_SETTINGS)
-            res = self._osqp.solve(raise_error=False)
-            self._osqp.update_settings(**{k: OSQP_SETTINGS[k] for k in TIGHT_SETTINGS})
         status = res.info.status
         ok = res.info.status_val in (1, 2) and res.x is not None \
             and np.all(np.isfinite(res.x))  # solved, solved inaccurate
@@ -185,7 +185,8 @@ class QpWorkspace:
                 status = f"{status} (violation {viol:.2e})"
         cost = float(0.5 * x @ self._P @ x + self._q @ x + self._const) if ok else np.inf
         return QpSolution(ok, x, cost, "osqp", status, int(res.info.iter),
-                          time.perf_counter() - start)
+                          time.perf_counter() - start,
+                          polished=bool(ok and res.info.status_polish == 1))
 
     def solve_drake(self, solver_name: str = "clarabel") -> QpSolution:
         """A solve through Drake's MathematicalProgram with another solver.
@@ -200,7 +201,7 @@ class QpWorkspace:
                   "ipopt": IpoptSolver}[solver_name]()
         options = SolverOptions()
         if solver_name == "osqp":
-            for k, v in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("polish", 1),
+            for k, v in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("polishing", 1),
                          ("max_iter", 20000)):
                 options.SetOption(OsqpSolver.id(), k, v)
         result = solver.Solve(prog, None, options)
@@ -214,8 +215,10 @@ class QpWorkspace:
 class QpSolverCache:
     """Workspaces by QP shape: a shape seen before reuses its factorised workspace."""
 
-    def __init__(self):
+    def __init__(self, masks=None):
+        """Args: masks: structural (P upper, A) patterns for workspaces of that size."""
         self._workspaces: Dict[tuple, QpWorkspace] = {}
+        self._masks = masks
 
     def __len__(self) -> int:
         return len(self._workspaces)
@@ -224,7 +227,9 @@ class QpSolverCache:
         full = (key, nx, nc)
         ws = self._workspaces.get(full)
         if ws is None:
-            ws = self._workspaces[full] = QpWorkspace(nx, nc)
+            masks = self._masks if self._masks is not None and \
+                self._masks[1].shape == (nc, nx) else None
+            ws = self._workspaces[full] = QpWorkspace(nx, nc, masks)
         return ws
 
     def solve(self, qp, key: tuple, *, verify_failure: bool = True,
@@ -240,6 +245,12 @@ class QpSolverCache:
         ws = self.workspace(key, qp.num_variables, qp.num_constraints)
         ws.set_coefficients(qp.P, qp.q, qp.const, qp.A, qp.l, qp.u, qp.x_scale)
         sol = ws.solve_osqp(warm_start)
+        if sol.success and not sol.polished:
+            exact = ws.solve_drake("clarabel")
+            if exact.success and qp.max_violation(exact.x) < 1e-5:
+                exact.solve_time_s += sol.solve_time_s
+                return exact
+            return sol
         if not sol.success and verify_failure:
             second = ws.solve_drake("clarabel")
             if second.success and qp.max_violation(second.x) < 1e-5:

@@ -1,0 +1,165 @@
+"""Planner time per tick on the Fig 5 recovery, as ratios measured in one run.
+
+    python benchmarks/planner_tick.py [--repeats 3] [--ipopt-ticks 4]
+
+1. Runs the Fig 5 scenario (1.5 m g forward, 0.05 s) on the reduced model once, and
+   records the planner's inputs at every tick.
+2. Replays those ticks, each `--repeats` times (medians over the repeats), with:
+   - the production tick: durations optimised, persistent warm-started OSQP;
+   - the fixed-duration tick (durations not optimised: the plain QP path);
+   - rebuilding everything every tick (a new core: new MathematicalPrograms and OSQP
+     workspaces, no warm start);
+   - per QP, on the QP each tick chose: the persistent OSQP update+solve, Drake's
+     OsqpSolver through MathematicalProgram (set up anew each solve), and Clarabel;
+   - the Ipopt reference of the durations (systems/step_timing_reference.py) on a few
+     stepping ticks.
+Prints medians and p95 in ms and every figure as a ratio to the production tick's
+median measured in the same run. Not a test: nothing here passes or fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+
+import numpy as np
+
+from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation
+from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.parameters import MpcParameters
+from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore
+
+
+def record_ticks(scenario: Scenario):
+    """The planner inputs of every tick of one closed-loop run."""
+    from pydrake.systems.analysis import Simulator
+    sim = MakeReducedModelSimulation(scenario)
+    core = sim.planner.core
+    ticks = []
+    original = core.plan
+
+    def recording_plan(t, com, trunk, feet, gait, last_plan=None):
+        ticks.append((t, np.array(com), np.array(trunk), np.array(feet),
+                      copy.deepcopy(gait), last_plan))
+        return original(t, com, trunk, feet, gait, last_plan)
+
+    core.plan = recording_plan
+    simulator = Simulator(sim.diagram)
+    simulator.get_mutable_integrator().set_target_accuracy(1e-9)
+    simulator.AdvanceTo(scenario.duration_s)
+    return ticks
+
+
+def time_ticks(make_core, ticks, repeats):
+    """Median over repeats of each tick's wall time (s), and the last core."""
+    per = np.zeros((repeats, len(ticks)))
+    core = None
+    for r in range(repeats):
+        core = make_core()
+        for i, (t, com, trunk, feet, gait, last) in enumerate(ticks):
+            start = time.perf_counter()
+            core.plan(t, com, trunk, feet, gait, last)
+            per[r, i] = time.perf_counter() - start
+    return np.median(per, axis=0), core
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--ipopt-ticks", type=int, default=4)
+    args = ap.parse_args()
+    sc = Scenario()
+    ticks = record_ticks(sc)
+    stepping = [i for i, tk in enumerate(ticks) if tk[4].swing_foot != DOUBLE_SUPPORT]
+    print(f"Fig 5 run: {len(ticks)} ticks, {len(stepping)} in single support")
+
+    prod, core = time_ticks(lambda: BalanceMpcCore(sc.body, sc.weights, sc.mpc), ticks,
+                            args.repeats)
+    fixed_mpc = MpcParameters(optimize_durations=False)
+    fixed, _ = time_ticks(lambda: BalanceMpcCore(sc.body, sc.weights, fixed_mpc), ticks,
+                          args.repeats)
+    # Rebuild every tick: a fresh core (programs, workspaces) for each tick.
+    rebuild = np.zeros(len(ticks))
+    for i, (t, com, trunk, feet, gait, last) in enumerate(ticks):
+        fresh = BalanceMpcCore(sc.body, sc.weights, sc.mpc)
+        start = time.perf_counter()
+        fresh.plan(t, com, trunk, feet, gait, last)
+        rebuild[i] = time.perf_counter() - start
+
+    base = np.median(prod)
+
+    def row(name, x, idx=None):
+        x = np.asarray(x if idx is None else x[idx])
+        med, p95 = np.median(x), np.percentile(x, 95)
+        print(f"  {name:58s} median {med * 1e3:8.2f} ms  p95 {p95 * 1e3:8.2f} ms  "
+              f"(median x{med / base:6.2f})")
+
+    print("Per tick (all ticks; ratios to the production tick's median):")
+    row("production: durations optimised, warm OSQP", prod)
+    row("fixed durations (the QP path)", fixed)
+    row("rebuild every tick (new programs and workspaces)", rebuild)
+    print("Per tick, single-support ticks only:")
+    row("production", prod, stepping)
+    row("fixed durations", fixed, stepping)
+    row("rebuild every tick", rebuild, stepping)
+
+    # Per-QP comparison on the QP each tick chose.
+    warm, drake_osqp, clarabel, sizes = [], [], [], []
+    qcore = BalanceMpcCore(sc.body, sc.weights, sc.mpc)
+    for (t, com, trunk, feet, gait, last) in ticks:
+        plan, g = qcore.plan(t, com, trunk, feet, gait, last)
+    for (t, com, trunk, feet, gait, last) in ticks:
+        g = qcore.advance_gait(gait, t)
+        from balance_mpc.systems.mpc_problem import MeasuredState
+        f = feet.reshape(2, 4)
+        st = MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
+                           swing_target_m=g.target_m if g.swing_foot >= 0 else None)
+        foot = g.swing_foot if g.swing_foot >= 0 else qcore.choose_swing_foot(
+            f[:, 0], com, g)
+        d1 = max(1e-3, g.touchdown_time_s - t) if g.swing_foot >= 0 else 0.3
+        sch = qcore.schedule_for(g, t, d1, 0.3, foot)
+        cand = qcore.solve_schedule(st, sch, d1, 0.3)
+        ws = qcore.solvers.workspace(sch.key(), cand.qp.num_variables,
+                                     cand.qp.num_constraints)
+        sizes.append((cand.qp.num_variables, cand.qp.num_constraints))
+        start = time.perf_counter()
+        ws.set_coefficients(cand.qp.P, cand.qp.q, cand.qp.const, cand.qp.A, cand.qp.l,
+                            cand.qp.u, cand.qp.x_scale)
+        ws.solve_osqp()
+        warm.append(time.perf_counter() - start)
+        ws.sync_program()
+        drake_osqp.append(ws.solve_drake("osqp").solve_time_s)
+        clarabel.append(ws.solve_drake("clarabel").solve_time_s)
+    nv = np.array(sizes)
+    print(f"One QP (the tick's schedule): {int(np.median(nv[:, 0]))} variables, "
+          f"{int(np.median(nv[:, 1]))} constraints (median; range "
+          f"{nv[:, 0].min()}-{nv[:, 0].max()} / {nv[:, 1].min()}-{nv[:, 1].max()})")
+    row("QP: persistent OSQP, update + warm solve", warm)
+    row("QP: Drake OsqpSolver via MathematicalProgram (new setup)", drake_osqp)
+    row("QP: Drake ClarabelSolver via MathematicalProgram", clarabel)
+
+    try:
+        from balance_mpc.systems.step_timing_reference import solve_durations_with_ipopt
+    except ImportError as e:
+        print(f"Ipopt reference not available: {e}")
+        return
+    ipopt = []
+    for i in stepping[:args.ipopt_ticks]:
+        t, com, trunk, feet, gait, last = ticks[i]
+        g = qcore.advance_gait(gait, t)
+        if g.swing_foot < 0:
+            continue
+        f = feet.reshape(2, 4)
+        from balance_mpc.systems.mpc_problem import MeasuredState
+        st = MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
+                           swing_target_m=g.target_m)
+        start = time.perf_counter()
+        solve_durations_with_ipopt(qcore, st, g, t, g.swing_foot)
+        ipopt.append(time.perf_counter() - start)
+    if ipopt:
+        row(f"Ipopt reference of the durations ({len(ipopt)} ticks)", ipopt)
+
+
+if __name__ == "__main__":
+    main()
