@@ -1,0 +1,669 @@
+"""Push recovery of the whole-body humanoid: the planner's plan realised in Drake.
+
+    PushSource --spatial_forces--> MultibodyPlant (1 ms, SAP) --state--+--------------+
+                                        ^ actuation   | contact_results |              |
+                                        |             v                 v              |
+    WholeBodyController <-- refs --  BalanceMpcPlanner <-- HumanoidStateEstimator      |
+        ^  ^                            | plan        ^ feet_state                    |
+        |  +-- feet_state, feet_pose -- SwingFootInterpolator                          |
+        +----------------------------------------------------------------- state -----+
+
+The planner's CoM and trunk states take their positions and velocities from the
+estimator (the plant's true state) and their accelerations from the plan itself: the
+controller realises the planned accelerations, and the measured CoM acceleration (the
+contact forces over m) jumps with every impact. The swing-foot interpolator, which
+follows the plan's footsteps, gives the planner its feet (as in the reduced model) and
+the controller its desired feet. The controller's torques realise the plan's CoM, trunk
+and CoP (see `WholeBodyController`). The push acts on the trunk at the point that is at
+the CoM in the initial stance.
+
+Initial stance (`InitialPositions`): the feet flat with the ankles at x = 0, the CoM
+0.067 m in front of them (above mid-foot, as StandingPosition puts it) but at the
+planner's height h = 1.012 m, knees bent, trunk upright: StandingPosition's straight
+knees are a singularity from which no joint acceleration lifts a foot.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (Cylinder, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
+                              SceneGraph, Sphere)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import AddMultibodyPlant, ContactResults, MultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBuilder,
+                                       EventStatus, LeafSystem)
+from pydrake.systems.primitives import Adder, LogVectorOutput, MatrixGain, VectorLogSink
+
+from balance_mpc.diagrams.reduced_model import StepRecord
+from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
+                                         HumanoidPlantConfig, StandingPosition)
+from balance_mpc.models.errors import SolverError
+from balance_mpc.models.lip_flywheel import capture_point
+from balance_mpc.models.parameters import BodyParameters
+from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
+from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
+from balance_mpc.systems.plan_logger import PlanLogger
+from balance_mpc.systems.push_source import PushSource
+from balance_mpc.systems.state_estimator import HumanoidStateEstimator
+from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
+from balance_mpc.systems.whole_body_controller import (WholeBodyController,
+                                                       WholeBodyControllerParameters)
+
+LOG_PERIOD_S = 0.005
+FALL_TRUNK_HEIGHT_M = 0.6
+"""The body has fallen when the trunk frame (the hips) is lower than this (m)."""
+
+# Entries of the ground reaction meter's output.
+GR_FX, GR_FZ, GR_COP, GR_LEFT_N, GR_RIGHT_N, GR_OTHER = range(6)
+
+
+class _GroundReaction(LeafSystem):
+    """The ground's force on the humanoid, read off the plant's point contacts.
+
+    Output `ground_reaction` (6): [f_x, f_z (N) of all contacts on the humanoid, CoP x
+    (m) = sum x_i f_z,i / sum f_z,i of the contacts on the feet (NaN when they carry
+    less than 1 N), normal force on the left foot, on the right foot (N), number of
+    contacts on bodies other than the feet].
+    """
+
+    def __init__(self, plant: MultibodyPlant):
+        super().__init__()
+        instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
+        self._humanoid = {int(i) for i in plant.GetBodyIndices(instance)}
+        self._feet = [int(plant.GetBodyByName(n, instance).index())
+                      for n in HumanoidNames.FEET]
+        self._contact_port = self.DeclareAbstractInputPort(
+            "contact_results", AbstractValue.Make(ContactResults()))
+        self._output_port = self.DeclareVectorOutputPort("ground_reaction", 6, self._Calc)
+
+    def get_contact_results_input_port(self):
+        return self._contact_port
+
+    def get_ground_reaction_output_port(self):
+        return self._output_port
+
+    def _Calc(self, context: Context, output: BasicVector) -> None:
+        results: ContactResults = self._contact_port.Eval(context)
+        f = np.zeros(3)
+        moment, fz_feet = 0.0, 0.0
+        normals = [0.0, 0.0]
+        others = 0
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            # contact_force() acts on body B; body A gets its opposite.
+            if b in self._humanoid:
+                body, f_i = b, np.asarray(info.contact_force())
+            elif a in self._humanoid:
+                body, f_i = a, -np.asarray(info.contact_force())
+            else:
+                continue
+            f += f_i
+            if body in self._feet:
+                normals[self._feet.index(body)] += f_i[2]
+                moment += info.contact_point()[0] * f_i[2]
+                fz_feet += f_i[2]
+            else:
+                others += 1
+        cop = moment / fz_feet if fz_feet > 1.0 else math.nan
+        output.SetFromVector([f[0], f[2], cop, normals[0], normals[1], float(others)])
+
+
+class _Overlay(LeafSystem):
+    """Draws the CoM, the CoP (a vertical marker standing on the ground beside the
+    feet) and the push (an arrow ending at its application point, while it acts)."""
+
+    def __init__(self, meshcat, plant: MultibodyPlant, push: PushSource, p_TQ: np.ndarray,
+                 period_s: float):
+        super().__init__()
+        self._meshcat = meshcat
+        self._plant = plant
+        self._plant_context = plant.CreateDefaultContext()
+        self._instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
+        self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
+        self._push = push
+        self._p_TQ = np.asarray(p_TQ, float)
+        self._state_port = self.DeclareVectorInputPort("state",
+                                                       plant.num_multibody_states())
+        self._ground_port = self.DeclareVectorInputPort("ground_reaction", 6)
+        self.DeclarePeriodicPublishEvent(period_s, 0.0, self._Draw)
+        meshcat.SetObject("overlay/com", Sphere(0.03), Rgba(0.1, 0.1, 0.1, 1.0))
+        meshcat.SetObject("overlay/cop", Cylinder(0.008, 0.12), Rgba(0.1, 0.3, 0.9, 1.0))
+        meshcat.SetObject("overlay/push", Cylinder(0.015, 0.3), Rgba(0.9, 0.1, 0.1, 1.0))
+        meshcat.SetProperty("overlay/push", "visible", False)
+
+    def get_state_input_port(self):
+        return self._state_port
+
+    def get_ground_reaction_input_port(self):
+        return self._ground_port
+
+    def _Draw(self, context: Context) -> EventStatus:
+        m, plant, pc = self._meshcat, self._plant, self._plant_context
+        plant.SetPositionsAndVelocities(pc, self._state_port.Eval(context))
+        c = plant.CalcCenterOfMassPositionInWorld(pc, [self._instance])
+        # Drawn in front of the humanoid's plane (y = 0.15) so that the body hides none.
+        m.SetTransform("overlay/com", RigidTransform([c[0], 0.15, c[2]]))
+        cop = self._ground_port.Eval(context)[GR_COP]
+        if math.isfinite(cop):
+            m.SetTransform("overlay/cop", RigidTransform([cop, 0.15, 0.06]))
+        f = self._push.force_W(context.get_time())
+        active = bool(np.linalg.norm(f) > 0)
+        m.SetProperty("overlay/push", "visible", active)
+        if active:
+            p_WQ = self._trunk.EvalPoseInWorld(pc) @ self._p_TQ
+            d = f / np.linalg.norm(f)
+            # Cylinder's axis (z) along the push, its far end at the application point.
+            R = RotationMatrix.MakeFromOneVector(d, 2)
+            m.SetTransform("overlay/push", RigidTransform(R, p_WQ - 0.15 * d))
+        return EventStatus.Succeeded()
+
+
+@dataclass
+class WholeBodySimulation:
+    """What MakePushRecoverySimulation returns: the Diagram and handles to its parts."""
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    planner: BalanceMpcPlanner
+    feet: SwingFootInterpolator
+    controller: WholeBodyController
+    estimator: HumanoidStateEstimator
+    push: PushSource
+    ground_reaction: LeafSystem
+    plan_logger: PlanLogger
+    loggers: Dict[str, VectorLogSink]
+    scenario: Scenario
+    initial_positions: np.ndarray
+    visualizer: Optional[MeshcatVisualizer] = None
+
+
+def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
+                               controller_parameters: Optional[
+                                   WholeBodyControllerParameters] = None
+                               ) -> WholeBodySimulation:
+    """Builds the whole-body push-recovery Diagram for `scenario`.
+
+    Args:
+        scenario: the scenario (its model field is ignored: this is the whole body).
+        meshcat: a Meshcat to draw the humanoid, its CoM, CoP and the push in; None for
+            none.
+        controller_parameters: the controller's gains and weights; None for defaults.
+
+    Returns:
+        The Diagram and handles. Its default context stands the humanoid still
+        (StandingPosition: CoM above mid-foot, 0.067 m in front of the ankles).
+    """
+    b = scenario.body
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(HumanoidPlantConfig(), builder)
+    plant.set_name("plant")
+    AddHumanoid(plant, parameters=HumanoidParameters(body=b))
+    plant.Finalize()
+    q0 = InitialPositions(plant, b)
+    plant.SetDefaultPositions(q0)
+    context = plant.CreateDefaultContext()
+    instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
+    p_WC = plant.CalcCenterOfMassPositionInWorld(context, [instance])
+    ankles_x = [plant.GetJointByName(n).frame_on_child().CalcPoseInWorld(context)
+                .translation()[0] for n in HumanoidNames.ANKLES]
+    ankle_height = float(-plant.GetFrameByName(HumanoidNames.SOLES[0])
+                         .GetFixedPoseInBodyFrame().translation()[2])
+    trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
+    push_height = p_WC[2] if scenario.push.height_m is None else scenario.push.height_m
+    p_TQ = trunk.EvalPoseInWorld(context).inverse() @ np.array([p_WC[0], 0.0, push_height])
+
+    estimator = builder.AddNamedSystem("estimator", HumanoidStateEstimator(plant))
+    planner = builder.AddNamedSystem("planner", BalanceMpcPlanner(
+        b, scenario.weights, scenario.mpc, initial_com_m=float(p_WC[0]),
+        initial_feet_m=ankles_x))
+    feet = builder.AddNamedSystem("swing_feet", SwingFootInterpolator(
+        ankles_x, update_period_s=scenario.mpc.period_s / 10, ankle_height_m=ankle_height))
+    controller = builder.AddNamedSystem("controller", WholeBodyController(
+        plant, parameters=controller_parameters, nominal_positions=q0))
+    push = builder.AddNamedSystem("push", PushSource(
+        scenario.push, b.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQ,
+        gravity_mps2=b.gravity_mps2))
+    ground = builder.AddNamedSystem("ground_reaction", _GroundReaction(plant))
+    plan_logger = builder.AddNamedSystem("plan_logger", PlanLogger(scenario.mpc.period_s))
+
+    builder.Connect(plant.get_state_output_port(), estimator.get_state_input_port())
+    builder.Connect(plant.get_contact_results_output_port(),
+                    estimator.get_contact_results_input_port())
+    builder.Connect(plant.get_contact_results_output_port(),
+                    ground.get_contact_results_input_port())
+    # The planner's state: position and velocity measured, acceleration the plan's own
+    # (the controller realises it; the measured one is the noisy contact force).
+    for name, measured, planned, planner_port in (
+            ("com", estimator.get_com_state_output_port(),
+             planner.get_com_reference_output_port(), planner.get_com_state_input_port()),
+            ("trunk", estimator.get_trunk_state_output_port(),
+             planner.get_trunk_reference_output_port(),
+             planner.get_trunk_state_input_port())):
+        keep = builder.AddNamedSystem(f"{name}_measured_part",
+                                      MatrixGain(np.diag([1.0, 1.0, 0.0])))
+        take = builder.AddNamedSystem(f"{name}_planned_part",
+                                      MatrixGain(np.diag([0.0, 0.0, 1.0])))
+        adder = builder.AddNamedSystem(f"{name}_for_planner", Adder(2, 3))
+        builder.Connect(measured, keep.get_input_port())
+        builder.Connect(planned, take.get_input_port())
+        builder.Connect(keep.get_output_port(), adder.get_input_port(0))
+        builder.Connect(take.get_output_port(), adder.get_input_port(1))
+        builder.Connect(adder.get_output_port(), planner_port)
+    builder.Connect(feet.get_feet_state_output_port(), planner.get_feet_state_input_port())
+    builder.Connect(planner.get_plan_output_port(), feet.get_plan_input_port())
+    builder.Connect(planner.get_plan_output_port(), plan_logger.get_plan_input_port())
+    builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
+    builder.Connect(planner.get_com_reference_output_port(),
+                    controller.get_com_reference_input_port())
+    builder.Connect(planner.get_trunk_reference_output_port(),
+                    controller.get_trunk_reference_input_port())
+    builder.Connect(planner.get_cop_reference_output_port(),
+                    controller.get_cop_reference_input_port())
+    builder.Connect(feet.get_feet_state_output_port(),
+                    controller.get_feet_state_input_port())
+    builder.Connect(feet.get_feet_pose_output_port(), controller.get_feet_pose_input_port())
+    builder.Connect(controller.get_actuation_output_port(),
+                    plant.get_actuation_input_port())
+    builder.Connect(push.get_spatial_forces_output_port(),
+                    plant.get_applied_spatial_force_input_port())
+
+    log_ports = {
+        "com": estimator.get_com_state_output_port(),
+        "com_height": estimator.get_com_height_output_port(),
+        "trunk": estimator.get_trunk_state_output_port(),
+        "feet": estimator.get_feet_state_output_port(),
+        "feet_plan": feet.get_feet_state_output_port(),
+        "com_plan": planner.get_com_reference_output_port(),
+        "trunk_plan": planner.get_trunk_reference_output_port(),
+        "cop_plan": planner.get_cop_reference_output_port(),
+        "hip_torque_plan": planner.get_trunk_torque_reference_output_port(),
+        "ground_reaction": ground.get_ground_reaction_output_port(),
+        "actuation": controller.get_actuation_output_port(),
+        "push_force": push.get_force_output_port(),
+        "state": plant.get_state_output_port(),
+    }
+    loggers = {}
+    for name, port in log_ports.items():
+        loggers[name] = LogVectorOutput(port, builder, LOG_PERIOD_S)
+        loggers[name].set_name(f"log_{name}")
+
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
+                                                    MeshcatVisualizerParams())
+        overlay = builder.AddNamedSystem("overlay", _Overlay(meshcat, plant, push, p_TQ,
+                                                             1 / 32))
+        builder.Connect(plant.get_state_output_port(), overlay.get_state_input_port())
+        builder.Connect(ground.get_ground_reaction_output_port(),
+                        overlay.get_ground_reaction_input_port())
+    diagram = builder.Build()
+    diagram.set_name("whole_body_push_recovery")
+    return WholeBodySimulation(diagram, plant, scene_graph, planner, feet, controller,
+                               estimator, push, ground, plan_logger, loggers, scenario,
+                               q0, visualizer)
+
+
+@dataclass
+class WholeBodyResult:
+    """What a whole-body run produced (the fields of ReducedResult where they apply).
+
+    Logs are sampled every LOG_PERIOD_S; the plan's references are what the planner
+    put out at the same times.
+
+    Attributes:
+        times_s: log times (s).
+        com: (k, 3) measured CoM [x, xdot, xddot] (xddot from the contact forces).
+        com_height: (k,) measured CoM height (m).
+        trunk: (k, 3) measured trunk [theta, thetadot, 0].
+        cop: (k,) CoP x from the contact forces on the feet (m), NaN in the air.
+        hip_torque: (k,) torque of both hips on the trunk about +y (N m).
+        feet: (k, 8) measured feet [x, xdot, 0, in_contact] (contact from forces).
+        ground_force: (k,) horizontal ground force on the humanoid (N).
+        push_force: (k,) horizontal push (N).
+        steps: the steps taken, from the measured feet contacts.
+        recovered: whether the body came to rest without falling.
+        fall_time_s: when it fell (s), or None.
+        rest_time_s: from when on the CoM speed stayed below the rest speed (s), or None.
+        planner_ticks: per-tick records of the planner.
+        wall_time_s: wall time of the simulation (s).
+        verdict: one line, "recovered ..." or "fell at t = ... s ...".
+        fall_reason: why the body counts as fallen ("" if it did not).
+        com_plan, trunk_plan: (k, 3) the plan's CoM and trunk references.
+        cop_plan: (k,) the plan's CoP (m).
+        hip_torque_plan: (k,) the plan's hip torque j thetaddot (N m).
+        feet_plan: (k, 8) the swing-foot interpolator's feet.
+        ground_normal_force: (k,) vertical ground force on the humanoid (N).
+        actuation: (k, nu) joint torques (N m).
+        cop_rms_error_m: RMS of cop - cop_plan where the feet carry the body (m).
+        com_rms_error_m: RMS of the CoM x minus the plan's (m).
+        trunk_rms_error_rad: RMS of the trunk pitch minus the plan's (rad).
+        qp_solve_time_s: mean wall time of the controller's QP solve (s).
+        controller_tick_time_s: mean wall time of a controller tick (s).
+        qp_failures: controller ticks whose QP failed.
+        real_time_factor: simulated time / wall time.
+        state: (k, nq + nv) the plant's state [q; v].
+        sole_heights: (k, 2) height of the lower of the heel and toe of each sole (m).
+    """
+
+    times_s: np.ndarray
+    com: np.ndarray
+    com_height: np.ndarray
+    trunk: np.ndarray
+    cop: np.ndarray
+    hip_torque: np.ndarray
+    feet: np.ndarray
+    ground_force: np.ndarray
+    push_force: np.ndarray
+    steps: List[StepRecord]
+    recovered: bool
+    fall_time_s: Optional[float]
+    rest_time_s: Optional[float]
+    planner_ticks: list
+    wall_time_s: float
+    verdict: str
+    fall_reason: str
+    com_plan: np.ndarray
+    trunk_plan: np.ndarray
+    cop_plan: np.ndarray
+    hip_torque_plan: np.ndarray
+    feet_plan: np.ndarray
+    ground_normal_force: np.ndarray
+    actuation: np.ndarray
+    cop_rms_error_m: float
+    com_rms_error_m: float
+    trunk_rms_error_rad: float
+    qp_solve_time_s: float
+    controller_tick_time_s: float
+    qp_failures: int
+    real_time_factor: float
+    state: np.ndarray
+    sole_heights: np.ndarray
+
+
+class _FallMonitor:
+    """Ends a simulation when the humanoid has fallen, or (optionally) once at rest.
+
+    Fallen: the trunk frame (the hips) is lower than FALL_TRUNK_HEIGHT_M, or a body
+    other than the feet touches the ground.
+    """
+
+    def __init__(self, sim: WholeBodySimulation, stop_at_rest_s: Optional[float]):
+        self.sim = sim
+        self.fall_time_s: Optional[float] = None
+        self.reason = ""
+        self._trunk = sim.plant.GetBodyByName(HumanoidNames.TRUNK)
+        self._stop_at_rest_s = stop_at_rest_s
+        self._rest_since: Optional[float] = None
+        p = sim.scenario.push
+        pushed = p.magnitude_body_weights > 0
+        self._quiet_after_s = p.start_time_s + p.duration_s if pushed else 0.0
+
+    def __call__(self, root_context) -> EventStatus:
+        s = self.sim
+        t = root_context.get_time()
+        plant_context = s.plant.GetMyContextFromRoot(root_context)
+        z = self._trunk.EvalPoseInWorld(plant_context).translation()[2]
+        ground = s.ground_reaction.get_ground_reaction_output_port().Eval(
+            s.ground_reaction.GetMyContextFromRoot(root_context))
+        reason = ""
+        if z < FALL_TRUNK_HEIGHT_M:
+            reason = f"the hips are {z:.2f} m high (< {FALL_TRUNK_HEIGHT_M} m)"
+        elif ground[GR_OTHER] > 0:
+            reason = "a body other than the feet touches the ground"
+        if reason:
+            self.fall_time_s, self.reason = t, reason
+            return EventStatus.ReachedTermination(None, f"fell: {reason}")
+        if self._stop_at_rest_s is not None and t > self._quiet_after_s:
+            com = s.estimator.get_com_state_output_port().Eval(
+                s.estimator.GetMyContextFromRoot(root_context))
+            if abs(com[1]) < s.scenario.rest_speed_mps:
+                self._rest_since = t if self._rest_since is None else self._rest_since
+                if t - self._rest_since >= self._stop_at_rest_s:
+                    return EventStatus.ReachedTermination(None, "at rest")
+            else:
+                self._rest_since = None
+        return EventStatus.Succeeded()
+
+
+def InitialPositions(plant: MultibodyPlant, body: BodyParameters) -> np.ndarray:
+    """The plant's q of the initial stance: StandingPosition with knees bent to h.
+
+    The feet stand flat where StandingPosition puts them (ankles at x = 0), the CoM is
+    `body.standing_com_from_ankle_m` in front of the ankles (above mid-foot) as there,
+    but at the planner's CoM height h = `body.com_height_m` with the trunk upright
+    (pitch 0). StandingPosition's straight knees are a singularity of the legs: from
+    them no joint acceleration lifts a foot, so a foot could not leave the ground
+    quickly for a step; and the LIP the planner uses has its CoM at h.
+
+    Raises:
+        SolverError: if the IK cannot reach that CoM (a body far from Table I's).
+    """
+    q_standing = StandingPosition(plant, parameters=body)
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q_standing)
+    ankle_height = float(-plant.GetFrameByName(HumanoidNames.SOLES[0])
+                         .GetFixedPoseInBodyFrame().translation()[2])
+    feet = []
+    for name in HumanoidNames.ANKLES:
+        x = plant.GetJointByName(name).frame_on_child().CalcPoseInWorld(context) \
+            .translation()[0]
+        feet += [x, ankle_height, 0.0]
+    ik = SagittalWholeBodyIk(plant)
+    com = [float(np.mean(feet[0::3])) + body.standing_com_from_ankle_m, body.com_height_m]
+    solution = ik.Solve(com, 0.0, feet, initial_positions=q_standing, max_iterations=100)
+    if not (solution.converged and all(solution.feet_reached)):
+        raise SolverError(f"InitialPositions: no stance puts the CoM at {com} m with the "
+                          f"feet flat at {feet} (CoM error {solution.com_error_m:.2e} m)")
+    return solution.positions
+
+
+def InitialVelocities(plant: MultibodyPlant, positions: np.ndarray,
+                      com_velocity_mps: float) -> np.ndarray:
+    """Velocities that turn the body above the ankles rigidly about the ankles' axis so
+    that the CoM moves forward at `com_velocity_mps` (m/s), the feet at rest.
+
+    The trunk and the legs turn at one rate omega about the ankle point A: the trunk
+    frame's origin moves at omega x (p_WTo - p_WA), the hips and knees keep still and
+    the ankles turn at -omega, so the feet do not move. omega is scaled to give the CoM
+    velocity (the CoM velocity is linear in omega).
+    """
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, positions)
+    if com_velocity_mps == 0.0:
+        return np.zeros(plant.num_velocities())
+    base = plant.GetJointByName(HumanoidNames.BASE)
+    trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
+    p_WA = plant.GetJointByName(HumanoidNames.ANKLES[0]).frame_on_child() \
+        .CalcPoseInWorld(context).translation()
+    r = trunk.EvalPoseInWorld(context).translation() - p_WA
+    v = np.zeros(plant.num_velocities())
+    # omega about +y: v = omega (r_z, 0, -r_x); the planar base's (x, y, qz) are the
+    # trunk's (x, z, -theta) (see balance_mpc.models.humanoid).
+    v[base.velocity_start():base.velocity_start() + 3] = [r[2], -r[0], -1.0]
+    for name in HumanoidNames.ANKLES:
+        v[plant.GetJointByName(name).velocity_start()] = 1.0
+    plant.SetVelocities(context, v)
+    instance = trunk.model_instance()
+    vc = plant.CalcCenterOfMassTranslationalVelocityInWorld(context, [instance])[0]
+    return v * (com_velocity_mps / vc)
+
+
+def _steps_from_contacts(times: np.ndarray, feet: np.ndarray, sole_heights: np.ndarray, *,
+                         min_air_s: float = 0.03, min_contact_s: float = 0.02,
+                         min_lift_m: float = 0.01) -> List[StepRecord]:
+    """The steps in a log of measured feet: each time a foot lost contact for at least
+    `min_air_s` (s) and its sole rose `min_lift_m` (m) above the ground meanwhile. A
+    shorter loss of contact, or one without a lift (a foot on the ground carrying
+    almost no load), is not a step; a touch shorter than `min_contact_s` inside a swing
+    (a scuff) does not end it. Both feet stand on the ground at the first sample (the
+    initial stance; the plant reports no contact before its first step)."""
+    steps = []
+    for foot in (0, 1):
+        contact = feet[:, 4 * foot + 3] > 0.5
+        contact[0] = True
+        x = feet[:, 4 * foot]
+        runs, start = [], 0
+        for k in range(1, len(contact) + 1):
+            if k == len(contact) or contact[k] != contact[start]:
+                runs.append([bool(contact[start]), start, k])
+                start = k
+        # Merge a scuff into the swing around it, then drop flickers.
+        merged = []
+        for run in runs:
+            if merged and run[0] and times[min(run[2], len(times) - 1)] - times[run[1]] \
+                    < min_contact_s and run[2] < len(contact):
+                run = [False, run[1], run[2]]
+            if merged and merged[-1][0] == run[0]:
+                merged[-1][2] = run[2]
+            else:
+                merged.append(run)
+        for in_contact, a, b in merged:
+            if in_contact or a == 0:
+                continue
+            land = min(b, len(times) - 1)
+            if times[land] - times[a] >= min_air_s and \
+                    np.max(sole_heights[a:b, foot]) >= min_lift_m:
+                steps.append(StepRecord(foot, float(times[a - 1]), float(times[land]),
+                                        float(x[a - 1]), float(x[land])))
+    return sorted(steps, key=lambda s: s.liftoff_time_s)
+
+
+def _SoleHeights(plant: MultibodyPlant, states: np.ndarray) -> np.ndarray:
+    """(k, 2): per state, the height of the lower of each sole's heel and toe (m)."""
+    context = plant.CreateDefaultContext()
+    points = [[plant.GetFrameByName(n)
+               for n in (HumanoidNames.HEELS[s], HumanoidNames.TOES[s])] for s in (0, 1)]
+    out = np.zeros((len(states), 2))
+    for k, x in enumerate(states):
+        plant.SetPositionsAndVelocities(context, x)
+        for s in (0, 1):
+            out[k, s] = min(p.CalcPoseInWorld(context).translation()[2] for p in points[s])
+    return out
+
+
+def _rms(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x**2))) if len(x) else math.nan
+
+
+def simulate_whole_body(scenario: Scenario, *,
+                        progress: Optional[Callable[[float, float], None]] = None,
+                        meshcat=None, stop_at_rest_s: Optional[float] = None,
+                        controller_parameters: Optional[
+                            WholeBodyControllerParameters] = None) -> WholeBodyResult:
+    """Runs the whole-body simulation of `scenario` to its end, a fall, or rest.
+
+    Args:
+        scenario: the scenario.
+        progress: called as progress(t, duration) about every 0.1 s of simulated time.
+        meshcat: a Meshcat to draw in (and record an animation to); None for none.
+        stop_at_rest_s: end once the CoM has been slower than the scenario's rest speed
+            for this long after the push (s); None runs to scenario.duration_s.
+        controller_parameters: the controller's gains and weights; None for defaults.
+
+    Returns:
+        The WholeBodyResult. A fall ends the run early and is reported in it.
+    """
+    sim = MakePushRecoverySimulation(scenario, meshcat,
+                                     controller_parameters=controller_parameters)
+    simulator = Simulator(sim.diagram)
+    root = simulator.get_mutable_context()
+    plant_context = sim.plant.GetMyMutableContextFromRoot(root)
+    sim.plant.SetPositions(plant_context, sim.initial_positions)
+    sim.plant.SetVelocities(plant_context, InitialVelocities(
+        sim.plant, sim.initial_positions, scenario.initial_com_velocity_mps))
+    monitor = _FallMonitor(sim, stop_at_rest_s)
+    simulator.set_monitor(monitor)
+    if sim.visualizer is not None:
+        sim.visualizer.StartRecording()
+    start = time.perf_counter()
+    simulator.Initialize()
+    t, T = 0.0, scenario.duration_s
+    while t < T - 1e-12:
+        t = min(T, t + 0.1)
+        status = simulator.AdvanceTo(t)
+        if progress is not None:
+            progress(simulator.get_context().get_time(), T)
+        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+            break
+    wall = time.perf_counter() - start
+    if sim.visualizer is not None:
+        sim.visualizer.StopRecording()
+        sim.visualizer.PublishRecording()
+    return _Result(sim, monitor, simulator.get_context(), wall)
+
+
+def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
+            wall: float) -> WholeBodyResult:
+    scenario, b = sim.scenario, sim.scenario.body
+    logs = {k: v.FindLog(root) for k, v in sim.loggers.items()}
+    times = logs["com"].sample_times()
+    com = logs["com"].data().T
+    trunk = logs["trunk"].data().T
+    feet = logs["feet"].data().T
+    ground = logs["ground_reaction"].data().T
+    u = logs["actuation"].data().T
+    hips = [sim.plant.GetJointActuatorByName(n).index() for n in HumanoidNames.HIPS]
+    # A hip's actuator turns the thigh relative to the trunk: the trunk gets -u.
+    hip_torque = -(u[:, int(hips[0])] + u[:, int(hips[1])])
+    com_plan = logs["com_plan"].data().T
+    trunk_plan = logs["trunk_plan"].data().T
+    cop_plan = logs["cop_plan"].data()[0]
+    cop = ground[:, GR_COP]
+    state = logs["state"].data().T
+    sole_heights = _SoleHeights(sim.plant, state)
+    steps = _steps_from_contacts(times, feet, sole_heights)
+    speed = np.abs(com[:, 1])
+    moving = np.nonzero(speed >= scenario.rest_speed_mps)[0]
+    rest_time = None
+    if monitor.fall_time_s is None:
+        if len(moving) == 0:
+            rest_time = float(times[0])
+        elif moving[-1] < len(times) - 1:
+            rest_time = float(times[moving[-1] + 1])
+    grounded = [feet[-1, 4 * f] for f in (0, 1) if feet[-1, 4 * f + 3] > 0.5]
+    xi = capture_point(com[-1, 0], com[-1, 1], b)
+    inside = bool(grounded) and (min(grounded) + b.heel_from_ankle_m - 1e-6 <= xi
+                                 <= max(grounded) + b.toe_from_ankle_m + 1e-6)
+    recovered = monitor.fall_time_s is None and rest_time is not None and inside \
+        and abs(trunk[-1, 1]) < 0.2
+    if recovered:
+        verdict = (f"recovered: at rest from t = {rest_time:.2f} s after "
+                   f"{len(steps)} step(s)")
+    elif monitor.fall_time_s is not None:
+        verdict = f"fell at t = {monitor.fall_time_s:.3f} s: {monitor.reason}"
+    else:
+        verdict = (f"not recovered by t = {times[-1]:.2f} s: CoM speed "
+                   f"{speed[-1]:.3f} m/s")
+    supported = ground[:, GR_FZ] > 0.1 * b.mass_kg * b.gravity_mps2
+    ticks = sim.controller.ticks
+    sim_time = float(root.get_time())
+    return WholeBodyResult(
+        times_s=times, com=com, com_height=logs["com_height"].data()[0], trunk=trunk,
+        cop=cop, hip_torque=hip_torque, feet=feet, ground_force=ground[:, GR_FX],
+        push_force=logs["push_force"].data()[0], steps=steps, recovered=recovered,
+        fall_time_s=monitor.fall_time_s, rest_time_s=rest_time,
+        planner_ticks=list(sim.plan_logger.records), wall_time_s=wall, verdict=verdict,
+        fall_reason=monitor.reason, com_plan=com_plan, trunk_plan=trunk_plan,
+        cop_plan=cop_plan, hip_torque_plan=logs["hip_torque_plan"].data()[0],
+        feet_plan=logs["feet_plan"].data().T, ground_normal_force=ground[:, GR_FZ],
+        actuation=u, cop_rms_error_m=_rms(np.where(supported, cop - cop_plan, np.nan)),
+        com_rms_error_m=_rms(com[:, 0] - com_plan[:, 0]),
+        trunk_rms_error_rad=_rms(trunk[:, 0] - trunk_plan[:, 0]),
+        qp_solve_time_s=float(np.mean([k.solve_time_s for k in ticks])) if ticks
+        else math.nan,
+        controller_tick_time_s=float(np.mean([k.total_time_s for k in ticks])) if ticks
+        else math.nan,
+        qp_failures=sim.controller.failures,
+        real_time_factor=sim_time / wall if wall > 0 else math.inf,
+        state=state, sole_heights=sole_heights)

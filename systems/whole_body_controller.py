@@ -1,0 +1,603 @@
+"""`WholeBodyController`: the plan realised by the humanoid's joint torques.
+
+Each time the plant asks for its actuation, one quadratic program (task-space inverse
+dynamics) is solved from the plant's measured state. Its decision variables are
+
+- the generalized accelerations vdot (nv),
+- the ground forces f at the heel and the toe of each sole (x and z each; the inner
+  and outer contact spheres of a sole corner share one point in the sagittal plane),
+- the reactions r of the joint limits (one per joint),
+
+and it holds the plant's dynamics exactly,
+
+    M(q) vdot + C(q, v) v - tau_g(q) = B u + J_c(q)^T f + S^T r,
+
+split into the rows of the unactuated base (equality constraints: what the ground must
+provide for vdot) and the actuated rows, which give the torques u. u is therefore not a
+variable; its limits |u| <= effort limit are linear inequalities in (vdot, f, r). Hard
+constraints, besides the dynamics and the torque limits:
+
+- a point of a foot that is not a support carries no force; a support point's force
+  lies in its friction cone |f_x| <= mu f_z, f_z >= 0 (exact in the sagittal plane), so
+  the CoP can only be where the support polygon allows it;
+- a joint within `joint_limit_margin_rad` of a limit may not accelerate past it
+  within `joint_limit_horizon_s`, and only such a joint's limit may push back (r >= 0
+  towards the inside), as the plant's own joint-limit constraint does. (A straight knee
+  stands on its limit.)
+
+Any torque within the limits with no ground force satisfies all of these, so the QP is
+always feasible. Everything else is a weighted least-squares task on accelerations,
+each a feed-forward from the plan plus a PD on the plan's position and velocity:
+
+- a support foot does not accelerate (its velocity is damped). This weight is by far
+  the largest: the feet stay flat unless the torque limits cannot hold them;
+- CoM x: the plan's xddot + kp (x_plan - x) + kd (xdot_plan - xdot); CoM z: a PD that
+  keeps the height h (constant, as the paper's LIP assumes);
+- CoP: sum_i (x_i - z_plan) f_z,i = 0, the ankle torque the plan asks for, (8);
+- trunk pitch: the plan's thetaddot + PD. Together with the CoM and CoP tasks this
+  realises the hip torque j thetaddot of the plan (the flywheel of (1));
+- a swing foot follows the swing-foot interpolator's x, xdot, xddot plus PD, a PD on
+  the interpolator's ankle height, and a PD that keeps it flat;
+- posture: a weak PD of the joints towards a reference posture (the IK's desired state
+  when connected, else the nominal standing posture), which only resolves redundancy;
+- small penalties on the forces, the limit reactions and the accelerations.
+
+The QP is solved by a persistent `osqp.OSQP` workspace set up once with a fixed
+sparsity pattern and updated in place each tick, warm-started from the last solution
+(Drake's OsqpSolver would set OSQP up on every solve). When OSQP does not converge to
+an accurate, polished solution (the task weights span nine orders of magnitude), the
+same QP, held in a MathematicalProgram built once, is solved by Drake's Clarabel, an
+interior-point solver. If both fail, the last good torques are kept and a log line
+says so.
+
+Frames and units: W is the world frame, x forward, z up; pitches are rotations about
++y, positive forward. SI units: m, s, N, N m, rad.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import List, Optional, Sequence
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
+from pydrake.systems.framework import (BasicVector, Context, InputPort, LeafSystem,
+                                       OutputPort)
+
+from balance_mpc.models.errors import require
+from balance_mpc.models.humanoid import HumanoidNames, StandingPosition
+
+_log = logging.getLogger("balance_mpc.whole_body_controller")
+
+_OSQP_SETTINGS = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, max_iter=1000,
+                      polishing=True, polish_refine_iter=3, adaptive_rho=True,
+                      check_termination=10, warm_starting=True)
+_INF = 1e20
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@dataclass
+class WholeBodyControllerParameters:
+    """Gains (1/s^2 for kp, 1/s for kd), weights (dimensionless) and limits of the QP.
+
+    Each task's residual is an acceleration (m/s^2 or rad/s^2), except the CoP task's, a
+    distance (m): sum_i (x_i - z_plan) f_z,i / (m g); forces and limit reactions are
+    penalised in units of m g (N) and m g x 1 m (N m). A weight multiplies the square of
+    its residual.
+
+    Attributes:
+        com_kp, com_kd: PD of the CoM x on the plan.
+        com_height_kp, com_height_kd: PD of the CoM height on h.
+        trunk_kp, trunk_kd: PD of the trunk pitch on the plan.
+        swing_kp, swing_kd: PD of a swing ankle's x on the interpolator's.
+        swing_height_kp, swing_height_kd: PD of a swing ankle's height.
+        foot_pitch_kp, foot_pitch_kd: PD keeping a swing foot flat.
+        support_kd: damping of a support foot's velocity (its acceleration target is
+            -support_kd v).
+        posture_kp, posture_kd: PD of the joints on the reference posture.
+        support_weight: support foot acceleration task.
+        com_weight: CoM acceleration task.
+        cop_weight: CoP task.
+        trunk_weight: trunk angular acceleration task.
+        swing_weight: swing foot acceleration task.
+        posture_weight: joint acceleration towards the posture.
+        force_weight: ground forces.
+        limit_weight: joint-limit reactions.
+        acceleration_weight: all accelerations (regularisation).
+        friction_coefficient: mu of the friction cones (below the ground's 1.0).
+        joint_limit_margin_rad: a joint this close to a limit is kept from crossing it
+            (rad).
+        joint_limit_horizon_s: ... within this time (s).
+        support_height_m: a foot the interpolator puts on the ground supports (carries
+            force) only when its lower sole point is less than this high (m).
+    """
+
+    com_kp: float = 100.0
+    com_kd: float = 20.0
+    com_height_kp: float = 100.0
+    com_height_kd: float = 20.0
+    trunk_kp: float = 100.0
+    trunk_kd: float = 20.0
+    swing_kp: float = 900.0
+    swing_kd: float = 60.0
+    swing_height_kp: float = 2500.0
+    swing_height_kd: float = 100.0
+    foot_pitch_kp: float = 900.0
+    foot_pitch_kd: float = 60.0
+    support_kd: float = 20.0
+    posture_kp: float = 25.0
+    posture_kd: float = 10.0
+    support_weight: float = 1000.0
+    com_weight: float = 10.0
+    cop_weight: float = 1000.0
+    trunk_weight: float = 1.0
+    swing_weight: float = 10.0
+    posture_weight: float = 1e-3
+    force_weight: float = 1e-3
+    limit_weight: float = 1.0
+    acceleration_weight: float = 1e-6
+    friction_coefficient: float = 0.6
+    joint_limit_margin_rad: float = 0.05
+    joint_limit_horizon_s: float = 0.02
+    support_height_m: float = 0.01
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            require(_finite(v) and v >= 0, f"WholeBodyControllerParameters.{f.name}", v,
+                    "a finite number >= 0")
+        for name in ("friction_coefficient", "joint_limit_horizon_s", "support_height_m",
+                     "support_weight", "com_weight"):
+            v = getattr(self, name)
+            require(v > 0, f"WholeBodyControllerParameters.{name}", v, "a number > 0")
+
+
+@dataclass
+class QpTick:
+    """What one controller tick did.
+
+    Attributes:
+        time_s: the tick's time (s).
+        solve_time_s: wall time of the QP solve(s) (s).
+        total_time_s: wall time of the whole tick, dynamics and QP (s).
+        solver: "osqp", "clarabel", or "failed" (the last torques were kept).
+        status: the solver's status text.
+        supports: (left, right) whether each foot was a support.
+        cop_m: the CoP x of the QP's ground forces (m), NaN without support.
+        saturated: whether a torque was at its limit.
+    """
+
+    time_s: float
+    solve_time_s: float
+    total_time_s: float
+    solver: str
+    status: str
+    supports: tuple
+    cop_m: float
+    saturated: bool
+
+
+class _QpWorkspace:
+    """min 1/2 x'Px + q'x s.t. l <= Ax <= u, for one fixed sparsity pattern of A.
+
+    A persistent OSQP workspace, with a MathematicalProgram of the same problem for the
+    Clarabel fallback; both are built once and only have their coefficients updated.
+    """
+
+    def __init__(self, A_mask: np.ndarray):
+        nc, nx = A_mask.shape
+        self.nx, self.nc = nx, nc
+        self._a_rows, self._a_cols = _csc_pattern(A_mask)
+        self._p_rows, self._p_cols = _csc_pattern(np.triu(np.ones((nx, nx), bool)))
+        self._osqp = osqp.OSQP()
+        A0 = np.where(A_mask, 1.0, 0.0)
+        self._osqp.setup(P=_csc(np.eye(nx), self._p_rows, self._p_cols, (nx, nx)),
+                         q=np.zeros(nx),
+                         A=_csc(A0, self._a_rows, self._a_cols, (nc, nx)),
+                         l=-np.ones(nc), u=np.ones(nc), **_OSQP_SETTINGS)
+        self._last_x: Optional[np.ndarray] = None
+        self._last_y: Optional[np.ndarray] = None
+        self.prog = MathematicalProgram()
+        self._x = self.prog.NewContinuousVariables(nx, "x")
+        self._cost = self.prog.AddQuadraticCost(np.eye(nx), np.zeros(nx), 0.0, self._x,
+                                                is_convex=True)
+        self._constraint = self.prog.AddLinearConstraint(A0, -np.ones(nc), np.ones(nc),
+                                                         self._x)
+        self._clarabel = ClarabelSolver()
+
+    def reset(self) -> None:
+        self._last_x = self._last_y = None
+
+    def solve(self, P, q, A, l, u):
+        """Returns (x or None, solver name, status text)."""
+        self._osqp.update(Px=P[self._p_rows, self._p_cols], q=q,
+                          Ax=A[self._a_rows, self._a_cols], l=l, u=u)
+        if self._last_x is not None:
+            self._osqp.warm_start(x=self._last_x, y=self._last_y)
+        res = self._osqp.solve(raise_error=False)
+        if res.info.status_val == 1 and res.info.status_polish == 1 \
+                and np.all(np.isfinite(res.x)):
+            self._last_x = np.array(res.x)
+            self._last_y = np.array(res.y)
+            return self._last_x.copy(), "osqp", res.info.status
+        osqp_status = res.info.status
+        self._cost.evaluator().UpdateCoefficients(new_Q=P, new_b=q, new_c=0.0,
+                                                  is_convex=True)
+        self._constraint.evaluator().UpdateCoefficients(
+            new_A=A, new_lb=np.where(l <= -_INF, -np.inf, l),
+            new_ub=np.where(u >= _INF, np.inf, u))
+        result = self._clarabel.Solve(self.prog)
+        if result.is_success():
+            x = np.asarray(result.GetSolution(self._x), float)
+            self._last_x, self._last_y = x.copy(), None
+            return x, "clarabel", f"osqp: {osqp_status}; clarabel: solved"
+        return None, "failed", f"osqp: {osqp_status}; clarabel: " \
+                               f"{result.get_solution_result()}"
+
+
+class WholeBodyController(LeafSystem):
+    """Joint torques that realise the balance plan (see the module docstring).
+
+    Input ports:
+        state: the plant's [q; v] (plant.num_multibody_states()).
+        com_reference (3): the plan's CoM [x, xdot, xddot] now (m, m/s, m/s^2).
+        trunk_reference (3): the plan's trunk [theta, thetadot, thetaddot] (rad, ...).
+        cop_reference (1): the plan's CoP x now (m).
+        feet_state (8): the swing-foot interpolator's [x, xdot, xddot, in_contact] of the
+            left then the right ankle (m, m/s, m/s^2, 1 or 0).
+        feet_pose (6): the interpolator's [x, z, pitch] of the left then the right ankle
+            (m, m, rad).
+        desired_state (optional): a full plant state [q; v] whose joint coordinates are
+            the posture reference (e.g. WholeBodyIk's desired_state).
+
+    Output ports:
+        actuation: the joint torques u (plant.num_actuators(), N m), in the plant's
+            actuator order, within the effort limits. They depend directly on every
+            input: the QP is solved whenever the plant samples its actuation (once per
+            plant step) from the state at that time.
+
+    Args:
+        plant: the finalized plant holding the humanoid (added by AddHumanoid); used
+            through a context of its own.
+        parameters: gains and weights; None means WholeBodyControllerParameters().
+        nominal_positions: the plant's q whose CoM height is the target h and whose
+            joints are the posture reference when desired_state is not connected; None
+            means StandingPosition(plant).
+        model_instance: the humanoid's model instance; None means the trunk's.
+
+    Raises:
+        ParameterError: for an unfinalized plant, a plant without the humanoid, bad
+            parameters or nominal positions of the wrong size.
+    """
+
+    def __init__(self, plant: MultibodyPlant, *,
+                 parameters: Optional[WholeBodyControllerParameters] = None,
+                 nominal_positions: Optional[Sequence[float]] = None,
+                 model_instance: Optional[ModelInstanceIndex] = None):
+        super().__init__()
+        require(isinstance(plant, MultibodyPlant) and plant.is_finalized(), "plant", plant,
+                "a finalized MultibodyPlant")
+        p = WholeBodyControllerParameters() if parameters is None else parameters
+        require(isinstance(p, WholeBodyControllerParameters), "parameters", p,
+                "a WholeBodyControllerParameters or None")
+        p.__post_init__()
+        if model_instance is None:
+            require(plant.HasBodyNamed(HumanoidNames.TRUNK), "plant", plant,
+                    f"a plant with a body named '{HumanoidNames.TRUNK}'")
+            model_instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
+        self._p = p
+        self._plant = plant
+        self._instance = model_instance
+        self._context = plant.CreateDefaultContext()
+        nq, nv, nu = plant.num_positions(), plant.num_velocities(), plant.num_actuators()
+        self._nq, self._nv, self._nu = nq, nv, nu
+        q0 = StandingPosition(plant) if nominal_positions is None \
+            else np.asarray(nominal_positions, float)
+        require(q0.shape == (nq,) and np.all(np.isfinite(q0)), "nominal_positions",
+                nominal_positions, f"{nq} finite numbers (the plant's q)")
+        self._q_nominal = q0.copy()
+        plant.SetPositions(self._context, q0)
+        self._h_target = float(plant.CalcCenterOfMassPositionInWorld(
+            self._context, [model_instance])[2])
+
+        self._W = plant.world_frame()
+        self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK, model_instance).body_frame()
+        self._ankles = [plant.GetJointByName(n, model_instance).frame_on_child()
+                        for n in HumanoidNames.ANKLES]
+        # Heel then toe of each sole (left, then right).
+        self._points = [plant.GetFrameByName(n, model_instance)
+                        for side in range(2)
+                        for n in (HumanoidNames.HEELS[side], HumanoidNames.TOES[side])]
+        mass = plant.CalcTotalMass(self._context, [model_instance])
+        self._mg = mass * float(-plant.gravity_field().gravity_vector()[2])
+
+        B = plant.MakeActuationMatrix()
+        self._actuated = np.nonzero(np.abs(B).sum(axis=1) > 0)[0]
+        self._unactuated = np.nonzero(np.abs(B).sum(axis=1) == 0)[0]
+        require(len(self._actuated) == nu
+                and np.allclose(np.abs(B[self._actuated]).sum(axis=0), 1.0)
+                and np.allclose(B[self._actuated].T @ B[self._actuated], np.eye(nu)),
+                "plant", plant, "a plant whose actuators each drive one joint, one-to-one")
+        self._Ba = B[self._actuated]          # tau_actuated = Ba u, u = Ba^T tau
+        effort = np.array([plant.get_joint_actuator(i).effort_limit()
+                           for i in plant.GetJointActuatorIndices()])
+        self._effort = np.where(np.isfinite(effort), effort, 1e4)
+        # The joints are the actuated rows; their position indices for the limits.
+        v_to_q = {}
+        for i in plant.GetJointIndices(model_instance):
+            joint = plant.get_joint(i)
+            if joint.num_velocities() == 1 and joint.num_positions() == 1:
+                v_to_q[joint.velocity_start()] = joint.position_start()
+        require(all(int(v) in v_to_q for v in self._actuated), "plant", plant,
+                "a plant whose actuated velocities are those of 1-dof joints")
+        self._joint_q = np.array([v_to_q[int(v)] for v in self._actuated], int)
+        self._q_lower = plant.GetPositionLowerLimits()[self._joint_q]
+        self._q_upper = plant.GetPositionUpperLimits()[self._joint_q]
+
+        self._state_port = self.DeclareVectorInputPort("state", nq + nv)
+        self._com_ref_port = self.DeclareVectorInputPort("com_reference", 3)
+        self._trunk_ref_port = self.DeclareVectorInputPort("trunk_reference", 3)
+        self._cop_ref_port = self.DeclareVectorInputPort("cop_reference", 1)
+        self._feet_state_port = self.DeclareVectorInputPort("feet_state", 8)
+        self._feet_pose_port = self.DeclareVectorInputPort("feet_pose", 6)
+        self._desired_state_port = self.DeclareVectorInputPort("desired_state", nq + nv)
+        self._actuation_port = self.DeclareVectorOutputPort("actuation", nu,
+                                                            self._CalcActuation)
+
+        self._build_qp()
+        self._last_u = np.zeros(nu)
+        self.ticks: List[QpTick] = []
+        self.failures = 0
+
+    # ---- ports ------------------------------------------------------------------------
+    def get_state_input_port(self) -> InputPort:
+        return self._state_port
+
+    def get_com_reference_input_port(self) -> InputPort:
+        return self._com_ref_port
+
+    def get_trunk_reference_input_port(self) -> InputPort:
+        return self._trunk_ref_port
+
+    def get_cop_reference_input_port(self) -> InputPort:
+        return self._cop_ref_port
+
+    def get_feet_state_input_port(self) -> InputPort:
+        return self._feet_state_port
+
+    def get_feet_pose_input_port(self) -> InputPort:
+        return self._feet_pose_port
+
+    def get_desired_state_input_port(self) -> InputPort:
+        return self._desired_state_port
+
+    def get_actuation_output_port(self) -> OutputPort:
+        return self._actuation_port
+
+    @property
+    def parameters(self) -> WholeBodyControllerParameters:
+        return self._p
+
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """The actuators' effort limits (N m), in actuator order."""
+        return self._effort.copy()
+
+    @property
+    def com_height_target_m(self) -> float:
+        """The CoM height h the controller keeps (m): the nominal posture's."""
+        return self._h_target
+
+    def Clear(self) -> None:
+        """Forgets the tick records, the failures and the warm start."""
+        self.ticks.clear()
+        self.failures = 0
+        self._qp.reset()
+        self._last_u = np.zeros(self._nu)
+
+    # ---- the QP -----------------------------------------------------------------------
+    def _build_qp(self) -> None:
+        """The variable layout, the rows of A and their sparsity pattern.
+
+        x = [vdot (nv), f (8: x, z of heel L, toe L, heel R, toe R, over m g),
+        r (nu: joint-limit reactions over m g x 1 m)]. Rows of A: base dynamics
+        (equalities), joint torques (their limits), friction cones (2 per point), then
+        the identity (bounds on every variable).
+        """
+        nv, nu = self._nv, self._nu
+        self._f0 = nv
+        self._r0 = nv + 8
+        self._nx = nx = nv + 8 + nu
+        nb, na = len(self._unactuated), nu
+        self._rows_dyn = slice(0, nb)
+        self._rows_tau = slice(nb, nb + na)
+        self._rows_fric = slice(nb + na, nb + na + 8)
+        self._rows_box = slice(nb + na + 8, nb + na + 8 + nx)
+        nc = nb + na + 8 + nx
+        mask = np.zeros((nc, nx), bool)
+        mask[:nb + na, :self._r0] = True
+        mask[self._rows_tau, self._r0:] = np.eye(nu, dtype=bool)
+        self._A = np.zeros((nc, nx))
+        self._A[self._rows_tau, self._r0:] = -self._mg * np.eye(nu)
+        mu = self._p.friction_coefficient
+        for i in range(4):
+            r, c = self._rows_fric.start + 2 * i, self._f0 + 2 * i
+            mask[r:r + 2, c:c + 2] = True
+            self._A[r, c:c + 2] = [1.0, -mu]
+            self._A[r + 1, c:c + 2] = [-1.0, -mu]
+        mask[self._rows_box, :] = np.eye(nx, dtype=bool)
+        self._A[self._rows_box, :] = np.eye(nx)
+        self._qp = _QpWorkspace(mask)
+
+    def _CalcActuation(self, context: Context, output: BasicVector) -> None:
+        start = time.perf_counter()
+        p, plant, ctx, W = self._p, self._plant, self._context, self._W
+        nv, nx, f0, r0 = self._nv, self._nx, self._f0, self._r0
+        x_state = self._state_port.Eval(context)
+        plant.SetPositionsAndVelocities(ctx, x_state)
+        q, v = x_state[:self._nq], x_state[self._nq:]
+        com_ref = self._com_ref_port.Eval(context)
+        trunk_ref = self._trunk_ref_port.Eval(context)
+        cop_ref = float(self._cop_ref_port.Eval(context)[0])
+        feet_state = self._feet_state_port.Eval(context)
+        feet_pose = self._feet_pose_port.Eval(context)
+        qj, vj = q[self._joint_q], v[self._actuated]
+        if self._desired_state_port.HasValue(context):
+            xd = self._desired_state_port.Eval(context)
+            q_post, v_post = xd[self._joint_q], xd[self._nq + self._actuated]
+        else:
+            q_post, v_post = self._q_nominal[self._joint_q], np.zeros(self._nu)
+
+        M = plant.CalcMassMatrix(ctx)
+        h = plant.CalcBiasTerm(ctx) - plant.CalcGravityGeneralizedForces(ctx)
+        kv = JacobianWrtVariable.kV
+        zero = np.zeros(3)
+
+        Jc = np.zeros((8, nv))
+        px, pz = np.zeros(4), np.zeros(4)
+        for i, frame in enumerate(self._points):
+            J = plant.CalcJacobianTranslationalVelocity(ctx, kv, frame, zero, W, W)
+            Jc[2 * i], Jc[2 * i + 1] = J[0], J[2]
+            px[i], _, pz[i] = frame.CalcPoseInWorld(ctx).translation()
+        supports = tuple(bool(feet_state[4 * s + 3] > 0.5
+                              and min(pz[2 * s], pz[2 * s + 1]) < p.support_height_m)
+                         for s in range(2))
+
+        tasks = []  # (rows of A over x, target b, weight)
+
+        def task(J_v: np.ndarray, b: np.ndarray, weight: float) -> None:
+            A = np.zeros((J_v.shape[0], nx))
+            A[:, :nv] = J_v
+            tasks.append((A, b, weight))
+
+        # Feet: rows [w_y, v_x, v_z] of the ankle frame.
+        for side, ankle in enumerate(self._ankles):
+            J = plant.CalcJacobianSpatialVelocity(ctx, kv, ankle, zero, W, W)[[1, 3, 5]]
+            a = plant.CalcBiasSpatialAcceleration(ctx, kv, ankle, zero, W, W)
+            a0 = np.array([a.rotational()[1], a.translational()[0], a.translational()[2]])
+            X = ankle.CalcPoseInWorld(ctx)
+            R = X.rotation().matrix()
+            pitch, (x, _, z) = math.atan2(R[0, 2], R[2, 2]), X.translation()
+            vel = J @ v
+            if supports[side]:
+                task(J, -p.support_kd * vel - a0, p.support_weight)
+                continue
+            xs = feet_state[4 * side:4 * side + 3]
+            a_des = np.array([
+                p.foot_pitch_kp * (feet_pose[3 * side + 2] - pitch)
+                - p.foot_pitch_kd * vel[0],
+                xs[2] + p.swing_kp * (xs[0] - x) + p.swing_kd * (xs[1] - vel[1]),
+                p.swing_height_kp * (feet_pose[3 * side + 1] - z)
+                - p.swing_height_kd * vel[2]])
+            task(J, a_des - a0, p.swing_weight)
+        # CoM.
+        Jcom = plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, kv, W, W)
+        acom = plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, kv, W, W)
+        c = plant.CalcCenterOfMassPositionInWorld(ctx, [self._instance])
+        cdot = Jcom @ v
+        a_des = np.array([
+            com_ref[2] + p.com_kp * (com_ref[0] - c[0]) + p.com_kd * (com_ref[1] - cdot[0]),
+            p.com_height_kp * (self._h_target - c[2]) - p.com_height_kd * cdot[2]])
+        task(Jcom[[0, 2]], a_des - acom[[0, 2]], p.com_weight)
+        # Trunk pitch: the y component of its angular velocity in W.
+        Jt = plant.CalcJacobianSpatialVelocity(ctx, kv, self._trunk, zero, W, W)[[1]]
+        at = plant.CalcBiasSpatialAcceleration(ctx, kv, self._trunk, zero, W, W)
+        R = self._trunk.CalcPoseInWorld(ctx).rotation().matrix()
+        theta, thetadot = math.atan2(R[0, 2], R[2, 2]), float(Jt[0] @ v)
+        alpha = trunk_ref[2] + p.trunk_kp * (trunk_ref[0] - theta) \
+            + p.trunk_kd * (trunk_ref[1] - thetadot)
+        task(Jt, np.array([alpha - at.rotational()[1]]), p.trunk_weight)
+        # Posture.
+        S = np.zeros((self._nu, nv))
+        S[np.arange(self._nu), self._actuated] = 1.0
+        task(S, p.posture_kp * (q_post - qj) + p.posture_kd * (v_post - vj),
+             p.posture_weight)
+        # CoP: sum_i (x_i - z_plan) f_z,i = 0 over the support points.
+        A_cop = np.zeros((1, nx))
+        for i in range(4):
+            if supports[i // 2]:
+                A_cop[0, f0 + 2 * i + 1] = px[i] - cop_ref
+        tasks.append((A_cop, np.zeros(1), p.cop_weight))
+
+        P = np.zeros((nx, nx))
+        qv = np.zeros(nx)
+        for A, b, w in tasks:
+            P += 2.0 * w * A.T @ A
+            qv -= 2.0 * w * A.T @ b
+        diag = np.r_[np.full(nv, p.acceleration_weight), np.full(8, p.force_weight),
+                     np.full(self._nu, p.limit_weight)]
+        P[np.diag_indices(nx)] += 2.0 * diag
+
+        mg = self._mg
+        A = self._A
+        ub, ac = self._unactuated, self._actuated
+        JcT = Jc.T * mg
+        A[self._rows_dyn, :nv], A[self._rows_dyn, f0:r0] = M[ub], -JcT[ub]
+        A[self._rows_tau, :nv], A[self._rows_tau, f0:r0] = M[ac], -JcT[ac]
+        lo, hi = np.empty(len(A)), np.empty(len(A))
+        lo[self._rows_dyn] = hi[self._rows_dyn] = -h[ub]
+        tau_max = np.abs(self._Ba) @ self._effort
+        lo[self._rows_tau], hi[self._rows_tau] = -tau_max - h[ac], tau_max - h[ac]
+        lo[self._rows_fric], hi[self._rows_fric] = -_INF, 0.0
+        box_lo, box_hi = np.full(nx, -_INF), np.full(nx, _INF)
+        T = p.joint_limit_horizon_s
+        near_lower = qj - self._q_lower < p.joint_limit_margin_rad
+        near_upper = self._q_upper - qj < p.joint_limit_margin_rad
+        vdot_lower = 2.0 * (self._q_lower - qj - vj * T) / T**2
+        vdot_upper = 2.0 * (self._q_upper - qj - vj * T) / T**2
+        box_lo[ac] = np.where(near_lower, vdot_lower, -_INF)
+        box_hi[ac] = np.where(near_upper, vdot_upper, _INF)
+        box_lo[r0:] = np.where(near_upper, -_INF, 0.0)
+        box_hi[r0:] = np.where(near_lower, _INF, 0.0)
+        for i in range(4):
+            col = f0 + 2 * i
+            if supports[i // 2]:
+                box_lo[col + 1] = 0.0
+            else:
+                box_lo[col:col + 2] = box_hi[col:col + 2] = 0.0
+        lo[self._rows_box], hi[self._rows_box] = box_lo, box_hi
+
+        solve_start = time.perf_counter()
+        x, solver, status = self._qp.solve(P, qv, A, lo, hi)
+        solve_time = time.perf_counter() - solve_start
+        cop = math.nan
+        if x is not None:
+            vdot, f, r = x[:nv], x[f0:r0], x[r0:]
+            tau = M[ac] @ vdot + h[ac] - JcT[ac] @ f - mg * r
+            fz = f[1::2]
+            if fz.sum() > 1e-6:
+                cop = float(px @ fz / fz.sum())
+            self._last_u = np.clip(self._Ba.T @ tau, -self._effort, self._effort)
+        else:
+            self.failures += 1
+            _log.warning("t = %.3f s: the whole-body QP failed (%s); keeping the last "
+                         "torques", context.get_time(), status)
+        saturated = bool(np.any(np.abs(self._last_u) >= self._effort - 1e-6))
+        self.ticks.append(QpTick(context.get_time(), solve_time,
+                                 time.perf_counter() - start, solver, status, supports,
+                                 cop, saturated))
+        output.SetFromVector(self._last_u)
+
+
+def _csc_pattern(mask: np.ndarray):
+    """(rows, cols) of a boolean mask in CSC order (by column, then row)."""
+    rows, cols = np.nonzero(mask)
+    order = np.lexsort((rows, cols))
+    return rows[order], cols[order]
+
+
+def _csc(M: np.ndarray, rows: np.ndarray, cols: np.ndarray, shape) -> sp.csc_matrix:
+    """M restricted to the pattern (rows, cols), explicit zeros kept."""
+    counts = np.bincount(cols, minlength=shape[1])
+    indptr = np.concatenate([[0], np.cumsum(counts)])
+    return sp.csc_matrix((M[rows, cols], rows, indptr), shape=shape)

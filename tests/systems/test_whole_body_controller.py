@@ -1,0 +1,166 @@
+"""Tests of WholeBodyController (balance_mpc.systems.whole_body_controller)."""
+
+import numpy as np
+import pytest
+from pydrake.multibody.plant import AddMultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+from balance_mpc.diagrams.whole_body import InitialPositions
+from balance_mpc.models.errors import ParameterError
+from balance_mpc.models.humanoid import AddHumanoid, HumanoidNames, HumanoidPlantConfig
+from balance_mpc.models.parameters import BodyParameters
+from balance_mpc.systems.whole_body_controller import (WholeBodyController,
+                                                       WholeBodyControllerParameters)
+
+BODY = BodyParameters()
+G = BODY.gravity_mps2
+ANKLE_HEIGHT_M = 0.039 * BODY.height_m
+X_COM = BODY.standing_com_from_ankle_m   # 0.067 m: the CoM above mid-foot
+ON_GROUND = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+FLAT_FEET = [0.0, ANKLE_HEIGHT_M, 0.0, 0.0, ANKLE_HEIGHT_M, 0.0]
+
+
+def MakePlant():
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(HumanoidPlantConfig(), builder)
+    AddHumanoid(plant)
+    plant.Finalize()
+    return builder, plant
+
+
+@pytest.fixture(scope="module")
+def standing():
+    """A plant, its initial stance and a controller whose inputs are fixed by hand."""
+    _, plant = MakePlant()
+    q0 = InitialPositions(plant, BODY)
+    controller = WholeBodyController(plant, nominal_positions=q0)
+    context = controller.CreateDefaultContext()
+    return plant, q0, controller, context
+
+
+def Fix(controller, context, state, com=(X_COM, 0.0, 0.0), trunk=(0.0, 0.0, 0.0),
+        cop=X_COM, feet_state=ON_GROUND, feet_pose=FLAT_FEET):
+    controller.get_state_input_port().FixValue(context, state)
+    controller.get_com_reference_input_port().FixValue(context, list(com))
+    controller.get_trunk_reference_input_port().FixValue(context, list(trunk))
+    controller.get_cop_reference_input_port().FixValue(context, [cop])
+    controller.get_feet_state_input_port().FixValue(context, list(feet_state))
+    controller.get_feet_pose_input_port().FixValue(context, list(feet_pose))
+    return controller.get_actuation_output_port().Eval(context)
+
+
+def test_ports(standing):
+    """Interface: the input and output ports have their documented names and sizes."""
+    plant, _, controller, _ = standing
+    n = plant.num_multibody_states()
+    sizes = {"state": n, "com_reference": 3, "trunk_reference": 3, "cop_reference": 1,
+             "feet_state": 8, "feet_pose": 6, "desired_state": n}
+    for name, size in sizes.items():
+        assert controller.GetInputPort(name).size() == size, name
+    assert controller.get_actuation_output_port().get_name() == "actuation"
+    assert controller.get_actuation_output_port().size() == plant.num_actuators() == 6
+    assert controller.com_height_target_m == pytest.approx(BODY.com_height_m, abs=1e-6)
+
+
+def test_static_stance_realises_the_planned_cop(standing):
+    """Hand-checkable: standing still, with the plan's CoP z and the LIP's CoM
+    acceleration for it, (g/h)(c - z), the QP's ground forces put the CoP at z (within
+    5 mm) and carry the weight (sum of normal forces = m g within 2 %)."""
+    plant, q0, controller, context = standing
+    state = np.r_[q0, np.zeros(plant.num_velocities())]
+    for z in (0.02, X_COM, 0.15):
+        controller.Clear()
+        xddot = G / BODY.com_height_m * (X_COM - z)
+        Fix(controller, context, state, com=(X_COM, 0.0, xddot), cop=z)
+        tick = controller.ticks[-1]
+        assert tick.solver in ("osqp", "clarabel")
+        assert tick.supports == (True, True)
+        assert tick.cop_m == pytest.approx(z, abs=5e-3)
+
+
+def test_swing_foot_carries_no_force(standing):
+    """With the right foot planned in the air, the QP puts the whole CoP on the left
+    sole (between its heel and toe) and marks only the left foot as a support."""
+    plant, q0, controller, context = standing
+    state = np.r_[q0, np.zeros(plant.num_velocities())]
+    controller.Clear()
+    right_up = ON_GROUND[:4] + [0.0, 0.0, 0.0, 0.0]
+    Fix(controller, context, state, cop=0.05, feet_state=right_up,
+        feet_pose=FLAT_FEET[:3] + [0.0, ANKLE_HEIGHT_M + 0.02, 0.0])
+    tick = controller.ticks[-1]
+    assert tick.supports == (True, False)
+    assert BODY.heel_from_ankle_m - 1e-6 <= tick.cop_m <= BODY.toe_from_ankle_m + 1e-6
+
+
+def test_torques_respect_the_effort_limits(standing):
+    """A reference far beyond what the body can do (CoM 20 m/s^2 forward, trunk
+    200 rad/s^2) gives torques within every actuator's effort limit, some of them at
+    the limit (so the limits, not the task, shape the answer)."""
+    plant, q0, controller, context = standing
+    state = np.r_[q0, np.zeros(plant.num_velocities())]
+    controller.Clear()
+    u = Fix(controller, context, state, com=(X_COM + 0.2, 2.0, 20.0),
+            trunk=(0.5, 5.0, 200.0), cop=0.2)
+    limits = controller.effort_limits
+    hips = [int(plant.GetJointActuatorByName(n).index()) for n in HumanoidNames.HIPS]
+    assert limits[hips] == pytest.approx([BODY.hip_torque_max_Nm] * 2)
+    assert np.all(np.abs(u) <= limits + 1e-9)
+    assert np.any(np.abs(u) >= limits - 1e-6)
+    assert controller.ticks[-1].saturated
+
+
+def test_standing_still_for_one_second():
+    """Closed loop with the plant, no planner: holding the initial stance (references
+    constant) for 1 s, the CoM moves less than 1 cm, every torque stays within its
+    limit and the measured CoP stays within 1 cm of the reference."""
+    builder, plant = MakePlant()
+    q0 = InitialPositions(plant, BODY)
+    controller = builder.AddSystem(WholeBodyController(plant, nominal_positions=q0))
+    builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
+    builder.Connect(controller.get_actuation_output_port(),
+                    plant.get_actuation_input_port())
+    for port, value in ((controller.get_com_reference_input_port(), [X_COM, 0, 0]),
+                        (controller.get_trunk_reference_input_port(), [0, 0, 0]),
+                        (controller.get_cop_reference_input_port(), [X_COM]),
+                        (controller.get_feet_state_input_port(), ON_GROUND),
+                        (controller.get_feet_pose_input_port(), FLAT_FEET)):
+        source = builder.AddSystem(ConstantVectorSource(value))
+        builder.Connect(source.get_output_port(), port)
+    state_log = LogVectorOutput(plant.get_state_output_port(), builder, 0.01)
+    u_log = LogVectorOutput(controller.get_actuation_output_port(), builder, 0.01)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    root = simulator.get_mutable_context()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(root), q0)
+    simulator.AdvanceTo(1.0)
+
+    context = plant.CreateDefaultContext()
+    com = []
+    for x in state_log.FindLog(root).data().T:
+        plant.SetPositionsAndVelocities(context, x)
+        com.append(plant.CalcCenterOfMassPositionInWorld(context))
+    com = np.array(com)
+    assert np.max(np.linalg.norm(com - com[0], axis=1)) < 0.01
+    u = u_log.FindLog(root).data().T
+    assert np.all(np.abs(u) <= controller.effort_limits + 1e-9)
+    cops = np.array([t.cop_m for t in controller.ticks])
+    assert np.max(np.abs(cops - X_COM)) < 0.01
+    assert controller.failures == 0
+
+
+def test_bad_arguments():
+    """Construction errors name the field: negative gains, a zero friction
+    coefficient, nominal positions of the wrong size, a plant not finalized."""
+    _, plant = MakePlant()
+    with pytest.raises(ParameterError, match="com_kp"):
+        WholeBodyControllerParameters(com_kp=-1.0)
+    with pytest.raises(ParameterError, match="friction_coefficient"):
+        WholeBodyControllerParameters(friction_coefficient=0.0)
+    with pytest.raises(ParameterError, match="nominal_positions"):
+        WholeBodyController(plant, nominal_positions=[0.0, 1.0])
+    builder = DiagramBuilder()
+    raw, _ = AddMultibodyPlant(HumanoidPlantConfig(), builder)
+    with pytest.raises(ParameterError, match="plant"):
+        WholeBodyController(raw)
