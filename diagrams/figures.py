@@ -205,16 +205,28 @@ def first_step_length(r: ReducedResult) -> float:
     return abs(r.steps[0].length_m) if r.steps else 0.0
 
 
+ONSET_LENGTH_M = 0.01
+"""Fig 3's onset: the smallest velocity whose first step is at least this long (m)."""
+
+
 def fig3(alphas: Sequence[Optional[float]] = (None, 10.0, 300.0, 1000.0), *,
          body: Optional[BodyParameters] = None,
          velocities_mps: Optional[np.ndarray] = None,
          step_duration_s: float = 0.3) -> Fig3:
-    """Fig 3: closed-loop runs with steps of fixed duration, one curve per alpha3."""
+    """Fig 3: closed-loop runs with steps of fixed duration, one curve per alpha3.
+
+    Run as the paper's experiment: the optimiser alone sets the step length, and every
+    step it plans is taken. The product's rule (a step must be >= 2 cm and lower the
+    cost by 0.1 %) is switched off: step_threshold_m = step_cost_margin = 0. Lengths
+    then grow continuously from zero, and the onset is the first velocity with a step
+    of at least ONSET_LENGTH_M, about what shows on the paper's plot.
+    """
     body = body or BodyParameters()
     if velocities_mps is None:
         velocities_mps = np.round(np.arange(0.05, 0.86, 0.2 if test_mode() else 0.05), 3)
     tol = 0.01 if test_mode() else 0.0025
-    mpc = MpcParameters(optimize_durations=False, step_duration_s=step_duration_s)
+    mpc = MpcParameters(optimize_durations=False, step_duration_s=step_duration_s,
+                        step_threshold_m=0.0, step_cost_margin=0.0)
     lengths, recovered, onset = {}, {}, {}
     for a3 in alphas:
         w = CostWeights(alpha3=a3)
@@ -225,8 +237,8 @@ def fig3(alphas: Sequence[Optional[float]] = (None, 10.0, 300.0, 1000.0), *,
             rs.append(bool(r.recovered))
         lengths[label(a3)], recovered[label(a3)] = ls, rs
         steps = lambda v: first_step_length(run_velocity(
-            v, weights=w, mpc=mpc, body=body, duration_s=2.0)) >= mpc.step_threshold_m
-        first = next((i for i, l in enumerate(ls) if l >= mpc.step_threshold_m), None)
+            v, weights=w, mpc=mpc, body=body, duration_s=2.0)) >= ONSET_LENGTH_M
+        first = next((i for i, l in enumerate(ls) if l >= ONSET_LENGTH_M), None)
         if first is None:
             onset[label(a3)] = math.inf
         elif first == 0:

@@ -175,19 +175,24 @@ class MpcProblem:
         self.max_intervals = mpc.horizon_intervals + self.max_steps
         # Rows: initial 6, dynamics 6 n, CoP 2 n, trunk 2 n, reach 2 n + M, swing
         # bound |PEAK_FRACTIONS| M, fixed/frozen landing 2, feet order 1.
-        n, M = self.max_intervals, self.max_steps
+        self.row_blocks, self.max_rows = self.row_layout(self.max_intervals,
+                                                         self.max_steps)
+
+    @staticmethod
+    def row_layout(n: int, M: int):
+        """Fixed row blocks for up to n intervals and M steps: ({name: (start, size)},
+        total rows)."""
         blocks = (("initial_state", 6), ("dynamics", 6 * n), ("cop_rear", n),
                   ("cop_front", n), ("trunk_angle", n), ("hip_torque", n),
                   ("leg_reach", 2 * n + M),
                   ("swing_acceleration", len(quintic.PEAK_FRACTIONS) * M),
                   ("landing_frozen", 1), ("landing_fixed", 1), ("feet_order", 1))
-        self.row_blocks = {}
-        start = 0
+        layout, start = {}, 0
         for name, size in blocks:
-            self.row_blocks[name] = (start, size)
+            layout[name] = (start, size)
             start += size
-        self.row_blocks["trunk_locked"] = self.row_blocks["trunk_angle"]
-        self.max_rows = start
+        layout["trunk_locked"] = layout["trunk_angle"]
+        return layout, start
 
     def structural_masks(self):
         """Boolean masks (P upper triangle, A) of every entry any schedule can fill.
@@ -259,21 +264,26 @@ class MpcProblem:
         n, M = schedule.n, len(schedule.steps)
         L = Layout(n, M, self.max_intervals, self.max_steps)
         nx = L.nx
+        # A schedule larger than the padded shape (e.g. Fig 1's steps shorter than
+        # min_step_duration_s) gets a layout, and so a workspace, of its own size.
+        row_blocks, max_rows = (self.row_blocks, self.max_rows) if \
+            (L.n_max, L.M_max) == (self.max_intervals, self.max_steps) else \
+            self.row_layout(L.n_max, L.M_max)
         dt = schedule.dt
         T = mpc.period_s
         kc, kt = cop_coefficients(b)
         heel, toe = b.heel_from_ankle_m, b.toe_from_ankle_m
         center = b.sole_center_from_ankle_m
         nodes = np.arange(1, n + 1)
-        A = np.zeros((self.max_rows, nx))
-        lo_all = np.full(self.max_rows, -np.inf)
-        hi_all = np.full(self.max_rows, np.inf)
+        A = np.zeros((max_rows, nx))
+        lo_all = np.full(max_rows, -np.inf)
+        hi_all = np.full(max_rows, np.inf)
         names = []
 
         def add_rows(name, Mm, lo, hi):
             """Rows in their fixed block (unused rows of a block stay free)."""
             Mm = np.atleast_2d(Mm)
-            start, size = self.row_blocks[name]
+            start, size = row_blocks[name]
             k = Mm.shape[0]
             if k > size:
                 raise AssertionError(f"{name}: {k} rows, block holds {size}")

@@ -87,11 +87,14 @@ def test_fig2_ankle_saturates_before_the_hip_rises(fig2):
 
 
 def test_fig3_stepping_onsets(fig3, fig2):
-    """Fig 3 (steps of 0.3 s): without penalty a step is taken for small pushes (onset
-    below 0.2 m/s); alpha3 = 10 steps only near the ankle+hip limit (within 0.07 m/s);
-    the onsets are ordered none < 1000 <= 300 < 10."""
+    """Fig 3 (steps of 0.3 s, every planned step taken): without penalty a step is
+    taken even for the smallest push; alpha3 = 1000 starts stepping (>= 1 cm) below
+    the ankle-only limit; alpha3 = 10 only near the ankle+hip limit (within 0.07 m/s);
+    onsets are ordered none < 1000 <= 300 < 10."""
     o = fig3.onset_mps
-    assert o["none"] < 0.2
+    assert fig3.step_length_m["none"][0] > 0.002      # at the smallest push
+    assert np.all(np.diff(fig3.step_length_m["none"]) > 0)
+    assert o["1000"] < fig2.ankle_only_limit_mps
     assert abs(o["10"] - fig2.ankle_hip_limit_mps) < 0.07
     assert o["none"] < o["1000"] <= o["300"] < o["10"]
 

@@ -170,3 +170,25 @@ def test_bad_parameters_refused_at_construction():
     """The core refuses objects of the wrong type, naming the argument."""
     with pytest.raises(ParameterError, match="weights"):
         BalanceMpcCore(B, {"alpha1": 1}, MpcParameters())
+
+
+def test_schedules_beyond_the_padded_shape():
+    """A schedule with more steps than the padded shape allows (0.1 s steps, below
+    min_step_duration_s, as Fig 1 uses) gets its own layout and solves exactly."""
+    c = core()
+    sch = c.schedule_for(GaitState(), 0.0, 0.1, 0.1, RIGHT)
+    assert len(sch.steps) > c.problem.max_steps
+    cand = c.solve_schedule(standing_state(1.0), sch)
+    ws = c.solvers.workspace(sch.key(), cand.qp.num_variables, cand.qp.num_constraints)
+    assert cand.solution.success
+    assert cand.solution.cost == pytest.approx(ws.solve_drake("clarabel").cost, rel=1e-6)
+
+
+def test_one_factorisation_per_gait():
+    """Every QP of one gait has the same padded shape and fits the structural pattern:
+    a whole duration scan sets OSQP up once."""
+    c = core()
+    for d in np.linspace(0.16, 0.55, 25):
+        c.solve_schedule(standing_state(0.9), c.schedule_for(GaitState(), 0.0, d, d, RIGHT))
+    assert len(c.solvers) == 1
+    assert sum(ws.setups for ws in c.solvers._workspaces.values()) == 1
