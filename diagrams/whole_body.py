@@ -47,7 +47,7 @@ from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidPar
                                          HumanoidPlantConfig, StandingPosition)
 from balance_mpc.models.errors import SolverError
 from balance_mpc.models.lip_flywheel import capture_point
-from balance_mpc.models.parameters import BodyParameters
+from balance_mpc.models.parameters import BodyParameters, MpcParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
 from balance_mpc.systems.plan_logger import PlanLogger
@@ -58,6 +58,12 @@ from balance_mpc.systems.whole_body_controller import (WholeBodyController,
                                                        WholeBodyControllerParameters)
 
 LOG_PERIOD_S = 0.005
+WHOLE_BODY_MIN_STEP_DURATION_S = 0.3
+"""The planner's shortest step for the whole body (s). With MpcParameters' 0.15 s the
+Fig 4 push gets a first step of 0.155 s, as in the reduced model; its swing needs more
+than the 190 N m a hip has (inverse dynamics of the quintic swing with the trunk held
+still: 216 N m for a 0.18 m step with a 2 cm lift, 313 N m with the 5 cm lift), and
+the humanoid runs forward and falls at 1.96 s. 0.3 s is the paper's second step."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
 
@@ -167,6 +173,16 @@ class _Overlay(LeafSystem):
         return EventStatus.Succeeded()
 
 
+def WholeBodyScenario(**fields) -> Scenario:
+    """A whole-body Scenario: `Scenario(model="whole_body", **fields)` whose planner
+    steps no quicker than WHOLE_BODY_MIN_STEP_DURATION_S (unless `mpc` is given)."""
+    fields.setdefault("mpc", MpcParameters(
+        min_step_duration_s=WHOLE_BODY_MIN_STEP_DURATION_S,
+        step_duration_s=max(MpcParameters().step_duration_s,
+                            WHOLE_BODY_MIN_STEP_DURATION_S)))
+    return Scenario(model="whole_body", **fields)
+
+
 @dataclass
 class WholeBodySimulation:
     """What MakePushRecoverySimulation returns: the Diagram and handles to its parts."""
@@ -189,8 +205,8 @@ class WholeBodySimulation:
 
 def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
                                controller_parameters: Optional[
-                                   WholeBodyControllerParameters] = None
-                               ) -> WholeBodySimulation:
+                                   WholeBodyControllerParameters] = None,
+                               log_period_s: float = LOG_PERIOD_S) -> WholeBodySimulation:
     """Builds the whole-body push-recovery Diagram for `scenario`.
 
     Args:
@@ -198,6 +214,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         meshcat: a Meshcat to draw the humanoid, its CoM, CoP and the push in; None for
             none.
         controller_parameters: the controller's gains and weights; None for defaults.
+        log_period_s: the loggers' period (s).
 
     Returns:
         The Diagram and handles. Its default context stands the humanoid still
@@ -294,7 +311,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     }
     loggers = {}
     for name, port in log_ports.items():
-        loggers[name] = LogVectorOutput(port, builder, LOG_PERIOD_S)
+        loggers[name] = LogVectorOutput(port, builder, log_period_s)
         loggers[name].set_name(f"log_{name}")
 
     visualizer = None
@@ -343,6 +360,7 @@ class WholeBodyResult:
         hip_torque_plan: (k,) the plan's hip torque j thetaddot (N m).
         feet_plan: (k, 8) the swing-foot interpolator's feet.
         ground_normal_force: (k,) vertical ground force on the humanoid (N).
+        foot_normal_forces: (k, 2) vertical ground force on the left, the right foot (N).
         actuation: (k, nu) joint torques (N m).
         cop_rms_error_m: RMS of cop - cop_plan where the feet carry the body (m).
         com_rms_error_m: RMS of the CoM x minus the plan's (m).
@@ -378,6 +396,7 @@ class WholeBodyResult:
     hip_torque_plan: np.ndarray
     feet_plan: np.ndarray
     ground_normal_force: np.ndarray
+    foot_normal_forces: np.ndarray
     actuation: np.ndarray
     cop_rms_error_m: float
     com_rms_error_m: float
@@ -422,14 +441,14 @@ class _FallMonitor:
             reason = "a body other than the feet touches the ground"
         if reason:
             self.fall_time_s, self.reason = t, reason
-            return EventStatus.ReachedTermination(None, f"fell: {reason}")
+            return EventStatus.ReachedTermination(self.sim.diagram, f"fell: {reason}")
         if self._stop_at_rest_s is not None and t > self._quiet_after_s:
             com = s.estimator.get_com_state_output_port().Eval(
                 s.estimator.GetMyContextFromRoot(root_context))
             if abs(com[1]) < s.scenario.rest_speed_mps:
                 self._rest_since = t if self._rest_since is None else self._rest_since
                 if t - self._rest_since >= self._stop_at_rest_s:
-                    return EventStatus.ReachedTermination(None, "at rest")
+                    return EventStatus.ReachedTermination(self.sim.diagram, "at rest")
             else:
                 self._rest_since = None
         return EventStatus.Succeeded()
@@ -560,7 +579,8 @@ def simulate_whole_body(scenario: Scenario, *,
                         progress: Optional[Callable[[float, float], None]] = None,
                         meshcat=None, stop_at_rest_s: Optional[float] = None,
                         controller_parameters: Optional[
-                            WholeBodyControllerParameters] = None) -> WholeBodyResult:
+                            WholeBodyControllerParameters] = None,
+                        log_period_s: float = LOG_PERIOD_S) -> WholeBodyResult:
     """Runs the whole-body simulation of `scenario` to its end, a fall, or rest.
 
     Args:
@@ -570,12 +590,14 @@ def simulate_whole_body(scenario: Scenario, *,
         stop_at_rest_s: end once the CoM has been slower than the scenario's rest speed
             for this long after the push (s); None runs to scenario.duration_s.
         controller_parameters: the controller's gains and weights; None for defaults.
+        log_period_s: the loggers' period (s).
 
     Returns:
         The WholeBodyResult. A fall ends the run early and is reported in it.
     """
     sim = MakePushRecoverySimulation(scenario, meshcat,
-                                     controller_parameters=controller_parameters)
+                                     controller_parameters=controller_parameters,
+                                     log_period_s=log_period_s)
     simulator = Simulator(sim.diagram)
     root = simulator.get_mutable_context()
     plant_context = sim.plant.GetMyMutableContextFromRoot(root)
@@ -657,6 +679,7 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
         fall_reason=monitor.reason, com_plan=com_plan, trunk_plan=trunk_plan,
         cop_plan=cop_plan, hip_torque_plan=logs["hip_torque_plan"].data()[0],
         feet_plan=logs["feet_plan"].data().T, ground_normal_force=ground[:, GR_FZ],
+        foot_normal_forces=ground[:, [GR_LEFT_N, GR_RIGHT_N]],
         actuation=u, cop_rms_error_m=_rms(np.where(supported, cop - cop_plan, np.nan)),
         com_rms_error_m=_rms(com[:, 0] - com_plan[:, 0]),
         trunk_rms_error_rad=_rms(trunk[:, 0] - trunk_plan[:, 0]),

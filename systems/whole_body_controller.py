@@ -1,6 +1,6 @@
 """`WholeBodyController`: the plan realised by the humanoid's joint torques.
 
-Each time the plant asks for its actuation, one quadratic program (task-space inverse
+Every control period (1 ms by default) one quadratic program (task-space inverse
 dynamics) is solved from the plant's measured state. Its decision variables are
 
 - the generalized accelerations vdot (nv),
@@ -68,8 +68,7 @@ import scipy.sparse as sp
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
-from pydrake.systems.framework import (BasicVector, Context, InputPort, LeafSystem,
-                                       OutputPort)
+from pydrake.systems.framework import Context, InputPort, LeafSystem, OutputPort
 
 from balance_mpc.models.errors import require
 from balance_mpc.models.humanoid import HumanoidNames, StandingPosition
@@ -262,9 +261,11 @@ class WholeBodyController(LeafSystem):
 
     Output ports:
         actuation: the joint torques u (plant.num_actuators(), N m), in the plant's
-            actuator order, within the effort limits. They depend directly on every
-            input: the QP is solved whenever the plant samples its actuation (once per
-            plant step) from the state at that time.
+            actuator order, within the effort limits: discrete state, computed by a
+            periodic update every `update_period_s` (and at initialization) from the
+            inputs at that time and held until the next one. The update's offset is
+            half a period: with a discrete plant of the same period, the torques the
+            plant applies at a step were computed from the state its last step made.
 
     Args:
         plant: the finalized plant holding the humanoid (added by AddHumanoid); used
@@ -274,6 +275,7 @@ class WholeBodyController(LeafSystem):
             joints are the posture reference when desired_state is not connected; None
             means StandingPosition(plant).
         model_instance: the humanoid's model instance; None means the trunk's.
+        update_period_s: the control period (s), e.g. the plant's time step.
 
     Raises:
         ParameterError: for an unfinalized plant, a plant without the humanoid, bad
@@ -283,8 +285,11 @@ class WholeBodyController(LeafSystem):
     def __init__(self, plant: MultibodyPlant, *,
                  parameters: Optional[WholeBodyControllerParameters] = None,
                  nominal_positions: Optional[Sequence[float]] = None,
-                 model_instance: Optional[ModelInstanceIndex] = None):
+                 model_instance: Optional[ModelInstanceIndex] = None,
+                 update_period_s: float = 1e-3):
         super().__init__()
+        require(_finite(update_period_s) and update_period_s > 0, "update_period_s",
+                update_period_s, "a finite number > 0")
         require(isinstance(plant, MultibodyPlant) and plant.is_finalized(), "plant", plant,
                 "a finalized MultibodyPlant")
         p = WholeBodyControllerParameters() if parameters is None else parameters
@@ -351,11 +356,17 @@ class WholeBodyController(LeafSystem):
         self._feet_state_port = self.DeclareVectorInputPort("feet_state", 8)
         self._feet_pose_port = self.DeclareVectorInputPort("feet_pose", 6)
         self._desired_state_port = self.DeclareVectorInputPort("desired_state", nq + nv)
-        self._actuation_port = self.DeclareVectorOutputPort("actuation", nu,
-                                                            self._CalcActuation)
+        # The torques are discrete state. The update comes half a period after each
+        # step of a discrete plant of the same period, so that the plant applies
+        # torques computed from its latest state (and not from the one before).
+        self._period = float(update_period_s)
+        self._torque_index = self.DeclareDiscreteState(nu)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.5 * self._period,
+                                                self._Update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._Update)
+        self._actuation_port = self.DeclareStateOutputPort("actuation", self._torque_index)
 
         self._build_qp()
-        self._last_u = np.zeros(nu)
         self.ticks: List[QpTick] = []
         self.failures = 0
 
@@ -403,7 +414,6 @@ class WholeBodyController(LeafSystem):
         self.ticks.clear()
         self.failures = 0
         self._qp.reset()
-        self._last_u = np.zeros(self._nu)
 
     # ---- the QP -----------------------------------------------------------------------
     def _build_qp(self) -> None:
@@ -439,7 +449,9 @@ class WholeBodyController(LeafSystem):
         self._A[self._rows_box, :] = np.eye(nx)
         self._qp = _QpWorkspace(mask)
 
-    def _CalcActuation(self, context: Context, output: BasicVector) -> None:
+    def _Update(self, context: Context, discrete_state) -> None:
+        """One control tick: solves the QP from the inputs now and holds its torques
+        until the next tick."""
         start = time.perf_counter()
         p, plant, ctx, W = self._p, self._plant, self._context, self._W
         nv, nx, f0, r0 = self._nv, self._nx, self._f0, self._r0
@@ -571,22 +583,23 @@ class WholeBodyController(LeafSystem):
         x, solver, status = self._qp.solve(P, qv, A, lo, hi)
         solve_time = time.perf_counter() - solve_start
         cop = math.nan
+        u = context.get_discrete_state(self._torque_index).get_value().copy()
         if x is not None:
             vdot, f, r = x[:nv], x[f0:r0], x[r0:]
             tau = M[ac] @ vdot + h[ac] - JcT[ac] @ f - mg * r
             fz = f[1::2]
             if fz.sum() > 1e-6:
                 cop = float(px @ fz / fz.sum())
-            self._last_u = np.clip(self._Ba.T @ tau, -self._effort, self._effort)
+            u = np.clip(self._Ba.T @ tau, -self._effort, self._effort)
         else:
             self.failures += 1
             _log.warning("t = %.3f s: the whole-body QP failed (%s); keeping the last "
                          "torques", context.get_time(), status)
-        saturated = bool(np.any(np.abs(self._last_u) >= self._effort - 1e-6))
+        saturated = bool(np.any(np.abs(u) >= self._effort - 1e-6))
         self.ticks.append(QpTick(context.get_time(), solve_time,
                                  time.perf_counter() - start, solver, status, supports,
                                  cop, saturated))
-        output.SetFromVector(self._last_u)
+        discrete_state.set_value(self._torque_index, u)
 
 
 def _csc_pattern(mask: np.ndarray):

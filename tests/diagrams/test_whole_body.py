@@ -5,7 +5,9 @@ import pytest
 from pydrake.geometry import Meshcat
 
 from balance_mpc.diagrams.scenario import Scenario
-from balance_mpc.diagrams.whole_body import MakePushRecoverySimulation, simulate_whole_body
+from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M,
+                                             MakePushRecoverySimulation,
+                                             WholeBodyScenario, simulate_whole_body)
 from balance_mpc.models.parameters import PushParameters
 
 NO_PUSH = PushParameters(magnitude_body_weights=0.0)
@@ -56,3 +58,128 @@ def test_meshcat_overlay(monkeypatch):
     for path in ("overlay/com", "overlay/cop", "overlay/push"):
         assert meshcat.HasPath(path), path
     assert r.times_s[-1] == pytest.approx(0.12, abs=0.006)
+
+
+# ---- pushes ---------------------------------------------------------------------------
+def _loaded_slip_m(r, settle_s=0.03):
+    """The largest range of an ankle's x while its foot carries load (contact from the
+    forces), from `settle_s` after each touch-down on (m)."""
+    dt = r.times_s[1] - r.times_s[0]
+    worst = 0.0
+    for foot in (0, 1):
+        loaded = r.feet[:, 4 * foot + 3] > 0.5
+        loaded[0] = True
+        x = r.feet[:, 4 * foot]
+        k = 0
+        while k < len(loaded):
+            if not loaded[k]:
+                k += 1
+                continue
+            j = k
+            while j < len(loaded) and loaded[j]:
+                j += 1
+            first = k if k == 0 else k + int(round(settle_s / dt))
+            if j - first > 1:
+                worst = max(worst, float(np.ptp(x[first:j])))
+            k = j
+    return worst
+
+
+def _cop_outside_support_m(r, body):
+    """The largest distance of the measured CoP outside the support polygon of the
+    feet that touch the ground (m), over the samples where the feet carry 10 % of m g."""
+    worst = 0.0
+    for k in range(len(r.times_s)):
+        weight = body.mass_kg * body.gravity_mps2
+        if not np.isfinite(r.cop[k]) or r.ground_normal_force[k] < 0.1 * weight:
+            continue
+        xs = [r.feet[k, 4 * f] for f in (0, 1) if r.foot_normal_forces[k, f] > 0.0]
+        if not xs:
+            return np.inf
+        lo, hi = min(xs) + body.heel_from_ankle_m, max(xs) + body.toe_from_ankle_m
+        worst = max(worst, lo - r.cop[k], r.cop[k] - hi)
+    return worst
+
+
+@pytest.fixture(scope="module")
+def fig4():
+    """The paper's Fig 4 push, 1.5 m g forward for 0.05 s at t = 0.1 s."""
+    return simulate_whole_body(WholeBodyScenario(duration_s=3.15), stop_at_rest_s=0.5)
+
+
+def test_fig4_push_is_recovered(fig4):
+    """Closed loop, Fig 4 push: the humanoid does not fall (only its feet touch the
+    ground, its hips stay above 0.6 m), takes at least one step, and its CoM is slower
+    than 0.05 m/s within 3 s of the push (and stays so for 0.5 s)."""
+    r = fig4
+    assert r.fall_time_s is None, r.verdict
+    assert r.recovered, r.verdict
+    assert np.min(r.state[:, 1]) > FALL_TRUNK_HEIGHT_M
+    assert len(r.steps) >= 1
+    push_end = 0.15
+    assert r.rest_time_s is not None and r.rest_time_s - push_end <= 3.0
+    assert np.all(np.abs(r.com[r.times_s >= r.rest_time_s, 1]) < 0.05)
+    assert r.qp_failures == 0
+
+
+def test_fig4_cop_inside_the_support(fig4):
+    """Fig 4 push: the CoP measured from the contact forces stays inside the support
+    polygon of the feet that touch the ground (heel to toe; within 1 cm, the radius of
+    the sole's contact spheres, whose contact points move with a tilted foot), so no
+    contact other than the soles' carries the body."""
+    assert _cop_outside_support_m(fig4, WholeBodyScenario().body) < 0.01
+
+
+def test_small_push_recovered_without_a_step():
+    """A push of 0.3 m g for 0.05 s is absorbed by the ankle (and hip) strategy: no
+    step, no slip of the feet over 1 cm, at rest again, CoP inside the feet (1 cm)."""
+    scenario = WholeBodyScenario(push=PushParameters(magnitude_body_weights=0.3),
+                                 duration_s=1.5)
+    r = simulate_whole_body(scenario, stop_at_rest_s=0.5)
+    assert r.recovered, r.verdict
+    assert r.steps == []
+    assert _loaded_slip_m(r) < 0.01
+    assert _cop_outside_support_m(r, scenario.body) < 0.01
+
+
+def test_backward_push_recovered():
+    """A push of 1.0 m g for 0.05 s backward: the humanoid steps back, does not fall,
+    comes to rest within 3 s, and no foot slips by more than 1 cm while it carries
+    load (from 30 ms after its touch-down)."""
+    scenario = WholeBodyScenario(push=PushParameters(magnitude_body_weights=1.0,
+                                                     direction_W=[-1.0, 0.0, 0.0]),
+                                 duration_s=3.15)
+    r = simulate_whole_body(scenario, stop_at_rest_s=0.5)
+    assert r.fall_time_s is None and r.recovered, r.verdict
+    assert len(r.steps) >= 1 and all(s.length_m < 0 for s in r.steps[:1])
+    assert r.rest_time_s - 0.15 <= 3.0
+    assert _loaded_slip_m(r) < 0.01
+    assert _cop_outside_support_m(r, scenario.body) < 0.01
+
+
+def test_momentum_balance_across_the_push():
+    """Newton for the whole body across the Fig 4 push (logged every plant step):
+    m (v(0.25 s) - v(0.09 s)) equals the impulse of the push plus the horizontal
+    ground force, within 2 % of the push's impulse (m g 1.5 x 0.05 s = 55.9 N s)."""
+    scenario = WholeBodyScenario(duration_s=0.3)
+    r = simulate_whole_body(scenario, log_period_s=0.001)
+    t, dt = r.times_s, 0.001
+    a, b = (int(np.argmin(np.abs(t - x))) for x in (0.09, 0.25))
+    momentum_change = scenario.body.mass_kg * (r.com[b, 1] - r.com[a, 1])
+    # Forces logged at t_k act over the step that ends at t_k: samples a+1 .. b.
+    impulse = np.sum(r.push_force[a + 1:b + 1] + r.ground_force[a + 1:b + 1]) * dt
+    push = np.sum(r.push_force) * dt
+    assert push == pytest.approx(1.5 * scenario.body.mass_kg * 9.81 * 0.05, rel=1e-3)
+    assert abs(momentum_change - impulse) < 0.02 * push
+
+
+def test_huge_push_ends_in_a_reported_fall():
+    """A push of 4 m g for 0.1 s cannot be recovered: the run ends early with a fall
+    and its time (after the push), not with an exception."""
+    scenario = WholeBodyScenario(push=PushParameters(magnitude_body_weights=4.0,
+                                                     duration_s=0.1), duration_s=2.0)
+    r = simulate_whole_body(scenario)
+    assert r.fall_time_s is not None and 0.1 < r.fall_time_s < 2.0
+    assert not r.recovered
+    assert r.verdict.startswith("fell at t =")
+    assert r.times_s[-1] <= r.fall_time_s + 0.01

@@ -48,7 +48,8 @@ def Fix(controller, context, state, com=(X_COM, 0.0, 0.0), trunk=(0.0, 0.0, 0.0)
     controller.get_cop_reference_input_port().FixValue(context, [cop])
     controller.get_feet_state_input_port().FixValue(context, list(feet_state))
     controller.get_feet_pose_input_port().FixValue(context, list(feet_pose))
-    return controller.get_actuation_output_port().Eval(context)
+    # One control tick: the periodic update's new torques (the first discrete state).
+    return controller.EvalUniquePeriodicDiscreteUpdate(context).value(0).copy()
 
 
 def test_ports(standing):
