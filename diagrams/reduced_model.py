@@ -234,7 +234,7 @@ class _FallMonitor:
             self._unrecoverable_since = None
         if reason:
             self.fall_time_s, self.reason = t, reason
-            return EventStatus.ReachedTermination(None, f"fell: {reason}")
+            return EventStatus.ReachedTermination(self.sim.diagram, f"fell: {reason}")
         return EventStatus.Succeeded()
 
 
