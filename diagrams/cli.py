@@ -2,7 +2,7 @@
 
     balance-mpc push --out DIR [--scenario FILE] [--magnitude X] [--push-duration S]
                      [--direction forward|backward] [--alpha3 A | --no-swing-penalty]
-                     [--duration S]
+                     [--duration S] [--model reduced|whole_body]
     balance-mpc figures --out DIR
 
 `push` runs one push-recovery simulation (default: the paper's Fig 4 push, 1.5 m g
@@ -74,21 +74,22 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     from balance_mpc.diagrams.replay import record_reduced_replay
 
     os.makedirs(output_dir, exist_ok=True)
-    if scenario.model != "reduced":
-        raise BalanceMpcError(
-            f"Scenario.model = {scenario.model!r}: this version simulates the reduced "
-            "model only ('reduced'); the whole-body humanoid is not wired yet")
-    result = simulate_reduced(scenario, progress=progress)
-    f5 = summarize_recovery(result, scenario)
-    plot_fig5(f5, scenario.body, os.path.join(output_dir, "recovery.png"))
-    write_log_csv(os.path.join(output_dir, "log.csv"), result)
     replay = "replay.html"
     try:
         meshcat = meshcat or Meshcat()
     except RuntimeError as e:  # e.g. DRAKE_ALLOW_NETWORK forbids Meshcat's server
-        replay = f"skipped: {e}"
+        meshcat, replay = None, f"skipped: {e}"
+    if scenario.model == "whole_body":
+        from balance_mpc.diagrams.whole_body import simulate_whole_body
+        result = simulate_whole_body(scenario, progress=progress, meshcat=meshcat)
+        html = meshcat.StaticHtml() if meshcat is not None else None
     else:
-        html = record_reduced_replay(result, scenario, meshcat)
+        result = simulate_reduced(scenario, progress=progress)
+        html = record_reduced_replay(result, scenario, meshcat) if meshcat else None
+    f5 = summarize_recovery(result, scenario)
+    plot_fig5(f5, scenario.body, os.path.join(output_dir, "recovery.png"))
+    write_log_csv(os.path.join(output_dir, "log.csv"), result)
+    if html is not None:
         with open(os.path.join(output_dir, "replay.html"), "w", encoding="utf-8") as f:
             f.write(html)
     simulated = float(result.times_s[-1])
@@ -131,6 +132,13 @@ def _scenario_from_args(args) -> Scenario:
     if args.direction is not None:
         push = dataclasses.replace(push, direction_W=[1.0 if args.direction == "forward"
                                                       else -1.0, 0.0, 0.0])
+    if args.model == "whole_body":
+        from balance_mpc.diagrams.whole_body import WholeBodyScenario
+        from balance_mpc.models.parameters import MpcParameters
+        mpc = WholeBodyScenario().mpc if sc.mpc == MpcParameters() else sc.mpc
+        sc = dataclasses.replace(sc, model="whole_body", mpc=mpc)
+    elif args.model == "reduced":
+        sc = dataclasses.replace(sc, model="reduced")
     weights = sc.weights
     if args.alpha3 is not None:
         weights = dataclasses.replace(weights, alpha3=args.alpha3)
@@ -159,6 +167,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--no-swing-penalty", action="store_true",
                    help="no swing-foot penalty (alpha3 = none)")
     p.add_argument("--duration", type=float, help="simulated time (s)")
+    p.add_argument("--model", choices=["reduced", "whole_body"],
+                   help="the paper's reduced model (default) or the whole-body humanoid "
+                        "in contact (steps of at least 0.3 s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     f = sub.add_parser("figures", help="regenerate the paper's Figures 1, 2, 3, 5")
     f.add_argument("--out", required=True, help="output folder")
@@ -170,7 +181,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             summary = run_push(scenario=scenario, output_dir=args.out,
                                progress=None if args.quiet else _progress)
             print(summary["verdict"])
-            print(f"wrote {args.out}/summary.json, log.csv, recovery.png, replay.html")
+            print(f"wrote {args.out}/summary.json, log.csv, recovery.png"
+                  + (", replay.html" if summary["replay"] == "replay.html" else ""))
             return 0 if summary["recovered"] else 1
         from balance_mpc.diagrams.figures import write_figures
         data = write_figures(args.out, progress=lambda s: print(s, file=sys.stderr))

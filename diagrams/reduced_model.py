@@ -238,6 +238,42 @@ class _FallMonitor:
         return EventStatus.Succeeded()
 
 
+def judge_outcome(times, com, trunk, feet, steps, body, rest_speed_mps: float,
+                  fall_time_s: Optional[float], fall_reason: str):
+    """Whether a run recovered, since when it is at rest, and its one-line verdict.
+
+    Recovered: no fall, the CoM speed stays below `rest_speed_mps` from some time on,
+    the final capture point lies inside the feet on the ground, and the trunk is still
+    (|theta'| < 0.2 rad/s). Used by the reduced and the whole-body Diagrams alike.
+
+    Returns:
+        (recovered, rest_time_s or None, verdict).
+    """
+    speed = np.abs(com[:, 1])
+    moving = np.nonzero(speed >= rest_speed_mps)[0]
+    rest_time = None
+    if fall_time_s is None:
+        if len(moving) == 0:
+            rest_time = float(times[0])
+        elif moving[-1] < len(times) - 1:
+            rest_time = float(times[moving[-1] + 1])
+    grounded = [feet[-1, 4 * f] for f in (0, 1) if feet[-1, 4 * f + 3] > 0.5]
+    xi = capture_point(com[-1, 0], com[-1, 1], body)
+    inside = bool(grounded) and (min(grounded) + body.heel_from_ankle_m - 1e-6 <= xi
+                                 <= max(grounded) + body.toe_from_ankle_m + 1e-6)
+    recovered = fall_time_s is None and rest_time is not None and inside \
+        and abs(trunk[-1, 1]) < 0.2
+    if recovered:
+        verdict = (f"recovered: at rest from t = {rest_time:.2f} s after "
+                   f"{len(steps)} step(s)")
+    elif fall_time_s is not None:
+        verdict = f"fell at t = {fall_time_s:.3f} s: {fall_reason}"
+    else:
+        verdict = (f"not recovered by t = {times[-1]:.2f} s: CoM speed "
+                   f"{speed[-1]:.3f} m/s")
+    return recovered, rest_time, verdict
+
+
 def simulate_reduced(scenario: Scenario, *,
                      progress: Optional[Callable[[float, float], None]] = None
                      ) -> ReducedResult:
@@ -276,28 +312,9 @@ def simulate_reduced(scenario: Scenario, *,
     feet = logs["feet"].data().T
     steps = _steps_from_feet_log(times, feet)
     b = scenario.body
-    speed = np.abs(com[:, 1])
-    moving = np.nonzero(speed >= scenario.rest_speed_mps)[0]
-    rest_time = None
-    if monitor.fall_time_s is None:
-        if len(moving) == 0:
-            rest_time = float(times[0])
-        elif moving[-1] < len(times) - 1:
-            rest_time = float(times[moving[-1] + 1])
-    grounded = [feet[-1, 4 * f] for f in (0, 1) if feet[-1, 4 * f + 3] > 0.5]
-    xi = capture_point(com[-1, 0], com[-1, 1], b)
-    inside = bool(grounded) and (min(grounded) + b.heel_from_ankle_m - 1e-6 <= xi
-                                 <= max(grounded) + b.toe_from_ankle_m + 1e-6)
-    recovered = monitor.fall_time_s is None and rest_time is not None and inside \
-        and abs(trunk[-1, 1]) < 0.2
-    if recovered:
-        verdict = (f"recovered: at rest from t = {rest_time:.2f} s after "
-                   f"{len(steps)} step(s)")
-    elif monitor.fall_time_s is not None:
-        verdict = f"fell at t = {monitor.fall_time_s:.3f} s: {monitor.reason}"
-    else:
-        verdict = (f"not recovered by t = {times[-1]:.2f} s: CoM speed "
-                   f"{speed[-1]:.3f} m/s")
+    recovered, rest_time, verdict = judge_outcome(
+        times, com, trunk, feet, steps, b, scenario.rest_speed_mps, monitor.fall_time_s,
+        monitor.reason)
     return ReducedResult(
         times_s=times, com=com, trunk=trunk, cop=logs["cop"].data()[0],
         hip_torque=logs["hip_torque"].data()[0], feet=feet,

@@ -41,12 +41,11 @@ from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBui
                                        EventStatus, LeafSystem)
 from pydrake.systems.primitives import Adder, LogVectorOutput, MatrixGain, VectorLogSink
 
-from balance_mpc.diagrams.reduced_model import StepRecord
+from balance_mpc.diagrams.reduced_model import StepRecord, judge_outcome
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
                                          HumanoidPlantConfig, StandingPosition)
 from balance_mpc.models.errors import SolverError
-from balance_mpc.models.lip_flywheel import capture_point
 from balance_mpc.models.parameters import BodyParameters, MpcParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
@@ -645,28 +644,9 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
     state = logs["state"].data().T
     sole_heights = _SoleHeights(sim.plant, state)
     steps = _steps_from_contacts(times, feet, sole_heights)
-    speed = np.abs(com[:, 1])
-    moving = np.nonzero(speed >= scenario.rest_speed_mps)[0]
-    rest_time = None
-    if monitor.fall_time_s is None:
-        if len(moving) == 0:
-            rest_time = float(times[0])
-        elif moving[-1] < len(times) - 1:
-            rest_time = float(times[moving[-1] + 1])
-    grounded = [feet[-1, 4 * f] for f in (0, 1) if feet[-1, 4 * f + 3] > 0.5]
-    xi = capture_point(com[-1, 0], com[-1, 1], b)
-    inside = bool(grounded) and (min(grounded) + b.heel_from_ankle_m - 1e-6 <= xi
-                                 <= max(grounded) + b.toe_from_ankle_m + 1e-6)
-    recovered = monitor.fall_time_s is None and rest_time is not None and inside \
-        and abs(trunk[-1, 1]) < 0.2
-    if recovered:
-        verdict = (f"recovered: at rest from t = {rest_time:.2f} s after "
-                   f"{len(steps)} step(s)")
-    elif monitor.fall_time_s is not None:
-        verdict = f"fell at t = {monitor.fall_time_s:.3f} s: {monitor.reason}"
-    else:
-        verdict = (f"not recovered by t = {times[-1]:.2f} s: CoM speed "
-                   f"{speed[-1]:.3f} m/s")
+    recovered, rest_time, verdict = judge_outcome(
+        times, com, trunk, feet, steps, b, scenario.rest_speed_mps, monitor.fall_time_s,
+        monitor.reason)
     supported = ground[:, GR_FZ] > 0.1 * b.mass_kg * b.gravity_mps2
     ticks = sim.controller.ticks
     sim_time = float(root.get_time())
