@@ -245,7 +245,8 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     feet = builder.AddNamedSystem("swing_feet", SwingFootInterpolator(
         ankles_x, update_period_s=scenario.mpc.period_s / 10, ankle_height_m=ankle_height))
     controller = builder.AddNamedSystem("controller", WholeBodyController(
-        plant, parameters=controller_parameters, nominal_positions=q0))
+        plant, parameters=controller_parameters, nominal_positions=q0,
+        trunk_pitch_limits_rad=(b.theta_min_rad, b.theta_max_rad)))
     push = builder.AddNamedSystem("push", PushSource(
         scenario.push, b.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQ,
         gravity_mps2=b.gravity_mps2))

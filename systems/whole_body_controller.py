@@ -26,7 +26,19 @@ constraints, besides the dynamics and the torque limits:
   stands on its limit.)
 
 Any torque within the limits with no ground force satisfies all of these, so the QP is
-always feasible. Everything else is a weighted least-squares task on accelerations,
+always feasible. The trunk pitch limits of the paper's (13), theta_min <= theta <=
+theta_max, are a barrier on the trunk's pitch acceleration: with d the distance to the
+bound ahead (less a margin) and a_b a braking deceleration the hips can give, the pitch
+rate may not exceed the braking curve sqrt(2 a_b d), which stops the trunk at the bound,
+
+    thetaddot <= (sqrt(2 a_b d) - thetadot) / tau
+
+(and symmetrically towards theta_min), tau a time constant. It binds only when the
+trunk approaches a bound too fast to stop with a_b; far from the bounds it is loose. It has a slack s (penalised by
+`trunk_limit_weight`, much more than any task but the feet's): the torque limits may
+not allow the braking, and the QP must stay feasible. The plan itself respects (13)
+but the whole body lags it, and the hips must also hold the trunk's weight, which the
+planner's flywheel does not have. Everything else is a weighted least-squares task on accelerations,
 each a feed-forward from the plan plus a PD on the plan's position and velocity:
 
 - a support foot does not accelerate (its velocity is damped). This weight is by far
@@ -60,7 +72,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, fields
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 import osqp
@@ -72,6 +84,7 @@ from pydrake.systems.framework import Context, InputPort, LeafSystem, OutputPort
 
 from balance_mpc.models.errors import require
 from balance_mpc.models.humanoid import HumanoidNames, StandingPosition
+from balance_mpc.models.parameters import BodyParameters
 
 _log = logging.getLogger("balance_mpc.whole_body_controller")
 
@@ -104,12 +117,19 @@ class WholeBodyControllerParameters:
         support_kd: damping of a support foot's velocity (its acceleration target is
             -support_kd v).
         posture_kp, posture_kd: PD of the joints on the reference posture.
+        trunk_limit_deceleration_radps2: a_b, the braking deceleration of the trunk
+            pitch barrier (rad/s^2).
+        trunk_limit_time_constant_s: tau, how quickly the barrier brings the pitch rate
+            back onto its braking curve (s).
+        trunk_limit_margin_rad: the barrier's bounds are this far inside the limits
+            (rad).
         support_weight: support foot acceleration task.
         com_weight: CoM acceleration task.
         cop_weight: CoP task.
         trunk_weight: trunk angular acceleration task.
         swing_weight: swing foot acceleration task.
         posture_weight: joint acceleration towards the posture.
+        trunk_limit_weight: slack of the trunk pitch barrier (rad/s^2).
         force_weight: ground forces.
         limit_weight: joint-limit reactions.
         acceleration_weight: all accelerations (regularisation).
@@ -136,12 +156,16 @@ class WholeBodyControllerParameters:
     support_kd: float = 20.0
     posture_kp: float = 25.0
     posture_kd: float = 10.0
+    trunk_limit_deceleration_radps2: float = 15.0
+    trunk_limit_time_constant_s: float = 0.05
+    trunk_limit_margin_rad: float = 0.02
     support_weight: float = 1000.0
     com_weight: float = 10.0
     cop_weight: float = 1000.0
     trunk_weight: float = 1.0
     swing_weight: float = 10.0
     posture_weight: float = 1e-3
+    trunk_limit_weight: float = 100.0
     force_weight: float = 1e-3
     limit_weight: float = 1.0
     acceleration_weight: float = 1e-6
@@ -156,7 +180,8 @@ class WholeBodyControllerParameters:
             require(_finite(v) and v >= 0, f"WholeBodyControllerParameters.{f.name}", v,
                     "a finite number >= 0")
         for name in ("friction_coefficient", "joint_limit_horizon_s", "support_height_m",
-                     "support_weight", "com_weight"):
+                     "support_weight", "com_weight", "trunk_limit_deceleration_radps2",
+                     "trunk_limit_time_constant_s"):
             v = getattr(self, name)
             require(v > 0, f"WholeBodyControllerParameters.{name}", v, "a number > 0")
 
@@ -174,6 +199,8 @@ class QpTick:
         supports: (left, right) whether each foot was a support.
         cop_m: the CoP x of the QP's ground forces (m), NaN without support.
         saturated: whether a torque was at its limit.
+        trunk_acceleration_radps2: the trunk pitch acceleration of the QP's solution
+            (rad/s^2), NaN when it failed.
     """
 
     time_s: float
@@ -184,6 +211,7 @@ class QpTick:
     supports: tuple
     cop_m: float
     saturated: bool
+    trunk_acceleration_radps2: float = math.nan
 
 
 class _QpWorkspace:
@@ -276,17 +304,20 @@ class WholeBodyController(LeafSystem):
             means StandingPosition(plant).
         model_instance: the humanoid's model instance; None means the trunk's.
         update_period_s: the control period (s), e.g. the plant's time step.
+        trunk_pitch_limits_rad: (theta_min, theta_max) of the trunk pitch (rad); None
+            means Table I's (BodyParameters().theta_min_rad, .theta_max_rad).
 
     Raises:
         ParameterError: for an unfinalized plant, a plant without the humanoid, bad
-            parameters or nominal positions of the wrong size.
+            parameters, bad trunk limits or nominal positions of the wrong size.
     """
 
     def __init__(self, plant: MultibodyPlant, *,
                  parameters: Optional[WholeBodyControllerParameters] = None,
                  nominal_positions: Optional[Sequence[float]] = None,
                  model_instance: Optional[ModelInstanceIndex] = None,
-                 update_period_s: float = 1e-3):
+                 update_period_s: float = 1e-3,
+                 trunk_pitch_limits_rad: Optional[Tuple[float, float]] = None):
         super().__init__()
         require(_finite(update_period_s) and update_period_s > 0, "update_period_s",
                 update_period_s, "a finite number > 0")
@@ -296,6 +327,16 @@ class WholeBodyController(LeafSystem):
         require(isinstance(p, WholeBodyControllerParameters), "parameters", p,
                 "a WholeBodyControllerParameters or None")
         p.__post_init__()
+        if trunk_pitch_limits_rad is None:
+            body = BodyParameters()
+            trunk_pitch_limits_rad = (body.theta_min_rad, body.theta_max_rad)
+        limits = tuple(trunk_pitch_limits_rad)
+        require(len(limits) == 2 and all(_finite(float(v)) for v in limits)
+                and limits[0] + 2 * p.trunk_limit_margin_rad < limits[1],
+                "trunk_pitch_limits_rad", trunk_pitch_limits_rad,
+                "(theta_min, theta_max), finite, more than twice "
+                "trunk_limit_margin_rad apart")
+        self._trunk_limits = (float(limits[0]), float(limits[1]))
         if model_instance is None:
             require(plant.HasBodyNamed(HumanoidNames.TRUNK), "plant", plant,
                     f"a plant with a body named '{HumanoidNames.TRUNK}'")
@@ -420,25 +461,31 @@ class WholeBodyController(LeafSystem):
         """The variable layout, the rows of A and their sparsity pattern.
 
         x = [vdot (nv), f (8: x, z of heel L, toe L, heel R, toe R, over m g),
-        r (nu: joint-limit reactions over m g x 1 m)]. Rows of A: base dynamics
-        (equalities), joint torques (their limits), friction cones (2 per point), then
-        the identity (bounds on every variable).
+        r (nu: joint-limit reactions over m g x 1 m), s (1: the trunk barrier's slack,
+        rad/s^2)]. Rows of A: base dynamics (equalities), joint torques (their limits),
+        friction cones (2 per point), the trunk barrier, then the identity (bounds on
+        every variable).
         """
         nv, nu = self._nv, self._nu
         self._f0 = nv
         self._r0 = nv + 8
-        self._nx = nx = nv + 8 + nu
+        self._s0 = nv + 8 + nu
+        self._nx = nx = nv + 8 + nu + 1
         nb, na = len(self._unactuated), nu
         self._rows_dyn = slice(0, nb)
         self._rows_tau = slice(nb, nb + na)
         self._rows_fric = slice(nb + na, nb + na + 8)
-        self._rows_box = slice(nb + na + 8, nb + na + 8 + nx)
-        nc = nb + na + 8 + nx
+        self._row_trunk = nb + na + 8
+        self._rows_box = slice(nb + na + 9, nb + na + 9 + nx)
+        nc = nb + na + 9 + nx
         mask = np.zeros((nc, nx), bool)
         mask[:nb + na, :self._r0] = True
-        mask[self._rows_tau, self._r0:] = np.eye(nu, dtype=bool)
+        mask[self._rows_tau, self._r0:self._s0] = np.eye(nu, dtype=bool)
+        mask[self._row_trunk, :nv] = True
+        mask[self._row_trunk, self._s0] = True
         self._A = np.zeros((nc, nx))
-        self._A[self._rows_tau, self._r0:] = -self._mg * np.eye(nu)
+        self._A[self._rows_tau, self._r0:self._s0] = -self._mg * np.eye(nu)
+        self._A[self._row_trunk, self._s0] = 1.0
         mu = self._p.friction_coefficient
         for i in range(4):
             r, c = self._rows_fric.start + 2 * i, self._f0 + 2 * i
@@ -547,7 +594,7 @@ class WholeBodyController(LeafSystem):
             P += 2.0 * w * A.T @ A
             qv -= 2.0 * w * A.T @ b
         diag = np.r_[np.full(nv, p.acceleration_weight), np.full(8, p.force_weight),
-                     np.full(self._nu, p.limit_weight)]
+                     np.full(self._nu, p.limit_weight), p.trunk_limit_weight]
         P[np.diag_indices(nx)] += 2.0 * diag
 
         mg = self._mg
@@ -556,7 +603,16 @@ class WholeBodyController(LeafSystem):
         JcT = Jc.T * mg
         A[self._rows_dyn, :nv], A[self._rows_dyn, f0:r0] = M[ub], -JcT[ub]
         A[self._rows_tau, :nv], A[self._rows_tau, f0:r0] = M[ac], -JcT[ac]
+        A[self._row_trunk, :nv] = Jt[0]
         lo, hi = np.empty(len(A)), np.empty(len(A))
+        # The trunk barrier: thetaddot = Jt vdot + at between the braking curves'.
+        a_b, tau = p.trunk_limit_deceleration_radps2, p.trunk_limit_time_constant_s
+        d_hi = self._trunk_limits[1] - p.trunk_limit_margin_rad - theta
+        d_lo = theta - self._trunk_limits[0] - p.trunk_limit_margin_rad
+        rate_hi = math.copysign(math.sqrt(2.0 * a_b * abs(d_hi)), d_hi)
+        rate_lo = -math.copysign(math.sqrt(2.0 * a_b * abs(d_lo)), d_lo)
+        lo[self._row_trunk] = (rate_lo - thetadot) / tau - at.rotational()[1]
+        hi[self._row_trunk] = (rate_hi - thetadot) / tau - at.rotational()[1]
         lo[self._rows_dyn] = hi[self._rows_dyn] = -h[ub]
         tau_max = np.abs(self._Ba) @ self._effort
         lo[self._rows_tau], hi[self._rows_tau] = -tau_max - h[ac], tau_max - h[ac]
@@ -569,8 +625,8 @@ class WholeBodyController(LeafSystem):
         vdot_upper = 2.0 * (self._q_upper - qj - vj * T) / T**2
         box_lo[ac] = np.where(near_lower, vdot_lower, -_INF)
         box_hi[ac] = np.where(near_upper, vdot_upper, _INF)
-        box_lo[r0:] = np.where(near_upper, -_INF, 0.0)
-        box_hi[r0:] = np.where(near_lower, _INF, 0.0)
+        box_lo[r0:self._s0] = np.where(near_upper, -_INF, 0.0)
+        box_hi[r0:self._s0] = np.where(near_lower, _INF, 0.0)
         for i in range(4):
             col = f0 + 2 * i
             if supports[i // 2]:
@@ -582,10 +638,11 @@ class WholeBodyController(LeafSystem):
         solve_start = time.perf_counter()
         x, solver, status = self._qp.solve(P, qv, A, lo, hi)
         solve_time = time.perf_counter() - solve_start
-        cop = math.nan
+        cop = alpha_qp = math.nan
         u = context.get_discrete_state(self._torque_index).get_value().copy()
         if x is not None:
-            vdot, f, r = x[:nv], x[f0:r0], x[r0:]
+            vdot, f, r = x[:nv], x[f0:r0], x[r0:self._s0]
+            alpha_qp = float(Jt[0] @ vdot + at.rotational()[1])
             tau = M[ac] @ vdot + h[ac] - JcT[ac] @ f - mg * r
             fz = f[1::2]
             if fz.sum() > 1e-6:
@@ -598,7 +655,7 @@ class WholeBodyController(LeafSystem):
         saturated = bool(np.any(np.abs(u) >= self._effort - 1e-6))
         self.ticks.append(QpTick(context.get_time(), solve_time,
                                  time.perf_counter() - start, solver, status, supports,
-                                 cop, saturated))
+                                 cop, saturated, alpha_qp))
         discrete_state.set_value(self._torque_index, u)
 
 

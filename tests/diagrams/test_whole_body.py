@@ -130,6 +130,15 @@ def test_fig4_cop_inside_the_support(fig4):
     assert _cop_outside_support_m(fig4, WholeBodyScenario().body) < 0.01
 
 
+def test_fig4_trunk_within_its_limits(fig4):
+    """Fig 4 push: the measured trunk pitch stays within the paper's (13), theta_min =
+    -pi/3 <= theta <= theta_max = pi/2, within 0.05 rad, over the whole run (the
+    controller's barrier on the pitch acceleration brakes the trunk in time)."""
+    b = WholeBodyScenario().body
+    assert np.max(fig4.trunk[:, 0]) <= b.theta_max_rad + 0.05
+    assert np.min(fig4.trunk[:, 0]) >= b.theta_min_rad - 0.05
+
+
 def test_small_push_recovered_without_a_step():
     """A push of 0.3 m g for 0.05 s is absorbed by the ankle (and hip) strategy: no
     step, no slip of the feet over 1 cm, at rest again, CoP inside the feet (1 cm)."""

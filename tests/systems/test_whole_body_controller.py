@@ -165,3 +165,32 @@ def test_bad_arguments():
     raw, _ = AddMultibodyPlant(HumanoidPlantConfig(), builder)
     with pytest.raises(ParameterError, match="plant"):
         WholeBodyController(raw)
+
+
+def test_trunk_pitch_barrier_brakes_before_the_limit(standing):
+    """The trunk pitch barrier: with the trunk 0.2 rad below theta_max = pi/2 and
+    turning towards it at 4 rad/s, faster than the braking curve sqrt(2 a_b d) allows,
+    a plan asking for more forward acceleration gets a braking (negative) trunk
+    acceleration; far from the limits and slow, the plan's acceleration is realised
+    (the barrier is loose)."""
+    plant, q0, controller, context = standing
+    p = controller.parameters
+    base = plant.GetJointByName(HumanoidNames.BASE)
+    # The planar base's rotation is -theta (see balance_mpc.models.humanoid).
+    i_q, i_v = base.position_start() + 2, base.velocity_start() + 2
+    theta = np.pi / 2 - 0.2
+    state = np.r_[q0, np.zeros(plant.num_velocities())]
+    state[i_q] -= theta
+    state[plant.num_positions() + i_v] = -4.0
+    controller.Clear()
+    Fix(controller, context, state, trunk=(theta, 4.0, 5.0))
+    d = np.pi / 2 - p.trunk_limit_margin_rad - theta
+    bound = (np.sqrt(2 * p.trunk_limit_deceleration_radps2 * d) - 4.0) \
+        / p.trunk_limit_time_constant_s
+    alpha = controller.ticks[-1].trunk_acceleration_radps2
+    assert bound < 0 and alpha < 0
+    assert alpha <= bound + 1.0
+    state = np.r_[q0, np.zeros(plant.num_velocities())]
+    controller.Clear()
+    Fix(controller, context, state, trunk=(0.0, 0.0, 2.0))
+    assert controller.ticks[-1].trunk_acceleration_radps2 == pytest.approx(2.0, abs=0.3)
