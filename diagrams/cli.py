@@ -2,7 +2,8 @@
 
     balance-mpc push --out DIR [--scenario FILE] [--magnitude X] [--push-duration S]
                      [--direction forward|backward] [--alpha3 A | --no-swing-penalty]
-                     [--duration S] [--model reduced|whole_body]
+                     [--duration S] [--model reduced|whole_body] [--humanoid-replay]
+                     [--meshcat]
     balance-mpc figures --out DIR
 
 `push` runs one push-recovery simulation (default: the paper's Fig 4 push, 1.5 m g
@@ -54,7 +55,7 @@ def write_log_csv(path: str, result) -> None:
 
 
 def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
-             meshcat=None) -> dict:
+             meshcat=None, humanoid_replay: bool = False) -> dict:
     """Runs one push-recovery scenario and writes its outputs into `output_dir`.
 
     Args:
@@ -63,6 +64,9 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
             replay.html (created if missing).
         progress: progress(t, total) callback, or None.
         meshcat: a Meshcat to also show the replay live in, or None.
+        humanoid_replay: for the reduced model, also show its motion on the humanoid
+            through the IK, without physics (the paper's Fig 4): fig4_snapshots.png and
+            humanoid_replay.html.
 
     Returns:
         The summary (the content of summary.json).
@@ -92,6 +96,22 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     if html is not None:
         with open(os.path.join(output_dir, "replay.html"), "w", encoding="utf-8") as f:
             f.write(html)
+    kinematic = None
+    if humanoid_replay and scenario.model == "reduced":
+        # The paper's Fig 4: the reduced model's motion on the humanoid, by IK alone.
+        from balance_mpc.diagrams.kinematic_replay import (
+            fig4_snapshots, kinematic_humanoid_trajectory, record_kinematic_replay)
+        trajectory = kinematic_humanoid_trajectory(result, scenario)
+        fig4_snapshots(result, scenario, os.path.join(output_dir, "fig4_snapshots.png"),
+                       trajectory=trajectory)
+        kinematic = "fig4_snapshots.png"
+        if meshcat is not None:
+            meshcat.Delete()
+            with open(os.path.join(output_dir, "humanoid_replay.html"), "w",
+                      encoding="utf-8") as f:
+                f.write(record_kinematic_replay(result, scenario, meshcat,
+                                                trajectory=trajectory))
+            kinematic += ", humanoid_replay.html"
     simulated = float(result.times_s[-1])
     summary = {
         "model": scenario.model,
@@ -113,6 +133,7 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
         "planner_statuses": sorted({r.status for r in result.planner_ticks}),
         "verdict": result.verdict,
         "replay": replay,
+        "humanoid_replay": kinematic,
         "scenario_used": dataclasses.asdict(scenario),
     }
     with open(os.path.join(output_dir, "summary.json"), "w") as f:
@@ -170,6 +191,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--model", choices=["reduced", "whole_body"],
                    help="the paper's reduced model (default) or the whole-body humanoid "
                         "in contact (steps of at least 0.3 s)")
+    p.add_argument("--humanoid-replay", action="store_true",
+                   help="reduced model: also show its motion on the humanoid by IK, "
+                        "without physics (Fig 4 snapshots)")
+    p.add_argument("--meshcat", action="store_true",
+                   help="also serve a live Meshcat (its URL is printed) and wait for "
+                        "Enter at the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     f = sub.add_parser("figures", help="regenerate the paper's Figures 1, 2, 3, 5")
     f.add_argument("--out", required=True, help="output folder")
@@ -178,11 +205,21 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         if args.command == "push":
             scenario = _scenario_from_args(args)
+            live = None
+            if args.meshcat:
+                from pydrake.geometry import Meshcat
+                live = Meshcat()
+                print(f"live Meshcat at {live.web_url()}")
             summary = run_push(scenario=scenario, output_dir=args.out,
-                               progress=None if args.quiet else _progress)
+                               progress=None if args.quiet else _progress, meshcat=live,
+                               humanoid_replay=args.humanoid_replay)
             print(summary["verdict"])
             print(f"wrote {args.out}/summary.json, log.csv, recovery.png"
-                  + (", replay.html" if summary["replay"] == "replay.html" else ""))
+                  + (", replay.html" if summary["replay"] == "replay.html" else "")
+                  + (f", {summary['humanoid_replay']}" if summary["humanoid_replay"]
+                     else ""))
+            if live is not None and sys.stdin is not None and sys.stdin.isatty():
+                input("press Enter to close the live Meshcat ")
             return 0 if summary["recovered"] else 1
         from balance_mpc.diagrams.figures import write_figures
         data = write_figures(args.out, progress=lambda s: print(s, file=sys.stderr))

@@ -67,3 +67,14 @@ def test_console_script_is_installed(tmp_path):
     r = subprocess.run([sys.executable, "-m", "balance_mpc.diagrams", "--help"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "push" in r.stdout and "figures" in r.stdout
+
+
+def test_humanoid_replay_option(tmp_path, allow_meshcat):
+    """`push --humanoid-replay` also shows the reduced model's motion on the humanoid
+    through the IK (the paper's Fig 4): fig4_snapshots.png and humanoid_replay.html."""
+    assert main(["push", "--out", str(tmp_path), "--quiet", "--humanoid-replay",
+                 "--duration", "1.5"]) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["humanoid_replay"] == "fig4_snapshots.png, humanoid_replay.html"
+    assert (tmp_path / "fig4_snapshots.png").read_bytes()[:4] == b"\x89PNG"
+    assert "meshcat" in (tmp_path / "humanoid_replay.html").read_text().lower()
