@@ -217,9 +217,17 @@ class BalanceMpcCore:
             k = int(np.argmin(vals))
             d1, d2 = float(np.clip(grid[k], lo1, hi1)), float(grid[k])
             half = grid[1] - grid[0]  # the basin is within one grid spacing
+        if not cold_scan:
+            # Warm (real-time iteration): the optimum moves little in one tick, so one
+            # Newton step per duration from central differences (5 QPs, 1 more at the
+            # step) tracks it; Brent below is the fallback when the step is clipped.
+            stepped = self._newton_durations(value, d1, d2, (lo1, hi1), (lo2, hi2),
+                                             keep_stepping)
+            if stepped is not None:
+                return self._finish(evaluate(*stepped), state, stepped)
         # Brent in a bracket around the start (the scan's best point, or the last tick's
-        # optimum, which moves little in one tick), widened to the whole range when the
-        # optimum lands on the bracket's edge; D1, D2 (and D1 again after a scan).
+        # optimum), widened to the whole range when the optimum lands on the bracket's
+        # edge; D1, D2 (and D1 again after a scan).
         sweeps = ((0, 1, 0) if cold_scan else (0, 1)) if keep_stepping else (0,)
         for coordinate in sweeps:
             lo, hi = (lo1, hi1) if coordinate == 0 else (lo2, hi2)
@@ -242,11 +250,57 @@ class BalanceMpcCore:
                 d1 = current
             else:
                 d2 = current
-        best = evaluate(d1, d2)
+        return self._finish(evaluate(d1, d2), state, (d1, d2))
+
+    def _finish(self, best: Candidate, state: MeasuredState, d) -> Candidate:
         if not best.solution.success:
             # Re-check the best schedule with the second solver before calling it failed.
-            best = self.solve_schedule(state, best.schedule, d1, d2, verify_failure=True)
+            best = self.solve_schedule(state, best.schedule, d[0], d[1],
+                                       verify_failure=True)
         return best
+
+    @staticmethod
+    def _newton_durations(value, d1, d2, b1, b2, both: bool, h: float = 0.01,
+                          max_step: float = 0.03):
+        """One safeguarded Newton step on each duration, or None to fall back.
+
+        The optimal cost at x - h, x, x + h (clipped to the bounds) defines a parabola;
+        where it is convex the step goes to its vertex, projected onto the bounds, else
+        to the better neighbour. The best point evaluated is returned; None when the
+        step is longer than max_step (the optimum moved far: a bracketed search should
+        find it) or a point is infeasible.
+        """
+        f0 = value(d1, d2)
+        if f0 >= _INFEASIBLE_COST:
+            return None
+        point, best_f = [d1, d2], f0
+        for k, (lo, hi) in enumerate((b1, b2) if both else (b1,)):
+            x = point[k]
+            if hi - lo < 2 * h:
+                continue
+            # Three points h apart around x, shifted inside the bounds at a bound.
+            xm = float(np.clip(x - h, lo, hi - 2 * h))
+            xc, xp = xm + h, xm + 2 * h
+            args = lambda v: (v, point[1]) if k == 0 else (point[0], v)
+            fm, fc, fp = value(*args(xm)), value(*args(xc)), value(*args(xp))
+            if max(fm, fc, fp) >= _INFEASIBLE_COST:
+                return None
+            # The parabola through them: convex -> its vertex, projected onto the
+            # bounds; flat or concave -> the best of the three.
+            curvature = (fp - 2 * fc + fm) / h**2
+            if curvature > 1e-9:
+                slope = (fp - fm) / (2 * h)  # at xc
+                x_new = float(np.clip(xc - slope / curvature, lo, hi))
+                if abs(x_new - x) > max_step:
+                    return None  # far, and not against a bound: search instead
+            else:
+                x_new = min(((fm, xm), (fc, xc), (fp, xp)))[1]
+            f_new = value(*args(x_new))
+            for xv, fv in ((x_new, f_new), (xm, fm), (xc, fc), (xp, fp)):
+                if fv < best_f:
+                    best_f, point[k] = fv, xv
+            f0 = best_f
+        return tuple(point)
 
     def solve_step(self, state: MeasuredState, gait: GaitState, t: float,
                    first_foot: int, cold: bool, keep_stepping: bool = True,
@@ -459,7 +513,9 @@ class BalanceMpcCore:
         return dataclasses.replace(
             gait, swing_foot=first.foot, liftoff_time_s=liftoff,
             touchdown_time_s=t + first.touchdown_s, target_m=float(x[L.foot(0)]),
-            durations_s=(total1, chosen.d2 if keep and chosen.d2 > 0 else total1),
+            # A plan that stops has no D2 of its own: keep the last one as the guess.
+            durations_s=(total1, chosen.d2 if keep and chosen.d2 > 0
+                         else gait.durations_s[1]),
             keep_stepping=keep, next_target_m=float(x[L.foot(1)]) if keep else 0.0,
             grouping=first.fixed_landing_m is not None)
 
