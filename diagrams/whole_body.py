@@ -347,7 +347,8 @@ class WholeBodyResult:
         feet: (k, 8) measured feet [x, xdot, 0, in_contact] (contact from forces).
         ground_force: (k,) horizontal ground force on the humanoid (N).
         push_force: (k,) horizontal push (N).
-        steps: the steps taken, from the measured feet contacts.
+        steps: the steps taken: the measured swings (contact from the feet's normal
+            forces, with hysteresis) during which the plan had that foot in the air.
         recovered: whether the body came to rest without falling.
         fall_time_s: when it fell (s), or None.
         rest_time_s: from when on the CoM speed stayed below the rest speed (s), or None.
@@ -371,6 +372,8 @@ class WholeBodyResult:
         real_time_factor: simulated time / wall time.
         state: (k, nq + nv) the plant's state [q; v].
         sole_heights: (k, 2) height of the lower of the heel and toe of each sole (m).
+        unplanned_lifts: measured swings of a foot the plan had on the ground all the
+            while (a stance foot thrown off the ground), not counted in `steps`.
     """
 
     times_s: np.ndarray
@@ -407,6 +410,7 @@ class WholeBodyResult:
     real_time_factor: float
     state: np.ndarray
     sole_heights: np.ndarray
+    unplanned_lifts: List[StepRecord]
 
 
 class _FallMonitor:
@@ -517,20 +521,50 @@ def InitialVelocities(plant: MultibodyPlant, positions: np.ndarray,
     return v * (com_velocity_mps / vc)
 
 
-def _steps_from_contacts(times: np.ndarray, feet: np.ndarray, sole_heights: np.ndarray, *,
-                         min_air_s: float = 0.03, min_contact_s: float = 0.02,
-                         min_lift_m: float = 0.01) -> List[StepRecord]:
-    """The steps in a log of measured feet: each time a foot lost contact for at least
-    `min_air_s` (s) and its sole rose `min_lift_m` (m) above the ground meanwhile. A
-    shorter loss of contact, or one without a lift (a foot on the ground carrying
-    almost no load), is not a step; a touch shorter than `min_contact_s` inside a swing
-    (a scuff) does not end it. Both feet stand on the ground at the first sample (the
-    initial stance; the plant reports no contact before its first step)."""
-    steps = []
+def _contact_with_hysteresis(normal_force: np.ndarray, on_N: float,
+                             off_N: float) -> np.ndarray:
+    """Whether a foot is on the ground, per sample, from its normal force (N): it lands
+    when the force exceeds `on_N` and lifts off when it falls below `off_N` < on_N, so
+    that a loaded foot whose force flickers around one threshold does not chatter. The
+    first sample is on the ground (the initial stance)."""
+    contact = np.zeros(len(normal_force), bool)
+    state = True
+    for k, f in enumerate(normal_force):
+        if k > 0:
+            state = f > off_N if state else f > on_N
+        contact[k] = state
+    return contact
+
+
+def _steps_from_contacts(times: np.ndarray, normal_forces: np.ndarray, feet_x: np.ndarray,
+                         sole_heights: np.ndarray, planned_contact: np.ndarray, *,
+                         on_N: float = 50.0, off_N: float = 5.0, min_air_s: float = 0.03,
+                         min_contact_s: float = 0.02, min_lift_m: float = 0.01):
+    """The steps in a log of measured feet, and the lifts the plan did not ask for.
+
+    A foot is on the ground by its normal force with hysteresis (lands above `on_N`,
+    lifts off below `off_N`, N). A swing is each time a foot left the ground for at
+    least `min_air_s` (s) and its sole rose `min_lift_m` (m) meanwhile; a shorter loss
+    of contact, or one without a lift (a foot on the ground carrying almost no load),
+    is not one; a touch shorter than `min_contact_s` inside a swing (a scuff) does not
+    end it. A swing is a step when the plan (the swing-foot interpolator) has that foot
+    in the air at some time during it; otherwise it is an unplanned lift (a stance foot
+    thrown off the ground), reported apart and not counted as a step.
+
+    Args:
+        times: (k,) sample times (s).
+        normal_forces: (k, 2) normal force on the left, the right foot (N).
+        feet_x: (k, 2) ankle x of the left, the right foot (m).
+        sole_heights: (k, 2) height of the lower sole point of each foot (m).
+        planned_contact: (k, 2) whether the plan has each foot on the ground.
+
+    Returns:
+        (steps, unplanned lifts), each a list of StepRecord sorted by lift-off.
+    """
+    steps, unplanned = [], []
     for foot in (0, 1):
-        contact = feet[:, 4 * foot + 3] > 0.5
-        contact[0] = True
-        x = feet[:, 4 * foot]
+        contact = _contact_with_hysteresis(normal_forces[:, foot], on_N, off_N)
+        x = feet_x[:, foot]
         runs, start = [], 0
         for k in range(1, len(contact) + 1):
             if k == len(contact) or contact[k] != contact[start]:
@@ -552,9 +586,12 @@ def _steps_from_contacts(times: np.ndarray, feet: np.ndarray, sole_heights: np.n
             land = min(b, len(times) - 1)
             if times[land] - times[a] >= min_air_s and \
                     np.max(sole_heights[a:b, foot]) >= min_lift_m:
-                steps.append(StepRecord(foot, float(times[a - 1]), float(times[land]),
-                                        float(x[a - 1]), float(x[land])))
-    return sorted(steps, key=lambda s: s.liftoff_time_s)
+                record = StepRecord(foot, float(times[a - 1]), float(times[land]),
+                                    float(x[a - 1]), float(x[land]))
+                planned = not np.all(planned_contact[a:b, foot])
+                (steps if planned else unplanned).append(record)
+    order = lambda s: s.liftoff_time_s  # noqa: E731
+    return sorted(steps, key=order), sorted(unplanned, key=order)
 
 
 def _SoleHeights(plant: MultibodyPlant, states: np.ndarray) -> np.ndarray:
@@ -644,7 +681,10 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
     cop = ground[:, GR_COP]
     state = logs["state"].data().T
     sole_heights = _SoleHeights(sim.plant, state)
-    steps = _steps_from_contacts(times, feet, sole_heights)
+    feet_plan = logs["feet_plan"].data().T
+    steps, unplanned = _steps_from_contacts(
+        times, ground[:, [GR_LEFT_N, GR_RIGHT_N]], feet[:, [0, 4]], sole_heights,
+        feet_plan[:, [3, 7]] > 0.5)
     recovered, rest_time, verdict = judge_outcome(
         times, com, trunk, feet, steps, b, scenario.rest_speed_mps, monitor.fall_time_s,
         monitor.reason)
@@ -659,7 +699,7 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
         planner_ticks=list(sim.plan_logger.records), wall_time_s=wall, verdict=verdict,
         fall_reason=monitor.reason, com_plan=com_plan, trunk_plan=trunk_plan,
         cop_plan=cop_plan, hip_torque_plan=logs["hip_torque_plan"].data()[0],
-        feet_plan=logs["feet_plan"].data().T, ground_normal_force=ground[:, GR_FZ],
+        feet_plan=feet_plan, ground_normal_force=ground[:, GR_FZ],
         foot_normal_forces=ground[:, [GR_LEFT_N, GR_RIGHT_N]],
         actuation=u, cop_rms_error_m=_rms(np.where(supported, cop - cop_plan, np.nan)),
         com_rms_error_m=_rms(com[:, 0] - com_plan[:, 0]),
@@ -670,4 +710,4 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
         else math.nan,
         qp_failures=sim.controller.failures,
         real_time_factor=sim_time / wall if wall > 0 else math.inf,
-        state=state, sole_heights=sole_heights)
+        state=state, sole_heights=sole_heights, unplanned_lifts=unplanned)

@@ -7,7 +7,8 @@ from pydrake.geometry import Meshcat
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M,
                                              MakePushRecoverySimulation,
-                                             WholeBodyScenario, simulate_whole_body)
+                                             WholeBodyScenario, _steps_from_contacts,
+                                             simulate_whole_body)
 from balance_mpc.models.parameters import PushParameters
 
 NO_PUSH = PushParameters(magnitude_body_weights=0.0)
@@ -137,6 +138,47 @@ def test_fig4_trunk_within_its_limits(fig4):
     b = WholeBodyScenario().body
     assert np.max(fig4.trunk[:, 0]) <= b.theta_max_rad + 0.05
     assert np.min(fig4.trunk[:, 0]) >= b.theta_min_rad - 0.05
+
+
+def test_fig4_steps_are_planned_swings_of_at_least_0p15_s(fig4):
+    """Fig 4 push: every step found in the measured contacts is one the plan asked for
+    and lasts at least the planner's shortest step for the paper, 0.15 s (no flicker
+    of a contact counts as a step)."""
+    assert len(fig4.steps) >= 1
+    for step in fig4.steps:
+        assert step.duration_s >= 0.15, step
+
+
+def test_step_extraction_debounces_contacts():
+    """Hand-made logs (5 ms): a loaded foot whose normal force flickers around the
+    estimator's 20 N threshold takes no step (hysteresis: it lifts off only below
+    5 N); a swing the plan asks for, 0.2 s long and 3 cm high, is one step with its
+    times and positions; the same lift of a foot the plan keeps on the ground is an
+    unplanned lift, not a step; a 0.01 s touch inside a swing does not split it."""
+    t = np.arange(0.0, 1.0, 0.005)
+    k = len(t)
+    force = np.full((k, 2), 400.0)
+    force[40:60, 0] = np.where(np.arange(20) % 2 == 0, 15.0, 30.0)  # chatter, left
+    x = np.zeros((k, 2))
+    heights = np.zeros((k, 2))
+    planned = np.ones((k, 2), bool)
+    swing = slice(100, 140)  # right foot in the air 0.5 .. 0.7 s
+    force[swing, 1] = 0.0
+    force[118:120, 1] = 60.0  # a 10 ms scuff
+    heights[swing, 1] = 0.03
+    x[100:, 1] = np.linspace(0.0, 0.3, k - 100)
+    x[140:, 1] = x[140, 1]
+    planned[swing, 1] = False
+    steps, unplanned = _steps_from_contacts(t, force, x, heights, planned)
+    assert len(steps) == 1 and unplanned == []
+    s = steps[0]
+    assert s.foot == 1
+    assert s.liftoff_time_s == pytest.approx(0.495) and s.touchdown_time_s == \
+        pytest.approx(0.7)
+    assert s.landing_m == pytest.approx(x[140, 1])
+    planned[:] = True
+    steps, unplanned = _steps_from_contacts(t, force, x, heights, planned)
+    assert steps == [] and len(unplanned) == 1 and unplanned[0].foot == 1
 
 
 def test_small_push_recovered_without_a_step():
