@@ -147,9 +147,14 @@ class QpWorkspace:
     def solve_osqp(self, warm_start: Optional[np.ndarray] = None) -> QpSolution:
         """The fast path: update the persistent OSQP workspace and solve, warm-started."""
         start = time.perf_counter()
-        p_new = np.triu(self._Ps != 0.0) & ~self._p_mask
-        a_new = (self._As != 0.0) & ~self._a_mask
-        if self._osqp is None or p_new.any() or a_new.any():
+        # A nonzero outside the pattern? Counting is enough: the pattern's entries are
+        # gathered for the update anyway, and a full boolean scan costs more.
+        fits = self._osqp is not None and \
+            np.count_nonzero(np.triu(self._Ps)) == \
+            np.count_nonzero(self._Ps[self._p_rows, self._p_cols]) and \
+            np.count_nonzero(self._As) == \
+            np.count_nonzero(self._As[self._a_rows, self._a_cols])
+        if not fits:
             self._p_mask |= np.triu(self._Ps != 0.0)
             self._p_mask[np.diag_indices(self.nx)] = True
             self._a_mask |= self._As != 0.0
