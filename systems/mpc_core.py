@@ -196,7 +196,9 @@ class BalanceMpcCore:
             if k not in cache:
                 sch = self.schedule_for(gait, t, d1, d2, first_foot, keep_stepping,
                                         direction=direction)
-                cache[k] = self.solve_schedule(state, sch, d1, d2, verify_failure=False)
+                # A failed OSQP solve is re-checked (Clarabel) even inside the search:
+                # taken as infeasible, a spurious failure steers it to a wrong basin.
+                cache[k] = self.solve_schedule(state, sch, d1, d2, verify_failure=True)
             return cache[k]
 
         def value(d1, d2) -> float:
@@ -211,45 +213,56 @@ class BalanceMpcCore:
         d1 = float(np.clip(guess[0], lo1, hi1))
         d2 = float(np.clip(guess[1], lo2, hi2))
         half = _WARM_BRACKET_S
+        starts = [(d1, d2)]
         if cold_scan:
+            # Two lines of a coarse grid: equal durations, and every later step as long
+            # as allowed (a quick first step then slow ones is a basin of its own). The
+            # search runs from the best point of each line; the better result wins.
             grid = np.linspace(lo2, hi2, 8)
-            vals = [value(np.clip(g, lo1, hi1), g) for g in grid]
-            k = int(np.argmin(vals))
-            d1, d2 = float(np.clip(grid[k], lo1, hi1)), float(grid[k])
+            lines = [[(float(np.clip(g, lo1, hi1)), float(g)) for g in grid]]
+            if keep_stepping:
+                lines.append([(float(np.clip(g, lo1, hi1)), float(hi2)) for g in grid])
+            starts = [min(line, key=lambda p: value(*p)) for line in lines]
             half = grid[1] - grid[0]  # the basin is within one grid spacing
-        if not cold_scan:
+        else:
             # Warm (real-time iteration): the optimum moves little in one tick, so one
-            # Newton step per duration from central differences (5 QPs, 1 more at the
-            # step) tracks it; Brent below is the fallback when the step is clipped.
+            # Newton step per duration from a 3-point parabola (about 6 QPs) tracks it;
+            # the bracketed search below is the fallback when the step is too long.
             stepped = self._newton_durations(value, d1, d2, (lo1, hi1), (lo2, hi2),
                                              keep_stepping)
             if stepped is not None:
                 return self._finish(evaluate(*stepped), state, stepped)
-        # Brent in a bracket around the start (the scan's best point, or the last tick's
-        # optimum), widened to the whole range when the optimum lands on the bracket's
-        # edge; D1, D2 (and D1 again after a scan).
+        # Brent in a bracket around each start (a scan's best point, or the last
+        # tick's optimum), widened to the whole range when the optimum lands on the
+        # bracket's edge; D1, D2 (and D1 again after a scan).
         sweeps = ((0, 1, 0) if cold_scan else (0, 1)) if keep_stepping else (0,)
-        for coordinate in sweeps:
-            lo, hi = (lo1, hi1) if coordinate == 0 else (lo2, hi2)
-            current = d1 if coordinate == 0 else d2
-            f = (lambda x: value(x, d2)) if coordinate == 0 else (lambda x: value(d1, x))
-            for width in ((half, None) if half is not None else (None,)):
-                a, b = (lo, hi) if width is None else (max(lo, current - width),
-                                                       min(hi, current + width))
-                if b - a < tol:
-                    break
-                res = minimize_scalar(f, bounds=(a, b), method="bounded",
-                                      options=dict(xatol=tol))
-                # Brent can miss an optimum lying on a bound: compare with the start.
-                x = float(min([(f(res.x), res.x), (f(current), current)])[1])
-                on_edge = (x - a < 2 * tol and a > lo) or (b - x < 2 * tol and b < hi)
-                current = x
-                if not on_edge:
-                    break
-            if coordinate == 0:
-                d1 = current
-            else:
-                d2 = current
+        results = []
+        for d1, d2 in dict.fromkeys(starts):
+            for coordinate in sweeps:
+                lo, hi = (lo1, hi1) if coordinate == 0 else (lo2, hi2)
+                current = d1 if coordinate == 0 else d2
+                f = (lambda x: value(x, d2)) if coordinate == 0 else \
+                    (lambda x: value(d1, x))
+                for width in (half, None):
+                    a_, b_ = (lo, hi) if width is None else (max(lo, current - width),
+                                                           min(hi, current + width))
+                    if b_ - a_ < tol:
+                        break
+                    res = minimize_scalar(f, bounds=(a_, b_), method="bounded",
+                                          options=dict(xatol=tol))
+                    # Brent can miss an optimum on a bound: compare with the start.
+                    x = float(min([(f(res.x), res.x), (f(current), current)])[1])
+                    on_edge = (x - a_ < 2 * tol and a_ > lo) or \
+                        (b_ - x < 2 * tol and b_ < hi)
+                    current = x
+                    if not on_edge:
+                        break
+                if coordinate == 0:
+                    d1 = current
+                else:
+                    d2 = current
+            results.append((value(d1, d2), d1, d2))
+        _, d1, d2 = min(results)
         return self._finish(evaluate(d1, d2), state, (d1, d2))
 
     def _finish(self, best: Candidate, state: MeasuredState, d) -> Candidate:
