@@ -274,6 +274,27 @@ def judge_outcome(times, com, trunk, feet, steps, body, rest_speed_mps: float,
     return recovered, rest_time, verdict
 
 
+def advance_with_progress(simulator: Simulator, duration_s: float,
+                          progress: Optional[Callable[[float, float], None]]) -> float:
+    """Initialises and advances `simulator` to `duration_s` in 0.1 s pieces, calling
+    progress(t, duration) after each, and stopping early at a termination (a fall).
+
+    Returns:
+        The wall time it took (s).
+    """
+    start = time.perf_counter()
+    simulator.Initialize()
+    t = 0.0
+    while t < duration_s - 1e-12:
+        t = min(duration_s, t + 0.1)
+        status = simulator.AdvanceTo(t)
+        if progress is not None:
+            progress(simulator.get_context().get_time(), duration_s)
+        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+            break
+    return time.perf_counter() - start
+
+
 def simulate_reduced(scenario: Scenario, *,
                      progress: Optional[Callable[[float, float], None]] = None
                      ) -> ReducedResult:
@@ -293,17 +314,7 @@ def simulate_reduced(scenario: Scenario, *,
     integrator.set_maximum_step_size(LOG_PERIOD_S)
     monitor = _FallMonitor(sim)
     simulator.set_monitor(monitor)
-    start = time.perf_counter()
-    simulator.Initialize()
-    t, T = 0.0, scenario.duration_s
-    while t < T - 1e-12:
-        t = min(T, t + 0.1)
-        status = simulator.AdvanceTo(t)
-        if progress is not None:
-            progress(simulator.get_context().get_time(), T)
-        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
-            break
-    wall = time.perf_counter() - start
+    wall = advance_with_progress(simulator, scenario.duration_s, progress)
     root = simulator.get_context()
     logs = {k: v.FindLog(root) for k, v in sim.loggers.items()}
     times = logs["com"].sample_times()

@@ -26,7 +26,6 @@ knees are a singularity from which no joint acceleration lifts a foot.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional
 
@@ -41,7 +40,8 @@ from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBui
                                        EventStatus, LeafSystem)
 from pydrake.systems.primitives import Adder, LogVectorOutput, MatrixGain, VectorLogSink
 
-from balance_mpc.diagrams.reduced_model import StepRecord, judge_outcome
+from balance_mpc.diagrams.reduced_model import (StepRecord, advance_with_progress,
+                                               judge_outcome)
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
                                          HumanoidPlantConfig, StandingPosition)
@@ -645,17 +645,7 @@ def simulate_whole_body(scenario: Scenario, *,
     simulator.set_monitor(monitor)
     if sim.visualizer is not None:
         sim.visualizer.StartRecording()
-    start = time.perf_counter()
-    simulator.Initialize()
-    t, T = 0.0, scenario.duration_s
-    while t < T - 1e-12:
-        t = min(T, t + 0.1)
-        status = simulator.AdvanceTo(t)
-        if progress is not None:
-            progress(simulator.get_context().get_time(), T)
-        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
-            break
-    wall = time.perf_counter() - start
+    wall = advance_with_progress(simulator, scenario.duration_s, progress)
     if sim.visualizer is not None:
         sim.visualizer.StopRecording()
         sim.visualizer.PublishRecording()
