@@ -5,8 +5,6 @@ looser bisection, the same claims.
 """
 
 import json
-import math
-import os
 
 import numpy as np
 import pytest
@@ -73,7 +71,6 @@ def test_fig2_ankle_saturates_before_the_hip_rises(fig2):
     limit (m g times the toe's reach); where it first saturates the hip torque is
     still below 5 % of tau_max; the hip torque then grows with the push."""
     c = fig2.ankle_hip
-    v = fig2.velocities_mps
     rec = np.array(c["recovered"])
     ankle = np.array(c["peak_ankle_Nm"])[rec]
     hip = np.array(c["peak_hip_Nm"])[rec]
