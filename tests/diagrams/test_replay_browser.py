@@ -4,8 +4,11 @@ Needs Debian's chromium (.ci/run installs it); marked `browser`, so the plain te
 command leaves it out and CI runs it as a step of its own (`pytest -m browser`).
 """
 
+import os
 import shutil
+import signal
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -18,17 +21,41 @@ pytestmark = pytest.mark.browser
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-def screenshot(html_path, png_path, tmp_path):
-    """Headless Chromium's screenshot of a local HTML file (no network)."""
+def screenshot(html_path, png_path, tmp_path, attempts=3, timeout_s=90.0):
+    """Headless Chromium's screenshot of a local HTML file (no network).
+
+    Chromium usually takes 3-8 s here, but now and then (one CI run in several) it
+    writes nothing and never exits. So each attempt runs in its own process group with a
+    fresh profile, is over when the PNG is written and has stopped growing (or Chromium
+    exits), and is killed, group and all, after `timeout_s`; then it is tried again, up
+    to `attempts` times. The image is checked by the caller, never here."""
     assert CHROMIUM, "chromium is needed: apt-get install chromium (CI installs it)"
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-           "--no-first-run", "--disable-background-networking",
-           "--disable-component-update", "--disable-sync",
-           f"--user-data-dir={tmp_path / 'chrome'}", "--window-size=1000,700",
-           "--virtual-time-budget=10000", f"--screenshot={png_path}",
-           f"file://{html_path}"]
-    subprocess.run(cmd, capture_output=True, timeout=120, check=False)
-    return np.asarray(Image.open(png_path).convert("RGB"), float)
+    log = []
+    for attempt in range(attempts):
+        png_path.unlink(missing_ok=True)
+        cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+               "--no-first-run", "--disable-background-networking",
+               "--disable-component-update", "--disable-sync",
+               f"--user-data-dir={tmp_path / f'chrome{attempt}'}", "--window-size=1000,700",
+               "--virtual-time-budget=10000", f"--screenshot={png_path}",
+               f"file://{html_path}"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+        start, size = time.monotonic(), -1
+        while time.monotonic() - start < timeout_s:
+            time.sleep(0.5)
+            new_size = png_path.stat().st_size if png_path.exists() else -1
+            if (new_size > 0 and new_size == size) or proc.poll() is not None:
+                break
+            size = new_size
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        if png_path.exists() and png_path.stat().st_size > 0:
+            return np.asarray(Image.open(png_path).convert("RGB"), float)
+        log.append(f"attempt {attempt + 1}: no screenshot after "
+                   f"{time.monotonic() - start:.0f} s (exit {proc.returncode})")
+    raise AssertionError("Chromium wrote no screenshot: " + "; ".join(log))
 
 
 def coloured_fraction(img):
