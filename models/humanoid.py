@@ -29,6 +29,7 @@ sagittal plane as a 2D plot (x right, z up, counter-clockwise positive). Use
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -144,6 +145,39 @@ def HumanoidPackageXml() -> str:
     return str(Path(__file__).resolve().parent / "humanoid" / "package.xml")
 
 
+def _network_denied() -> bool:
+    """Whether DRAKE_ALLOW_NETWORK denies Drake's package downloads: it lists the
+    allowed components ("package_map", "meshcat"); "none" or a list without
+    "package_map" denies them (unset or empty allows everything)."""
+    allowed = os.environ.get("DRAKE_ALLOW_NETWORK", "")
+    return bool(allowed) and "package_map" not in allowed.split(":")
+
+
+def HumanoidParser(plant: MultibodyPlant) -> Parser:
+    """A Parser for `plant` that knows the package `balance_mpc`, and that works offline.
+
+    With DRAKE_ALLOW_NETWORK denying downloads (e.g. "none"), Drake refuses to build
+    any Parser unless its remote package `drake_models` is already in the download
+    cache, even though this model never uses it. Then the Parser is built with
+    downloads briefly allowed (registering a remote downloads nothing) and
+    `drake_models` is removed from its package map at once, so any reference to it
+    fails at once and nothing is ever fetched.
+    """
+    if not _network_denied():
+        parser = Parser(plant)
+    else:
+        saved = os.environ["DRAKE_ALLOW_NETWORK"]
+        os.environ["DRAKE_ALLOW_NETWORK"] = "package_map"
+        try:
+            parser = Parser(plant)
+        finally:
+            os.environ["DRAKE_ALLOW_NETWORK"] = saved
+        if parser.package_map().Contains("drake_models"):
+            parser.package_map().Remove("drake_models")
+    parser.package_map().AddPackageXml(HumanoidPackageXml())
+    return parser
+
+
 def HumanoidPlantConfig(time_step_s: float = 1e-3) -> MultibodyPlantConfig:
     """The plant configuration the humanoid is tuned for.
 
@@ -193,8 +227,7 @@ def AddHumanoid(plant: MultibodyPlant, *,
             "a MultibodyPlant registered with a SceneGraph (use AddMultibodyPlant), "
             "so that the feet can touch the ground")
 
-    parser = Parser(plant)
-    parser.package_map().AddPackageXml(HumanoidPackageXml())
+    parser = HumanoidParser(plant)
     (instance,) = parser.AddModels(url=HumanoidNames.URL)
 
     _CheckModelMatchesBody(plant, instance, p.body)

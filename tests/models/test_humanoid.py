@@ -20,6 +20,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.humanoid import (
+    HumanoidParser,
     AddHumanoid,
     HumanoidNames,
     HumanoidPackageXml,
@@ -300,3 +301,19 @@ def test_standing_simulation_feet_carry_the_weight():
     z_hip = plant.GetBodyByName(HumanoidNames.TRUNK).EvalPoseInWorld(
         plant_context).translation()[2]
     assert z_hip == pytest.approx(hip_height, abs=0.01)
+
+
+def test_loads_offline_without_any_drake_models_cache(tmp_path, monkeypatch):
+    """A user's machine with DRAKE_ALLOW_NETWORK=none and an empty download cache: a
+    bare Parser refuses to be built (Drake wants drake_models cached), the humanoid's
+    still loads, and its package map has no drake_models left to fetch."""
+    monkeypatch.setenv("DRAKE_ALLOW_NETWORK", "none")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "empty_cache"))
+    with pytest.raises(RuntimeError, match="drake_models"):
+        Parser(MultibodyPlant(0.0))
+    _, plant, instance = MakePlant()
+    assert plant.num_positions(instance) > 0
+    parser = HumanoidParser(MultibodyPlant(0.0))
+    assert not parser.package_map().Contains("drake_models")
+    assert parser.package_map().Contains(HumanoidNames.PACKAGE)
+    assert os.environ["DRAKE_ALLOW_NETWORK"] == "none"
