@@ -310,6 +310,14 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Optional[str]):
+    """Lays the figure out, writes it to `path` (PNG, 120 dpi) if given, returns it."""
+    fig.tight_layout()
+    if path:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
 def plot_fig1(f: Fig1, path: Optional[str] = None):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -321,10 +329,7 @@ def plot_fig1(f: Fig1, path: Optional[str] = None):
     ax.set_title(f"Fig 1: post-impact CoM velocity {f.velocity_mps} m/s")
     ax.set_yscale("log")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    if path:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _save(fig, path)
 
 
 def plot_fig2(f: Fig2, path: Optional[str] = None):
@@ -348,10 +353,7 @@ def plot_fig2(f: Fig2, path: Optional[str] = None):
     ax.set_ylabel("peak torque (N m)")
     ax.set_title("Fig 2: ankle and hip strategies, no stepping")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    if path:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _save(fig, path)
 
 
 def plot_fig3(f: Fig3, path: Optional[str] = None):
@@ -364,10 +366,7 @@ def plot_fig3(f: Fig3, path: Optional[str] = None):
     ax.set_ylabel("first step length (m)")
     ax.set_title(f"Fig 3: step duration fixed to {f.step_duration_s} s")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    if path:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _save(fig, path)
 
 
 def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str] = None):
@@ -399,10 +398,7 @@ def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str
     for a in axs[1]:
         a.set_xlabel("time (s)")
     fig.suptitle("Fig 5: 1.5 m g for 0.05 s forward at the CoM; " + r.verdict)
-    fig.tight_layout()
-    if path:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _save(fig, path)
 
 
 # ---- all of them ----------------------------------------------------------------------
