@@ -790,7 +790,7 @@ def solve_durations_with_ipopt(core: BalanceMpcCore, state: MeasuredState,
     # 2e-6 constraint violations).
     fresh = BalanceMpcCore(core.body, core.weights, core.mpc)
     qp_cost = fresh.solve_schedule(state, schedule, best.d1, best.d2).cost
-    exact = _exact_qp_cost(core.problem.build(state, schedule))
+    exact = exact_qp_cost(core.problem.build(state, schedule))
     return IpoptReference(
         d1=best.d1, d2=best.d2, cost=best.cost, x=best.x, success=best.success,
         solver_status=best.status, wall_time_s=time.perf_counter() - start,
@@ -802,7 +802,7 @@ def solve_durations_with_ipopt(core: BalanceMpcCore, state: MeasuredState,
         cells=list(results.values()))
 
 
-def _exact_qp_cost(qp) -> float:
+def exact_qp_cost(qp) -> float:
     """The optimal cost of a QP by Clarabel (an interior-point method, through Drake):
     a check of the x part that does not rest on the production path's OSQP."""
     prog = MathematicalProgram()

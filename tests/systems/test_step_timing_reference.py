@@ -15,14 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
-from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from balance_mpc.models import quintic
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_core import BalanceMpcCore, Candidate, GaitState
 from balance_mpc.systems.mpc_problem import MeasuredState
 from balance_mpc.systems.plan import RIGHT
-from balance_mpc.systems.step_timing_reference import (IpoptReference, _Problem,
+from balance_mpc.systems.step_timing_reference import (IpoptReference, _Problem, exact_qp_cost,
                                                         solve_durations_with_ipopt)
 
 BODY = BodyParameters()
@@ -172,14 +171,9 @@ def test_reference_x_is_the_qp_optimum_at_its_durations(name):
 def ExactCost(qp):
     """The optimal cost of a QP by Clarabel, an interior-point method (OSQP's polished
     optima were seen up to 1e-4 relative below it, violating constraints by ~1e-6)."""
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(qp.num_variables, "x")
-    prog.AddQuadraticCost(qp.P, qp.q, qp.const, x, is_convex=True)
-    rows = np.isfinite(qp.l) | np.isfinite(qp.u)
-    prog.AddLinearConstraint(qp.A[rows], qp.l[rows], qp.u[rows], x)
-    result = ClarabelSolver().Solve(prog)
-    assert result.is_success()
-    return result.get_optimal_cost()
+    cost = exact_qp_cost(qp)
+    assert math.isfinite(cost), "Clarabel did not solve the QP"
+    return cost
 
 
 @pytest.mark.parametrize("name", list(CASES))
