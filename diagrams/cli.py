@@ -7,7 +7,8 @@
     balance-mpc figures --out DIR
 
 `push` runs one push-recovery simulation (default: the paper's Fig 4 push, 1.5 m g
-forward for 0.05 s at the CoM) and writes into DIR: summary.json, verdict.txt, log.csv,
+forward for 0.05 s at the CoM, on the whole-body humanoid in Drake's contact physics;
+`--model reduced` for the paper's own LIP + flywheel) and writes into DIR: summary.json, verdict.txt, log.csv,
 recovery.png (Fig 5-style plots) and replay.html (a self-contained Meshcat replay). Its
 exit status is 0 for a recovery and 1 for a fall. `figures` regenerates the paper's
 Figures 1, 2, 3 and 5 as PNG files with DIR/figures.json.
@@ -25,6 +26,7 @@ import sys
 from typing import List, Optional
 
 import numpy as np
+import yaml
 
 from balance_mpc.diagrams.scenario import Scenario, load_scenario
 from balance_mpc.models.errors import BalanceMpcError
@@ -143,6 +145,18 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     return summary
 
 
+def _default_model(args) -> str:
+    """The model when --model is not given: the scenario file's `model:` if it has one;
+    else the reduced model for --humanoid-replay (its IK replay shows that model's
+    motion), else the whole-body humanoid (the main job: Fig 4 in contact)."""
+    if args.scenario:
+        with open(args.scenario, encoding="utf-8") as f:
+            keys = yaml.safe_load(f) or {}
+        if "model" in keys:
+            return keys["model"]
+    return "reduced" if args.humanoid_replay else "whole_body"
+
+
 def _scenario_from_args(args) -> Scenario:
     sc = load_scenario(args.scenario) if args.scenario else Scenario()
     push = sc.push
@@ -153,12 +167,13 @@ def _scenario_from_args(args) -> Scenario:
     if args.direction is not None:
         push = dataclasses.replace(push, direction_W=[1.0 if args.direction == "forward"
                                                       else -1.0, 0.0, 0.0])
-    if args.model == "whole_body":
+    model = args.model or _default_model(args)
+    if model == "whole_body":
         from balance_mpc.diagrams.whole_body import WholeBodyScenario
         from balance_mpc.models.parameters import MpcParameters
         mpc = WholeBodyScenario().mpc if sc.mpc == MpcParameters() else sc.mpc
         sc = dataclasses.replace(sc, model="whole_body", mpc=mpc)
-    elif args.model == "reduced":
+    else:
         sc = dataclasses.replace(sc, model="reduced")
     weights = sc.weights
     if args.alpha3 is not None:
@@ -189,8 +204,10 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help="no swing-foot penalty (alpha3 = none)")
     p.add_argument("--duration", type=float, help="simulated time (s)")
     p.add_argument("--model", choices=["reduced", "whole_body"],
-                   help="the paper's reduced model (default) or the whole-body humanoid "
-                        "in contact (steps of at least 0.3 s)")
+                   help="the whole-body humanoid in contact, with steps of at least "
+                        "0.3 s (default), or the paper's reduced model (the default "
+                        "with --humanoid-replay; a scenario file's model: key, if any, "
+                        "is the default otherwise)")
     p.add_argument("--humanoid-replay", action="store_true",
                    help="reduced model: also show its motion on the humanoid by IK, "
                         "without physics (Fig 4 snapshots)")

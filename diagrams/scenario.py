@@ -1,7 +1,8 @@
 """Scenarios: what to simulate, as a dataclass loadable from YAML.
 
 A scenario file holds any subset of the fields below; missing ones keep their defaults
-(the paper's Fig 4 push on the reduced model). Example:
+(the paper's Fig 4 push; `model` is "reduced" for the Python API, while the command
+line runs "whole_body" unless the file or --model says otherwise). Example:
 
     name: fig4_backward
     push: {magnitude_body_weights: 1.0, direction_W: [-1.0, 0.0, 0.0]}

@@ -6,17 +6,20 @@ import subprocess
 import sys
 
 
+from balance_mpc.diagrams import cli
 from balance_mpc.diagrams.cli import main
+from balance_mpc.diagrams.scenario import load_scenario
 
 
 def test_push_writes_its_outputs(tmp_path, allow_meshcat):
-    """`balance-mpc push --out DIR` (the main job) recovers from the Fig 4 push, exits
-    0, and writes summary.json (recovered, fall_time_s, steps with touch-down times and
+    """`balance-mpc push --out DIR` (the main job: the Fig 4 push on the whole-body
+    humanoid) recovers, exits 0, and writes summary.json (recovered, fall_time_s, steps with touch-down times and
     lengths, real_time_factor), verdict.txt, log.csv, recovery.png and a
     self-contained replay.html."""
     out = tmp_path / "out"
     assert main(["push", "--out", str(out), "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())
+    assert s["model"] == "whole_body"
     assert s["recovered"] is True and s["fall_time_s"] is None
     assert s["steps"] and {"touchdown_time_s", "length_m"} <= set(s["steps"][0])
     assert s["real_time_factor"] > 0
@@ -43,7 +46,8 @@ def test_without_meshcat_the_replay_is_skipped_not_fatal(tmp_path):
     """With Drake's network (so Meshcat) denied, the job still runs and says why the
     replay is missing in summary.json."""
     assert os.environ["DRAKE_ALLOW_NETWORK"] == "none"
-    assert main(["push", "--out", str(tmp_path), "--quiet", "--duration", "1.5"]) == 0
+    assert main(["push", "--out", str(tmp_path), "--quiet", "--model", "reduced",
+                 "--duration", "1.5"]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["replay"].startswith("skipped") and not (tmp_path / "replay.html").exists()
 
@@ -60,6 +64,22 @@ def test_bad_scenario_names_the_key(tmp_path, capsys):
         assert key in capsys.readouterr().err
 
 
+def test_the_model_comes_from_the_flag_then_the_scenario_file(tmp_path):
+    """--model wins; without it a scenario file's `model:` key is used; the shipped
+    fig4.yaml runs the whole-body humanoid like the bare command."""
+    f = tmp_path / "reduced.yaml"
+    f.write_text("model: reduced\nduration_s: 1.0\n")
+    for argv, model in ((["--scenario", str(f)], "reduced"),
+                        (["--scenario", str(f), "--model", "whole_body"], "whole_body"),
+                        (["--model", "reduced", "--duration", "1.0"], "reduced")):
+        out = tmp_path / f"o_{len(argv)}_{model}"
+        main(["push", "--out", str(out), "--quiet", "--duration", "1.0"] + argv)
+        assert json.loads((out / "summary.json").read_text())["model"] == model, argv
+    shipped = load_scenario(os.path.join(os.path.dirname(cli.__file__), "scenarios",
+                                         "fig4.yaml"))
+    assert shipped.model == "whole_body"
+
+
 def test_console_script_is_installed(tmp_path):
     """The `python -m balance_mpc.diagrams` entry point runs (as the console script
     does) and shows its help."""
@@ -74,6 +94,7 @@ def test_humanoid_replay_option(tmp_path, allow_meshcat):
     assert main(["push", "--out", str(tmp_path), "--quiet", "--humanoid-replay",
                  "--duration", "1.5"]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["model"] == "reduced"  # the IK replay shows the reduced model's motion
     assert s["humanoid_replay"] == "fig4_snapshots.png, humanoid_replay.html"
     assert (tmp_path / "fig4_snapshots.png").read_bytes()[:4] == b"\x89PNG"
     assert "meshcat" in (tmp_path / "humanoid_replay.html").read_text().lower()
