@@ -93,7 +93,11 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
         result = simulate_reduced(scenario, progress=progress)
         html = record_reduced_replay(result, scenario, meshcat) if meshcat else None
     f5 = summarize_recovery(result, scenario)
-    plot_fig5(f5, scenario.body, os.path.join(output_dir, "recovery.png"))
+    push = scenario.push
+    plot_fig5(f5, scenario.body, os.path.join(output_dir, "recovery.png"), title=(
+        f"{push.magnitude_body_weights:g} m g for {push.duration_s:g} s "
+        f"{'forward' if push.direction_W[0] >= 0 else 'backward'} at the CoM, "
+        f"{scenario.model.replace('_', '-')} model"))
     write_log_csv(os.path.join(output_dir, "log.csv"), result)
     if html is not None:
         with open(os.path.join(output_dir, "replay.html"), "w", encoding="utf-8") as f:

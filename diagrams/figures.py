@@ -369,15 +369,24 @@ def plot_fig3(f: Fig3, path: Optional[str] = None):
     return _save(fig, path)
 
 
-def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str] = None):
+def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str] = None,
+              title: str = "Fig 5: 1.5 m g for 0.05 s forward at the CoM"):
+    """The Fig 5 panels of one run: CoM, CoP and support; CoM velocity; trunk angular
+    acceleration and angle. A whole-body run (a result with the plan's references) also
+    shows the plan dashed, and its trunk acceleration is the finite difference of the
+    measured trunk rate (the plant does not output it)."""
     plt = _plt()
     body = body or BodyParameters()
     r = f.result
     t = r.times_s
+    plan = getattr(r, "cop_plan", None) is not None
     fig, axs = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
     ax = axs[0, 0]
     ax.plot(t, r.com[:, 0], "k", label="CoM")
     ax.plot(t, r.cop, "b", label="CoP")
+    if plan:
+        ax.plot(t, r.com_plan[:, 0], "k--", lw=0.8, label="CoM, plan")
+        ax.plot(t, r.cop_plan, "b--", lw=0.8, label="CoP, plan")
     on = r.feet[:, [3, 7]] > 0.5
     xs = r.feet[:, [0, 4]]
     lo = np.where(on, xs, np.inf).min(axis=1) + body.heel_from_ankle_m
@@ -389,15 +398,24 @@ def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str
     ax.set_ylabel("x (m)")
     ax.legend(fontsize=8)
     axs[1, 0].plot(t, r.com[:, 1], "k")
+    if plan:
+        axs[1, 0].plot(t, r.com_plan[:, 1], "k--", lw=0.8)
     axs[1, 0].set_ylabel("CoM velocity (m/s)")
-    axs[0, 1].plot(t, r.trunk[:, 2], "k")
+    if plan:
+        axs[0, 1].plot(t, np.gradient(r.trunk[:, 1], t), "k", label="measured (finite diff.)")
+        axs[0, 1].plot(t, r.trunk_plan[:, 2], "k--", lw=0.8, label="plan")
+        axs[0, 1].legend(fontsize=8)
+    else:
+        axs[0, 1].plot(t, r.trunk[:, 2], "k")
     axs[0, 1].set_ylabel("trunk acceleration (rad/s^2)")
     axs[1, 1].plot(t, r.trunk[:, 0], "k")
+    if plan:
+        axs[1, 1].plot(t, r.trunk_plan[:, 0], "k--", lw=0.8)
     axs[1, 1].axhline(body.theta_max_rad, color="0.5", ls=":")
     axs[1, 1].set_ylabel("trunk angle (rad)")
     for a in axs[1]:
         a.set_xlabel("time (s)")
-    fig.suptitle("Fig 5: 1.5 m g for 0.05 s forward at the CoM; " + r.verdict)
+    fig.suptitle(f"{title}; {r.verdict}")
     return _save(fig, path)
 
 
