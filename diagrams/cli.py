@@ -131,6 +131,7 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
                    "duration_s": s.duration_s, "length_m": s.length_m}
                   for s in result.steps],
         "final_trunk_angle_rad": float(result.trunk[-1, 0]),
+        "peak_trunk_angle_rad": float(np.max(result.trunk[:, 0])),
         "feet_grouped": f5.feet_grouped,
         "cop_at_toes_fraction": f5.cop_at_toes_fraction,
         "simulated_s": simulated,
@@ -138,6 +139,10 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
         "real_time_factor": simulated / result.wall_time_s if result.wall_time_s else None,
         "planner_statuses": sorted({r.status for r in result.planner_ticks}),
         "verdict": result.verdict,
+        # How closely the simulated robot followed the plan (whole body only).
+        "tracking": ({k: float(getattr(result, k)) for k in
+                      ("cop_rms_error_m", "com_rms_error_m", "trunk_rms_error_rad")}
+                     if scenario.model == "whole_body" else None),
         "replay": replay,
         "humanoid_replay": kinematic,
         "scenario_used": dataclasses.asdict(scenario),

@@ -23,6 +23,8 @@ def test_push_writes_its_outputs(tmp_path, allow_meshcat):
     assert s["recovered"] is True and s["fall_time_s"] is None
     assert s["steps"] and {"touchdown_time_s", "length_m"} <= set(s["steps"][0])
     assert s["real_time_factor"] > 0
+    assert 0 <= s["tracking"]["cop_rms_error_m"] < 0.268  # within a foot length
+    assert 0 <= s["tracking"]["com_rms_error_m"] < 0.05
     assert (out / "verdict.txt").read_text().startswith("recovered")
     header = (out / "log.csv").read_text().splitlines()[0]
     assert header.startswith("t_s,com_x_m") and len((out / "log.csv").read_text()) > 1000
