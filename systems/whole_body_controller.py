@@ -54,13 +54,20 @@ each a feed-forward from the plan plus a PD on the plan's position and velocity:
   when connected, else the nominal standing posture), which only resolves redundancy;
 - small penalties on the forces, the limit reactions and the accelerations.
 
-The QP is solved by a persistent `osqp.OSQP` workspace set up once with a fixed
-sparsity pattern and updated in place each tick, warm-started from the last solution
-(Drake's OsqpSolver would set OSQP up on every solve). When OSQP does not converge to
-an accurate, polished solution (the task weights span nine orders of magnitude), the
-same QP, held in a MathematicalProgram built once, is solved by Drake's Clarabel, an
-interior-point solver. If both fail, the last good torques are kept and a log line
-says so.
+The QP (a few dozen variables) is solved first by an active-set check warm-started
+from the last tick's active set: the KKT system with the working set's rows at their
+bounds is solved densely and the working set corrected a few times; the answer is
+taken only when it satisfies the QP's optimality conditions, so it is the exact
+minimiser (the active set rarely changes between ticks 1 ms apart, and this is then
+one linear solve). Otherwise a persistent `osqp.OSQP` workspace set up once with a
+fixed sparsity pattern and updated in place each tick, warm-started, answers if it
+converges to an accurate, polished solution (the task weights span nine orders of
+magnitude); else the same QP, held in a MathematicalProgram built once, is solved by
+Drake's Clarabel, an interior-point solver. If all fail, the last good torques are
+kept and a log line says so. (With OSQP then Clarabel alone, three ticks in five of
+the Fig 4 push went on to Clarabel after OSQP failed to polish; the active-set check
+answers 98 % of the ticks, and the mean QP time of a tick fell about fivefold: see
+`benchmarks/whole_body_rtf.py --compare`.)
 
 Frames and units: W is the world frame, x forward, z up; pitches are rotations about
 +y, positive forward. SI units: m, s, N, N m, rad.
@@ -194,7 +201,8 @@ class QpTick:
         time_s: the tick's time (s).
         solve_time_s: wall time of the QP solve(s) (s).
         total_time_s: wall time of the whole tick, dynamics and QP (s).
-        solver: "osqp", "clarabel", or "failed" (the last torques were kept).
+        solver: "active_set", "osqp", "clarabel" (see _QpWorkspace), or "failed" (the
+            last torques were kept).
         status: the solver's status text.
         supports: (left, right) whether each foot was a support.
         cop_m: the CoP x of the QP's ground forces (m), NaN without support.
@@ -217,11 +225,32 @@ class QpTick:
 class _QpWorkspace:
     """min 1/2 x'Px + q'x s.t. l <= Ax <= u, for one fixed sparsity pattern of A.
 
-    A persistent OSQP workspace, with a MathematicalProgram of the same problem for the
-    Clarabel fallback; both are built once and only have their coefficients updated.
+    Three solvers, tried in turn until one answers:
+
+    1. an active-set check warm-started from the last tick's active set: the KKT
+       system of the QP with the working set's rows held at their bounds,
+
+           [P  A_W'] [x     ]   [-q ]
+           [A_W  0 ] [lambda] = [b_W],
+
+       is solved densely (the QP has a few dozen variables), then the working set
+       is corrected (a row whose multiplier has the wrong sign leaves it, the most
+       violated row outside it joins it) up to `max_active_set_iterations` times.
+       Its answer is taken only when it satisfies the QP's optimality conditions
+       (KKT) to tolerance: primal feasibility, multipliers of the right sign and the
+       linear system solved accurately, so it is the QP's exact minimiser. Between
+       two ticks 1 ms apart the active set rarely changes, so this is usually one
+       linear solve;
+    2. a persistent OSQP workspace, warm-started, accepted when solved and polished;
+    3. Drake's Clarabel on a MathematicalProgram of the same problem.
+
+    OSQP and the MathematicalProgram are built once and only have their coefficients
+    updated. Every answer (whichever solver gave it) seeds the next tick's working
+    set.
     """
 
-    def __init__(self, A_mask: np.ndarray):
+    def __init__(self, A_mask: np.ndarray, *, max_active_set_iterations: int = 6,
+                 primal_tolerance: float = 1e-6, dual_tolerance: float = 1e-7):
         nc, nx = A_mask.shape
         self.nx, self.nc = nx, nc
         self._a_rows, self._a_cols = _csc_pattern(A_mask)
@@ -234,6 +263,11 @@ class _QpWorkspace:
                          l=-np.ones(nc), u=np.ones(nc), **_OSQP_SETTINGS)
         self._last_x: Optional[np.ndarray] = None
         self._last_y: Optional[np.ndarray] = None
+        # The working set: -1 a row held at its lower bound, +1 at its upper, 0 free.
+        self._active = np.zeros(nc, int)
+        self._max_iterations = int(max_active_set_iterations)
+        self._primal_tol = float(primal_tolerance)
+        self._dual_tol = float(dual_tolerance)
         self.prog = MathematicalProgram()
         self._x = self.prog.NewContinuousVariables(nx, "x")
         self._cost = self.prog.AddQuadraticCost(np.eye(nx), np.zeros(nx), 0.0, self._x,
@@ -241,12 +275,21 @@ class _QpWorkspace:
         self._constraint = self.prog.AddLinearConstraint(A0, -np.ones(nc), np.ones(nc),
                                                          self._x)
         self._clarabel = ClarabelSolver()
+        self._clarabel_status = None
+        self._clarabel_y = np.zeros(nc)
+        self.last_problem: Optional[Tuple[np.ndarray, ...]] = None
+        """(P, q, A, l, u) of the last solve, for tests and diagnostics."""
 
     def reset(self) -> None:
         self._last_x = self._last_y = None
+        self._active[:] = 0
 
     def solve(self, P, q, A, l, u):
         """Returns (x or None, solver name, status text)."""
+        self.last_problem = (P.copy(), q.copy(), A.copy(), l.copy(), u.copy())
+        x = self.solve_active_set(P, q, A, l, u)
+        if x is not None:
+            return x, "active_set", "solved (KKT conditions hold)"
         self._osqp.update(Px=P[self._p_rows, self._p_cols], q=q,
                           Ax=A[self._a_rows, self._a_cols], l=l, u=u)
         if self._last_x is not None:
@@ -256,20 +299,107 @@ class _QpWorkspace:
                 and np.all(np.isfinite(res.x)):
             self._last_x = np.array(res.x)
             self._last_y = np.array(res.y)
+            self._seed_active_set(A, l, u, self._last_x, self._last_y)
             return self._last_x.copy(), "osqp", res.info.status
         osqp_status = res.info.status
+        x = self.solve_clarabel(P, q, A, l, u)
+        if x is not None:
+            self._last_x, self._last_y = x.copy(), None
+            self._seed_active_set(A, l, u, x, self._clarabel_y)
+            return x, "clarabel", f"osqp: {osqp_status}; clarabel: solved"
+        return None, "failed", f"osqp: {osqp_status}; clarabel: " \
+                               f"{self._clarabel_status}"
+
+    def solve_clarabel(self, P, q, A, l, u) -> Optional[np.ndarray]:
+        """The QP solved by Clarabel alone (x, or None when it fails)."""
         self._cost.evaluator().UpdateCoefficients(new_Q=P, new_b=q, new_c=0.0,
                                                   is_convex=True)
         self._constraint.evaluator().UpdateCoefficients(
             new_A=A, new_lb=np.where(l <= -_INF, -np.inf, l),
             new_ub=np.where(u >= _INF, np.inf, u))
         result = self._clarabel.Solve(self.prog)
-        if result.is_success():
-            x = np.asarray(result.GetSolution(self._x), float)
+        self._clarabel_status = result.get_solution_result()
+        if not result.is_success():
+            return None
+        # Drake's duals are > 0 at a lower bound: OSQP's sign convention is the other.
+        self._clarabel_y = -np.asarray(result.GetDualSolution(self._constraint), float)
+        return np.asarray(result.GetSolution(self._x), float)
+
+    def solve_active_set(self, P, q, A, l, u) -> Optional[np.ndarray]:
+        """The QP's minimiser by the warm-started active-set check (see the class
+        docstring), or None when it is not found within the iterations."""
+        equal = (u - l) <= 0.0
+        has_lo, has_hi = l > -_INF, u < _INF
+        active = np.where(equal, 0, self._active)
+        active[(active < 0) & ~has_lo] = 0
+        active[(active > 0) & ~has_hi] = 0
+        nx = self.nx
+        # A row may miss a bound by primal_tolerance, relative to the bound past 1.
+        slack_lo = self._primal_tol * (1.0 + np.abs(np.where(has_lo, l, 0.0)))
+        slack_hi = self._primal_tol * (1.0 + np.abs(np.where(has_hi, u, 0.0)))
+        for _ in range(self._max_iterations):
+            rows = np.nonzero(equal | (active != 0))[0]
+            A_w = A[rows]
+            b_w = np.where(active[rows] > 0, u[rows], l[rows])
+            k = len(rows)
+            K = np.zeros((nx + k, nx + k))
+            K[:nx, :nx] = P
+            K[:nx, nx:] = A_w.T
+            K[nx:, :nx] = A_w
+            rhs = np.r_[-q, b_w]
+            try:
+                z = np.linalg.solve(K, rhs)
+            except np.linalg.LinAlgError:
+                return None
+            if not np.all(np.isfinite(z)) or np.max(np.abs(K @ z - rhs)) > \
+                    1e-8 * (1.0 + np.max(np.abs(rhs))):
+                return None  # a degenerate working set: rows that depend on others
+            x, lam = z[:nx], z[nx:]
+            # Multipliers: a row held at its lower bound must push up (lam <= 0), one
+            # at its upper bound down (lam >= 0); equality rows are free.
+            side = active[rows]
+            wrong = np.where(side < 0, lam, np.where(side > 0, -lam, 0.0))
+            worst = int(np.argmax(wrong))
+            if wrong[worst] > self._dual_tol:
+                active[rows[worst]] = 0
+                continue
+            Ax = A @ x
+            free = ~equal & (active == 0)
+            below = np.where(has_lo & free, l - Ax - slack_lo, -np.inf)
+            above = np.where(has_hi & free, Ax - u - slack_hi, -np.inf)
+            violation = np.maximum(below, above)
+            worst = int(np.argmax(violation))
+            if violation[worst] > 0.0:
+                active[worst] = -1 if below[worst] >= above[worst] else 1
+                continue
+            self._active = active
             self._last_x, self._last_y = x.copy(), None
-            return x, "clarabel", f"osqp: {osqp_status}; clarabel: solved"
-        return None, "failed", f"osqp: {osqp_status}; clarabel: " \
-                               f"{result.get_solution_result()}"
+            return x
+        return None
+
+    def _seed_active_set(self, A, l, u, x, y) -> None:
+        """The next tick's working set from a solution x and its multipliers y (< 0 at
+        a lower bound, > 0 at an upper, OSQP's convention): the rows whose multiplier
+        outweighs their slack (an interior-point solution leaves every multiplier a
+        little off zero and every active row a little off its bound), strongest
+        first, each kept only if it is independent of the equalities and of the rows
+        kept before it (at a degenerate vertex, e.g. a sole point with no load, whose
+        normal force bound and both friction rows hold at once, a working set of
+        dependent rows would make the KKT system singular)."""
+        equal = (u - l) <= 0.0
+        Ax = A @ x
+        slack = np.where(y < 0, Ax - l, u - Ax)
+        candidates = np.nonzero(~equal & (np.abs(y) > np.maximum(slack, 0.0))
+                                & np.where(y < 0, l > -_INF, u < _INF))[0]
+        active = np.zeros(self.nc, int)
+        basis = A[equal]
+        rank = np.linalg.matrix_rank(basis) if len(basis) else 0
+        for row in candidates[np.argsort(-np.abs(y[candidates]))]:
+            trial = np.vstack([basis, A[row]])
+            if np.linalg.matrix_rank(trial) > rank:
+                basis, rank = trial, rank + 1
+                active[row] = -1 if y[row] < 0 else 1
+        self._active = active
 
 
 class WholeBodyController(LeafSystem):
@@ -495,6 +625,15 @@ class WholeBodyController(LeafSystem):
         mask[self._rows_box, :] = np.eye(nx, dtype=bool)
         self._A[self._rows_box, :] = np.eye(nx)
         self._qp = _QpWorkspace(mask)
+        # Constant parts of each tick's QP.
+        p = self._p
+        self._diag = np.diag_indices(nx)
+        self._regularisation = 2.0 * np.r_[
+            np.full(nv, p.acceleration_weight), np.full(8, p.force_weight),
+            np.full(nu, p.limit_weight), p.trunk_limit_weight]
+        self._tau_max = np.abs(self._Ba) @ self._effort
+        self._S = np.zeros((nu, nv))  # the actuated joints' velocities out of v
+        self._S[np.arange(nu), self._actuated] = 1.0
 
     def _Update(self, context: Context, discrete_state) -> None:
         """One control tick: solves the QP from the inputs now and holds its torques
@@ -532,12 +671,15 @@ class WholeBodyController(LeafSystem):
                               and min(pz[2 * s], pz[2 * s + 1]) < p.support_height_m)
                          for s in range(2))
 
-        tasks = []  # (rows of A over x, target b, weight)
+        # The acceleration tasks (all but the CoP's) act on vdot alone: their rows,
+        # scaled by sqrt(weight), are stacked so that one product gives their part of
+        # the cost, sum_i w_i |J_i vdot - b_i|^2.
+        task_rows, task_targets = [], []
 
         def task(J_v: np.ndarray, b: np.ndarray, weight: float) -> None:
-            A = np.zeros((J_v.shape[0], nx))
-            A[:, :nv] = J_v
-            tasks.append((A, b, weight))
+            root_w = math.sqrt(weight)
+            task_rows.append(root_w * J_v)
+            task_targets.append(root_w * b)
 
         # Feet: rows [w_y, v_x, v_z] of the ankle frame.
         for side, ankle in enumerate(self._ankles):
@@ -577,25 +719,20 @@ class WholeBodyController(LeafSystem):
             + p.trunk_kd * (trunk_ref[1] - thetadot)
         task(Jt, np.array([alpha - at.rotational()[1]]), p.trunk_weight)
         # Posture.
-        S = np.zeros((self._nu, nv))
-        S[np.arange(self._nu), self._actuated] = 1.0
-        task(S, p.posture_kp * (q_post - qj) + p.posture_kd * (v_post - vj),
+        task(self._S, p.posture_kp * (q_post - qj) + p.posture_kd * (v_post - vj),
              p.posture_weight)
-        # CoP: sum_i (x_i - z_plan) f_z,i = 0 over the support points.
-        A_cop = np.zeros((1, nx))
-        for i in range(4):
-            if supports[i // 2]:
-                A_cop[0, f0 + 2 * i + 1] = px[i] - cop_ref
-        tasks.append((A_cop, np.zeros(1), p.cop_weight))
-
+        J_all, b_all = np.vstack(task_rows), np.concatenate(task_targets)
         P = np.zeros((nx, nx))
         qv = np.zeros(nx)
-        for A, b, w in tasks:
-            P += 2.0 * w * A.T @ A
-            qv -= 2.0 * w * A.T @ b
-        diag = np.r_[np.full(nv, p.acceleration_weight), np.full(8, p.force_weight),
-                     np.full(self._nu, p.limit_weight), p.trunk_limit_weight]
-        P[np.diag_indices(nx)] += 2.0 * diag
+        P[:nv, :nv] = 2.0 * J_all.T @ J_all
+        qv[:nv] = -2.0 * J_all.T @ b_all
+        # CoP: sum_i (x_i - z_plan) f_z,i = 0 over the support points.
+        a_cop = np.zeros(8)
+        for i in range(4):
+            if supports[i // 2]:
+                a_cop[2 * i + 1] = px[i] - cop_ref
+        P[f0:r0, f0:r0] += 2.0 * p.cop_weight * np.outer(a_cop, a_cop)
+        P[self._diag] += self._regularisation
 
         mg = self._mg
         A = self._A
@@ -614,7 +751,7 @@ class WholeBodyController(LeafSystem):
         lo[self._row_trunk] = (rate_lo - thetadot) / tau - at.rotational()[1]
         hi[self._row_trunk] = (rate_hi - thetadot) / tau - at.rotational()[1]
         lo[self._rows_dyn] = hi[self._rows_dyn] = -h[ub]
-        tau_max = np.abs(self._Ba) @ self._effort
+        tau_max = self._tau_max
         lo[self._rows_tau], hi[self._rows_tau] = -tau_max - h[ac], tau_max - h[ac]
         lo[self._rows_fric], hi[self._rows_fric] = -_INF, 0.0
         box_lo, box_hi = np.full(nx, -_INF), np.full(nx, _INF)

@@ -76,7 +76,7 @@ def test_static_stance_realises_the_planned_cop(standing):
         xddot = G / BODY.com_height_m * (X_COM - z)
         Fix(controller, context, state, com=(X_COM, 0.0, xddot), cop=z)
         tick = controller.ticks[-1]
-        assert tick.solver in ("osqp", "clarabel")
+        assert tick.solver in ("active_set", "osqp", "clarabel")
         assert tick.supports == (True, True)
         assert tick.cop_m == pytest.approx(z, abs=5e-3)
 
@@ -194,3 +194,55 @@ def test_trunk_pitch_barrier_brakes_before_the_limit(standing):
     controller.Clear()
     Fix(controller, context, state, trunk=(0.0, 0.0, 2.0))
     assert controller.ticks[-1].trunk_acceleration_radps2 == pytest.approx(2.0, abs=0.3)
+
+
+def _cost(P, q, x):
+    return 0.5 * x @ P @ x + q @ x
+
+
+def test_active_set_answers_are_the_qp_minimisers(standing):
+    """The active-set check's answer is the QP's minimiser: on the QPs of four ticks
+    (standing; a foot in the air; torques at their limits; the trunk barrier binding),
+    solved after a warm-up tick that seeds the active set, it satisfies every
+    constraint (to 1e-6, in the rows' units) and its cost is no higher than
+    Clarabel's on the same QP (to 1e-7 relative), and its torques equal those of the
+    full solver chain (OSQP, then Clarabel) with the active-set check switched off,
+    to 1e-3 N m."""
+    plant, q0, controller, context = standing
+    n_v = plant.num_velocities()
+    base = plant.GetJointByName(HumanoidNames.BASE)
+    leaning = np.r_[q0, np.zeros(n_v)]
+    leaning[base.position_start() + 2] -= 1.2
+    leaning[plant.num_positions() + base.velocity_start() + 2] = -4.0
+    right_up = ON_GROUND[:4] + [0.0, 0.0, 0.0, 0.0]
+    still = np.r_[q0, np.zeros(n_v)]
+    cases = [dict(state=still),
+             dict(state=still, cop=0.05, feet_state=right_up,
+                  feet_pose=FLAT_FEET[:3] + [0.0, ANKLE_HEIGHT_M + 0.02, 0.0]),
+             dict(state=still, com=(X_COM + 0.2, 2.0, 20.0), trunk=(0.5, 5.0, 200.0),
+                  cop=0.2),
+             dict(state=leaning, trunk=(1.2, 4.0, 5.0))]
+    workspace = controller._qp
+    for case in cases:
+        controller.Clear()
+        answers = {}
+        for _ in range(3):  # the first tick seeds the active set, the later use it
+            answers["chain"] = Fix(controller, context, **case)
+        tick = controller.ticks[-1]
+        assert tick.solver == "active_set", tick
+        P, q, A, l, u = workspace.last_problem
+        x = workspace.solve_active_set(P, q, A, l, u)
+        Ax = A @ x
+        assert np.all(Ax >= l - 1e-6) and np.all(Ax <= u + 1e-6)
+        x_clarabel = workspace.solve_clarabel(P, q, A, l, u)
+        assert _cost(P, q, x) <= _cost(P, q, x_clarabel) + 1e-7 * abs(
+            _cost(P, q, x_clarabel))
+        original = workspace.solve_active_set
+        workspace.solve_active_set = lambda *args: None
+        try:
+            controller.Clear()
+            without = Fix(controller, context, **case)
+        finally:
+            workspace.solve_active_set = original
+        assert controller.ticks[-1].solver in ("osqp", "clarabel")
+        assert answers["chain"] == pytest.approx(without, abs=1e-3)
