@@ -418,10 +418,18 @@ class _FallMonitor:
 
     Fallen: the trunk frame (the hips) is lower than FALL_TRUNK_HEIGHT_M, or a body
     other than the feet touches the ground.
+
+    The Simulator calls a monitor after every step: at the plant's steps and at the
+    controller's updates half a plant step later. The plant's state (and so its
+    contacts) changes only at the plant's steps, so the checks run once per plant
+    time step: every plant state is still checked once, a fall is still seen within
+    one plant step, and the checks cost half as much.
     """
 
     def __init__(self, sim: WholeBodySimulation, stop_at_rest_s: Optional[float]):
         self.sim = sim
+        self._check_period_s = sim.plant.time_step()
+        self._next_check_s = -math.inf
         self.fall_time_s: Optional[float] = None
         self.reason = ""
         self._trunk = sim.plant.GetBodyByName(HumanoidNames.TRUNK)
@@ -434,6 +442,11 @@ class _FallMonitor:
     def __call__(self, root_context) -> EventStatus:
         s = self.sim
         t = root_context.get_time()
+        if t < self._next_check_s:
+            return EventStatus.Succeeded()
+        # The next check one plant step later (skipping the controller's update between;
+        # the 0.75 keeps rounding of the step times from skipping a plant step).
+        self._next_check_s = t + 0.75 * self._check_period_s
         plant_context = s.plant.GetMyContextFromRoot(root_context)
         z = self._trunk.EvalPoseInWorld(plant_context).translation()[2]
         ground = s.ground_reaction.get_ground_reaction_output_port().Eval(

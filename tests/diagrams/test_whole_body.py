@@ -123,6 +123,15 @@ def test_fig4_push_is_recovered(fig4):
     assert r.qp_failures == 0
 
 
+def test_fig4_com_and_trunk_follow_the_plan(fig4):
+    """Fig 4 push: the controller realises the plan's CoM and trunk motion: the RMS
+    error of the CoM x against the plan's is below 1 cm and that of the trunk pitch
+    below 0.05 rad over the run (about 0.15 cm and 0.01 rad in practice; the CoP
+    follows the plan far less closely, 6-9 cm RMS, and is not asserted here)."""
+    assert fig4.com_rms_error_m < 0.01
+    assert fig4.trunk_rms_error_rad < 0.05
+
+
 def test_fig4_cop_inside_the_support(fig4):
     """Fig 4 push: the CoP measured from the contact forces stays inside the support
     polygon of the feet that touch the ground (heel to toe; within 1 cm, the radius of

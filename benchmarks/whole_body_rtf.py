@@ -1,0 +1,308 @@
+"""Real-time factor of the Fig 4 whole-body push recovery, and where the time goes.
+
+    DRAKE_ALLOW_NETWORK=none python benchmarks/whole_body_rtf.py [--runs 3]
+        [--duration 3.0] [--compare] [--cprofile 0]
+
+Runs the paper's Fig 4 scenario on the whole-body humanoid (`WholeBodyScenario()`:
+1.5 m g forward for 0.05 s at the CoM, what `balance-mpc push --model whole_body`
+runs, without Meshcat) `--runs` times and prints:
+
+- per run, and as the median of the runs, the real-time factor: simulated seconds
+  per wall second of `Simulator.AdvanceTo` (what summary.json reports), and the
+  verdict;
+- where the wall time of the simulation goes, as shares (ratios of the total wall
+  time of the simulation, medians over the runs):
+  planner (BalanceMpcPlanner: its re-plans and output ports, the QPs inside),
+  swing feet (SwingFootInterpolator), IK (SagittalWholeBodyIk / WholeBodyIk, if the
+  Diagram has them), controller (WholeBodyController: dynamics, task set-up, QP),
+  estimator (HumanoidStateEstimator), other Python systems (push source, ground
+  reaction meter, plan logger, fall monitor), and the rest: the C++ side, i.e. the
+  MultibodyPlant's discrete update (SAP contact) and Drake's framework (event
+  dispatch, Adders, MatrixGains, loggers, caches). The plant's part of that rest is
+  estimated in the same process by replaying logged states of the last run through
+  the plant's discrete update (a plant context of its own, the logged torques fixed on
+  its actuation port) and multiplying the per-step time by the number of plant steps;
+- the controller's own split (QP solve vs the rest of its tick, from its QpTick
+  records) and which solver answered its ticks;
+- with `--compare`, the same for the controller without its active-set check (every
+  QP to OSQP, then Clarabel when OSQP does not polish: the controller before that
+  check), its runs alternating with production's so that both see the same load, and
+  the ratio of the two median real-time factors.
+
+The Python systems are measured by wrapping their methods (the callbacks the Diagram
+calls, and their helpers) with a timer that keeps exclusive time: a callback that
+evaluates an input port, and so runs another system's callback, is not charged for
+that one. The wrappers are installed on the classes before the Diagram is built and
+removed after; their own cost (a few microseconds a call) is printed. `--cprofile K`
+also profiles one more run with cProfile and prints its K most expensive functions
+(own time). Timings on a shared machine are noisy: read the ratios, not the
+milliseconds. Not a test: nothing here passes or fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import cProfile
+import functools
+import inspect
+import pstats
+import statistics
+import time
+from collections import Counter, defaultdict
+from typing import Dict, List
+
+import numpy as np
+
+from pydrake.multibody.plant import AddMultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from balance_mpc.diagrams import whole_body
+from balance_mpc.diagrams.whole_body import WholeBodyScenario, simulate_whole_body
+from balance_mpc.models.humanoid import AddHumanoid, HumanoidParameters, HumanoidPlantConfig
+from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
+from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk, WholeBodyIk
+from balance_mpc.systems.plan_logger import PlanLogger
+from balance_mpc.systems.push_source import PushSource
+from balance_mpc.systems.state_estimator import HumanoidStateEstimator
+from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
+from balance_mpc.systems.whole_body_controller import WholeBodyController, _QpWorkspace
+
+CATEGORIES = {
+    "planner": [BalanceMpcPlanner],
+    "swing feet": [SwingFootInterpolator],
+    "IK": [SagittalWholeBodyIk, WholeBodyIk],
+    "controller": [WholeBodyController],
+    "estimator": [HumanoidStateEstimator],
+    "other Python": [PushSource, PlanLogger, whole_body._GroundReaction,
+                     whole_body._FallMonitor],
+}
+
+
+class ExclusiveTimers:
+    """Per-category exclusive wall time of wrapped functions (a stack of child times)."""
+
+    def __init__(self):
+        self.seconds: Dict[str, float] = defaultdict(float)
+        self.calls: Dict[str, int] = defaultdict(int)
+        self._children: List[float] = []
+
+    def wrap(self, category: str, fn):
+        children = self._children
+
+        @functools.wraps(fn)
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            children.append(0.0)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - start
+                inner = children.pop()
+                self.seconds[category] += elapsed - inner
+                self.calls[category] += 1
+                if children:
+                    children[-1] += elapsed
+        return timed
+
+    def reset(self) -> None:
+        self.seconds.clear()
+        self.calls.clear()
+
+
+@contextlib.contextmanager
+def instrumented(timers: ExclusiveTimers):
+    """Wraps the methods of the CATEGORIES' classes (their own, not inherited ones:
+    the callbacks and their helpers) for as long as the context lasts."""
+    saved = []
+    for category, classes in CATEGORIES.items():
+        for cls in classes:
+            for name, member in list(vars(cls).items()):
+                if not inspect.isfunction(member):
+                    continue  # properties, static methods, class attributes
+                if name.startswith("__") and name != "__call__":
+                    continue
+                if name.startswith("get_") or name == "__init__":
+                    continue
+                saved.append((cls, name, member))
+                setattr(cls, name, timers.wrap(f"{category}/{cls.__name__}", member))
+    try:
+        yield
+    finally:
+        for cls, name, member in saved:
+            setattr(cls, name, member)
+
+
+def wrapper_overhead_s() -> float:
+    """Wall time a wrapper adds to one call (s)."""
+    timers = ExclusiveTimers()
+    f = timers.wrap("x", lambda: None)
+    g = lambda: None  # noqa: E731
+    n = 200_000
+    start = time.perf_counter()
+    for _ in range(n):
+        f()
+    wrapped = time.perf_counter() - start
+    start = time.perf_counter()
+    for _ in range(n):
+        g()
+    return max(0.0, (wrapped - (time.perf_counter() - start)) / n)
+
+
+def plant_step_s(result, scenario, samples: int = 100, steps: int = 10) -> float:
+    """Median wall time of one discrete step of the plant alone (s): a Diagram of just
+    the humanoid's MultibodyPlant and its SceneGraph, as MakePushRecoverySimulation
+    configures them, advanced `steps` plant steps from each of `samples` logged states
+    of `result`, with the torques logged there fixed on its actuation port."""
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(HumanoidPlantConfig(), builder)
+    AddHumanoid(plant, parameters=HumanoidParameters(body=scenario.body))
+    plant.Finalize()
+    actuation = builder.ExportInput(plant.get_actuation_input_port(), "actuation")
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    root = simulator.get_mutable_context()
+    context = plant.GetMyMutableContextFromRoot(root)
+    dt = plant.time_step()
+    picks = np.linspace(0, len(result.times_s) - 1, min(samples, len(result.times_s)))
+    times = []
+    for k in picks.astype(int):
+        root.SetTime(0.0)
+        plant.SetPositionsAndVelocities(context, result.state[k])
+        diagram.get_input_port(actuation).FixValue(root, result.actuation[k])
+        simulator.Initialize()
+        start = time.perf_counter()
+        simulator.AdvanceTo(steps * dt)
+        times.append((time.perf_counter() - start) / steps)
+    return float(np.median(times))
+
+
+@contextlib.contextmanager
+def solver_chain_only():
+    """The controller without its active-set check: every tick goes to OSQP, then
+    Clarabel when OSQP does not polish (the controller before the check existed)."""
+    original = _QpWorkspace.solve_active_set
+    _QpWorkspace.solve_active_set = lambda self, *args: None
+    try:
+        yield
+    finally:
+        _QpWorkspace.solve_active_set = original
+
+
+class Variant:
+    """The runs of one version of the Diagram: their results, RTFs and time shares."""
+
+    def __init__(self, name: str, switch):
+        self.name, self.switch = name, switch
+        self.rtfs: List[float] = []
+        self.shares: Dict[str, List[float]] = defaultdict(list)
+        self.results, self.simulations = [], []
+        self.calls_by_class: Dict[str, int] = {}
+        self.calls = 0
+
+    def run(self, scenario, label: str) -> None:
+        timers = ExclusiveTimers()
+        make = whole_body.MakePushRecoverySimulation
+
+        def keeping(*a, **k):
+            self.simulations.append(make(*a, **k))
+            timers.reset()  # the build (the initial stance's IK) is not part of the run
+            return self.simulations[-1]
+
+        whole_body.MakePushRecoverySimulation = keeping
+        try:
+            with self.switch(), instrumented(timers):
+                start = time.perf_counter()
+                result = simulate_whole_body(scenario)
+                build = time.perf_counter() - start - result.wall_time_s
+        finally:
+            whole_body.MakePushRecoverySimulation = make
+        wall = result.wall_time_s
+        self.results.append(result)
+        self.rtfs.append(result.real_time_factor)
+        python = 0.0
+        for category, classes in CATEGORIES.items():
+            keys = [f"{category}/{cls.__name__}" for cls in classes]
+            seconds = sum(timers.seconds.get(k, 0.0) for k in keys)
+            self.shares[category].append(seconds / wall)
+            python += seconds
+            if len(classes) > 1:
+                for cls, key in zip(classes, keys):
+                    self.shares[f"  {cls.__name__}"].append(
+                        timers.seconds.get(key, 0.0) / wall)
+        self.shares["C++: plant + framework"].append((wall - python) / wall)
+        self.calls = sum(timers.calls.values())
+        self.calls_by_class = {k.split("/")[1]: n for k, n in timers.calls.items()}
+        print(f"{label}: simulated {float(result.times_s[-1]):.3f} s in {wall:.2f} s "
+              f"wall (+{build:.2f} s build and results): real-time factor "
+              f"{result.real_time_factor:.3f}; {result.verdict}")
+
+    def report(self, scenario) -> None:
+        last = self.results[-1]
+        step = plant_step_s(last, scenario)
+        steps = round(float(last.times_s[-1]) / HumanoidPlantConfig().time_step)
+        plant_share = step * steps / last.wall_time_s
+        rest = statistics.median(self.shares["C++: plant + framework"]) - plant_share
+        print(f"\n[{self.name}] real-time factor, median of {len(self.rtfs)}: "
+              f"{statistics.median(self.rtfs):.3f} (min {min(self.rtfs):.3f}, "
+              f"max {max(self.rtfs):.3f})")
+        print("where the wall time of AdvanceTo goes (median share over the runs):")
+        for category, values in self.shares.items():
+            print(f"  {category:24s} {statistics.median(values):6.3f}")
+        print(f"    of which the plant's discrete update (replayed, last run): "
+              f"{plant_share:.3f} ({step * 1e3:.3f} ms a step x {steps} steps), "
+              f"framework and the rest: {rest:.3f}")
+        print(f"  calls of the wrapped methods (last run): {self.calls_by_class}")
+        overhead = wrapper_overhead_s()
+        print(f"  (timer wrappers: {self.calls} calls in the last run, about "
+              f"{overhead * self.calls / last.wall_time_s:.3f} of its wall time, charged "
+              f"to the categories)")
+        solvers = Counter(tick.solver for tick in self.simulations[-1].controller.ticks)
+        print(f"controller (last run): mean tick {last.controller_tick_time_s * 1e3:.3f} "
+              f"ms, of which the QP solve {last.qp_solve_time_s * 1e3:.3f} ms "
+              f"({last.qp_solve_time_s / last.controller_tick_time_s:.2f} of a tick); "
+              f"ticks answered by: {dict(solvers)}; planner ticks: "
+              f"{len(last.planner_ticks)}")
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--duration", type=float, default=None,
+                        help="simulated time (s); default the scenario's (3 s)")
+    parser.add_argument("--compare", action="store_true",
+                        help="also run the controller without its active-set check "
+                             "(OSQP, then Clarabel), alternating with production")
+    parser.add_argument("--cprofile", type=int, default=0, metavar="K",
+                        help="also profile one run and print its K costliest functions")
+    args = parser.parse_args(argv)
+    fields = {} if args.duration is None else {"duration_s": args.duration}
+    scenario = WholeBodyScenario(**fields)
+
+    variants = [Variant("production", contextlib.nullcontext)]
+    if args.compare:
+        variants.insert(0, Variant("OSQP then Clarabel, no active-set check",
+                                   solver_chain_only))
+    for run in range(args.runs):
+        for variant in variants:
+            variant.run(scenario, f"run {run + 1} [{variant.name}]")
+    for variant in variants:
+        variant.report(scenario)
+    if args.compare:
+        before, after = (statistics.median(v.rtfs) for v in variants)
+        print(f"\nreal-time factor, production / no active-set check (medians, runs "
+              f"alternated): {after / before:.2f}")
+
+    if args.cprofile > 0:
+        profile = cProfile.Profile()
+        profile.enable()
+        simulate_whole_body(scenario)
+        profile.disable()
+        print(f"\ncProfile of one more run, the {args.cprofile} costliest functions by "
+              f"own time:")
+        pstats.Stats(profile).sort_stats("tottime").print_stats(args.cprofile)
+
+
+if __name__ == "__main__":
+    main()
