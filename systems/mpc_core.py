@@ -117,7 +117,7 @@ class BalanceMpcCore:
             raise ParameterError(f"mpc = {mpc!r} must be a MpcParameters")
         self.body, self.weights, self.mpc = body, weights, mpc
         self.problem = MpcProblem(body, weights, mpc)
-        self.solvers = QpSolverCache(self.problem.structural_masks())
+        self.solvers = QpSolverCache()
         self.stats = TickStats()
 
     # ---- one QP -----------------------------------------------------------------------
@@ -548,11 +548,12 @@ class BalanceMpcCore:
         qp = cand.qp
         lo = np.full(n + 1, np.nan)
         hi = np.full(n + 1, np.nan)
+        ax = qp.constraint_values(x)
         for name, a, b in qp.row_names:
             if name == "cop_rear":
-                lo[1:] = cop[1:] - (qp.A[a:b] @ x - qp.l[a:b])
+                lo[1:] = cop[1:] - (ax[a:b] - qp.l[a:b])
             elif name == "cop_front":
-                hi[1:] = cop[1:] + (qp.u[a:b] - qp.A[a:b] @ x)
+                hi[1:] = cop[1:] + (qp.u[a:b] - ax[a:b])
         lo[0], hi[0] = lo[1], hi[1]
         steps = [PlannedStep(s.foot, t + s.liftoff_s, t + s.touchdown_s,
                              float(x[L.foot(j)])) for j, s in enumerate(sch.steps)]

@@ -19,6 +19,10 @@ not the acceleration at the horizon's samples: at the samples a rest-to-rest qui
 zero acceleration at mid-swing and at landing, and the penalty would vanish. The 1/T
 makes it the continuous limit of a sum over samples spaced T, like the other terms.
 
+The QP is assembled as (row, column, value) triplets summed into the data arrays of a
+sparsity pattern fixed per padded `Layout` (`QpPattern`, every entry any schedule can
+fill): the solver's workspace is set up once with it, and each QP only changes values.
+
 Constraints, at every node of the horizon:
     (13) theta_min <= theta <= theta_max,  (14) |j theta''| <= tau_max,
     (15) |c - f| <= l_max for every foot on the ground (and for a landing foot at its
@@ -30,6 +34,7 @@ Constraints, at every node of the horizon:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Optional
 
@@ -66,58 +71,154 @@ class MeasuredState:
     swing_target_m: Optional[float] = None
 
 
-@dataclass
+class QpPattern:
+    """The sparsity of every QP of one padded `Layout`: P's upper triangle and A.
+
+    The entries any schedule can fill (`MpcProblem.structural_masks`), in CSC order (by
+    column, then row), with a lookup from (row, column) to the entry's position in the
+    data arrays. A QP of that layout is then its data arrays alone: OSQP's workspace is
+    set up once with the pattern, and each QP is an update of values.
+
+    Args:
+        p_upper: (nx, nx) boolean mask of P's upper triangle (the diagonal included).
+        a: (nc, nx) boolean mask of A.
+    """
+
+    def __init__(self, p_upper: np.ndarray, a: np.ndarray):
+        self.nc, self.nx = a.shape
+        self.p_rows, self.p_cols, self.p_indptr, self._p_index = self._csc(p_upper)
+        self.a_rows, self.a_cols, self.a_indptr, self._a_index = self._csc(a)
+        self.p_diagonal = self._p_index[np.arange(self.nx), np.arange(self.nx)]
+        if np.any(self.p_diagonal < 0):
+            raise AssertionError("the P pattern must hold the whole diagonal")
+
+    @staticmethod
+    def _csc(mask):
+        # np.nonzero of the transpose lists entries by column, then row: CSC order.
+        cols, rows = np.nonzero(mask.T)
+        counts = np.bincount(cols, minlength=mask.shape[1])
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        index = np.full(mask.shape, -1, dtype=np.int64)
+        index[rows, cols] = np.arange(rows.size)
+        return rows, cols, indptr, index
+
+    @property
+    def p_nnz(self) -> int:
+        return self.p_rows.size
+
+    @property
+    def a_nnz(self) -> int:
+        return self.a_rows.size
+
+    def a_data(self, rows, cols, values) -> np.ndarray:
+        """A's data array from (row, column, value) triplets; repeated entries add."""
+        pos = self._a_index[rows, cols]
+        if pos.size and pos.min() < 0:
+            raise AssertionError("a constraint entry outside the structural pattern")
+        return np.bincount(pos, weights=values, minlength=self.a_nnz)
+
+    def p_data(self, rows, cols, values) -> np.ndarray:
+        """P's upper data array from upper-triangle triplets; repeated entries add."""
+        pos = self._p_index[rows, cols]
+        if pos.size and pos.min() < 0:
+            raise AssertionError("a cost entry outside the structural pattern")
+        return np.bincount(pos, weights=values, minlength=self.p_nnz)
+
+    def csc_p(self, data: np.ndarray) -> sp.csc_matrix:
+        """P's upper triangle as a CSC matrix."""
+        return sp.csc_matrix((data, self.p_rows, self.p_indptr), shape=(self.nx, self.nx))
+
+    def csc_a(self, data: np.ndarray) -> sp.csc_matrix:
+        """A as a CSC matrix."""
+        return sp.csc_matrix((data, self.a_rows, self.a_indptr), shape=(self.nc, self.nx))
+
+
+@dataclass(eq=False)
 class Qp:
     """min 1/2 x'Px + q'x + const  s.t.  l <= A x <= u, with everything to read it back.
 
+    P and A are held as data arrays over the fixed `pattern` of their layout (`P_data`
+    is P's upper triangle); `P`, `A` (dense), `P_csc`, `A_csc` and `R` are views built
+    on first use.
+
     Attributes:
-        P, q, const: cost; (1/2 x'Px + q'x + const) equals the cost (21).
-        A, l, u: constraints (dense).
+        P_data, q, const: cost; (1/2 x'Px + q'x + const) equals the cost (21).
+        A_data, l, u: constraints.
+        pattern: the sparsity pattern of P's upper triangle and of A.
         schedule: the schedule it was built for.
         layout: where each quantity sits in x.
         state: the measured state.
         row_names: a label per constraint row group, [(name, start, stop)].
-        R, r0: the residual form, cost = |R x + r0|^2.
+        x_scale: typical magnitudes of the variables, for the solver: jerks ~ 1 / T^2.
+        residual: (rows, cols, values, r0) of the residual form, cost = |R x + r0|^2.
     """
 
-    P: np.ndarray
+    P_data: np.ndarray
     q: np.ndarray
     const: float
-    A: np.ndarray
+    A_data: np.ndarray
     l: np.ndarray
     u: np.ndarray
+    pattern: QpPattern
     schedule: Schedule
     layout: "Layout"
     state: MeasuredState
     row_names: list
-    R: np.ndarray
-    r0: np.ndarray
+    x_scale: np.ndarray
+    residual: tuple
+
+    @functools.cached_property
+    def P_csc(self) -> sp.csc_matrix:
+        """P's upper triangle (CSC)."""
+        return self.pattern.csc_p(self.P_data)
+
+    @functools.cached_property
+    def A_csc(self) -> sp.csc_matrix:
+        return self.pattern.csc_a(self.A_data)
+
+    @functools.cached_property
+    def P(self) -> np.ndarray:
+        """P, dense and symmetric."""
+        U = self.P_csc.toarray()
+        return U + np.triu(U, 1).T
+
+    @functools.cached_property
+    def A(self) -> np.ndarray:
+        """A, dense."""
+        return self.A_csc.toarray()
+
+    @functools.cached_property
+    def R(self) -> sp.csr_matrix:
+        rows, cols, vals, r0 = self.residual
+        return sp.csr_matrix((vals, (rows, cols)), shape=(r0.size, self.num_variables))
 
     @property
-    def x_scale(self) -> np.ndarray:
-        """Typical magnitudes of the variables, for the solver: jerks ~ 1 / T^2."""
-        L = self.layout
-        s = np.ones(self.num_variables)
-        for k, mag in ((2, 10.0), (5, 10.0), (4, 3.0)):
-            s[L.state(np.arange(L.n + 1), k)] = mag
-        s[L.jerk(np.arange(L.n), 0)] = s[L.jerk(np.arange(L.n), 1)] = \
-            1.0 / self.schedule.dt.mean() ** 2
-        return s
+    def r0(self) -> np.ndarray:
+        return self.residual[3]
 
     @property
     def num_variables(self) -> int:
-        return self.P.shape[0]
+        return self.pattern.nx
 
     @property
     def num_constraints(self) -> int:
-        return self.A.shape[0]
+        return self.pattern.nc
 
     def cost(self, x: np.ndarray) -> float:
-        res = self.R @ x + self.r0
+        """|R x + r0|^2: the cost (21) at x, from the residuals (no cancellation)."""
+        rows, cols, vals, r0 = self.residual
+        res = np.bincount(rows, weights=vals * x[cols], minlength=r0.size) + r0
         return float(res @ res)
 
+    def constraint_values(self, x: np.ndarray) -> np.ndarray:
+        """A x."""
+        pat = self.pattern
+        return np.bincount(pat.a_rows, weights=self.A_data * x[pat.a_cols],
+                           minlength=pat.nc)
+
     def max_violation(self, x: np.ndarray) -> float:
-        ax = self.A @ x
+        """The largest violation of l <= A x <= u at x (physical units)."""
+        ax = self.constraint_values(x)
         return float(max(0.0, np.max(self.l - ax), np.max(ax - self.u)))
 
 
@@ -177,6 +278,13 @@ class MpcProblem:
         # bound |PEAK_FRACTIONS| M, fixed/frozen landing 2, feet order 1.
         self.row_blocks, self.max_rows = self.row_layout(self.max_intervals,
                                                          self.max_steps)
+        self._shapes = {}
+        self._index_cache = {}
+        # The swing maps' value at D = 1 s; their columns scale as [D^-2, D^-1, 1, D^-2]
+        # (x'' of a quintic over p0, v0, a0, pf: dimensional analysis), so one
+        # evaluation serves every duration.
+        self._peak_map_1s = quintic.acceleration_map(quintic.PEAK_FRACTIONS, 1.0)
+        self._energy_map_1s = quintic.acceleration_energy_map(1.0)
 
     @staticmethod
     def row_layout(n: int, M: int):
@@ -194,17 +302,22 @@ class MpcProblem:
         layout["trunk_locked"] = layout["trunk_angle"]
         return layout, start
 
-    def structural_masks(self):
+    def structural_masks(self, n: Optional[int] = None, M: Optional[int] = None):
         """Boolean masks (P upper triangle, A) of every entry any schedule can fill.
+
+        Args:
+            n, M: the padded interval and step counts (default: the largest schedule the
+                MPC parameters allow).
 
         A workspace set up with them never needs a new factorisation pattern: each tick
         is an update of values only.
         """
-        n, M = self.max_intervals, self.max_steps
+        if n is None:
+            n, M = self.max_intervals, self.max_steps
+        off, max_rows = self.row_layout(n, M)
         L = Layout(n, M, n, M)
-        A = np.zeros((self.max_rows, L.nx), bool)
+        A = np.zeros((max_rows, L.nx), bool)
         feet = L.foot(np.arange(M))
-        off = self.row_blocks
         o, _ = off["initial_state"]
         A[o + np.arange(6), L.state(0, np.arange(6))] = True
         o, _ = off["dynamics"]
@@ -241,135 +354,195 @@ class MpcProblem:
         P[np.diag_indices(L.nx)] = True
         return np.triu(P), A
 
-    def foot_expression(self, schedule: Schedule, state: MeasuredState,
-                        layout: Layout, foot: int, t: float):
-        """(column or -1, constant) of the foot's ground x at relative time t (s)."""
-        j = schedule.latest_landing(foot, t)
-        if j is None:
-            return -1, float(state.feet[foot, 0])
-        return int(layout.foot(j)), 0.0
+    def _indices(self, L: "Layout") -> dict:
+        """The index arrays of the QP of layout L that depend only on its shape (n
+        intervals among n_max, M steps among M_max), computed once per shape."""
+        key = (L.n, L.M, L.n_max, L.M_max)
+        found = self._index_cache.get(key)
+        if found is not None:
+            return found
+        n = L.n
+        ii, nodes = np.arange(n), np.arange(1, n + 1)
+        # Dynamics rows 6i + 3 axis + (0, 1, 2): the columns of each coefficient, in
+        # the order of `_dynamics_values`.
+        rows, cols = [], []
+        for axis in (0, 1):
+            r = 6 * ii + 3 * axis
+            p, v, a = (L.state(ii, 3 * axis + k) for k in range(3))
+            pn, vn, an = (L.state(ii + 1, 3 * axis + k) for k in range(3))
+            u = L.jerk(ii, axis)
+            for rr, cc in ((r, (pn, p, v, a, u)), (r + 1, (vn, v, a, u)),
+                           (r + 2, (an, a, u))):
+                rows += [rr] * len(cc)
+                cols += list(cc)
+        z_cols = np.stack([L.state(nodes, 0), L.state(nodes, 2), L.state(nodes, 5)], 1)
+        unused = L.unused()
+        x_scale = np.ones(L.nx)
+        for k, mag in ((2, 10.0), (5, 10.0), (4, 3.0)):
+            x_scale[L.state(np.arange(n + 1), k)] = mag
+        found = self._index_cache[key] = dict(
+            ii=ii, nodes=nodes, dyn_rows=np.concatenate(rows),
+            dyn_cols=np.concatenate(cols), z_cols=z_cols,
+            z_rows=np.repeat(ii, 3), unused=unused,
+            single_cols=np.concatenate([L.state(nodes, 1), L.state(nodes, 4),
+                                        L.jerk(ii, 0), L.jerk(ii, 1), unused]),
+            x_scale=x_scale, jerks=slice(int(L.jerk(0, 0)), int(L.jerk(n, 0))))
+        return found
 
-    def support_at(self, schedule: Schedule, i: int):
-        """The feet carrying the CoP on interval i: ([feet], midpoint time (s))."""
+    @staticmethod
+    def _dynamics_values(dt: np.ndarray) -> np.ndarray:
+        """The coefficients of X_{i+1} - A(dt_i) X_i - B(dt_i) u_i = 0 (`transition`),
+        in the column order of `_indices`' dyn_cols."""
+        one = np.ones_like(dt)
+        d1, d2, d3 = dt, dt * dt / 2, dt ** 3 / 6
+        axis = [one, -one, -d1, -d2, -d3, one, -one, -d1, -d2, one, -one, -d1]
+        return np.concatenate(axis + axis)
+
+    def shape(self, n_max: int, M_max: int):
+        """(row blocks, row count, QpPattern) of the padded layout (n_max, M_max),
+        computed once per layout."""
+        key = (n_max, M_max)
+        if key not in self._shapes:
+            blocks, rows = self.row_layout(n_max, M_max)
+            self._shapes[key] = (blocks, rows,
+                                 QpPattern(*self.structural_masks(n_max, M_max)))
+        return self._shapes[key]
+
+    @staticmethod
+    def supports(schedule: Schedule, state: MeasuredState, layout: "Layout"):
+        """The feet carrying the CoP on each interval, as (column or -1, constant) of
+        their ground x (a landed step's variable, or a foot's measured x).
+
+        Returns:
+            cols, consts: (n, 2) arrays: slot 0 and 1 are the two feet in double
+                support (LEFT, RIGHT), or the stance foot in slot 0 in single support.
+            single: (n,) whether the interval is in single support.
+            rear, front: (n,) slot (0 or 1) of the support's rear and front foot.
+        """
         times = schedule.node_times_s
-        mid = 0.5 * (times[i] + times[i + 1])
-        j = schedule.swing_of_interval[i]
-        if j >= 0:
-            return [stance_foot_of(schedule.steps[j].foot)], mid
-        return [0, 1], mid
+        n = times.size - 1
+        mid = 0.5 * (times[:-1] + times[1:])
+        steps = schedule.steps
+        touch = np.array([s.touchdown_s for s in steps])
+        foot_of = np.array([s.foot for s in steps], dtype=int)
+        # landed[f][i]: the index of foot f's last step landed at or before mid[i], -1.
+        landed = np.full((2, n), -1)
+        for f in (0, 1):
+            idx = np.flatnonzero(foot_of == f)
+            if idx.size:
+                k = np.searchsorted(touch[idx], mid + 1e-12, side="right")
+                landed[f] = np.where(k > 0, idx[np.maximum(k - 1, 0)], -1)
+        col = np.where(landed >= 0, layout.foot(np.maximum(landed, 0)), -1)
+        const = np.where(landed >= 0, 0.0, np.asarray(state.feet, float)[:, 0:1])
+        swing = np.asarray(schedule.swing_of_interval)
+        single = swing >= 0
+        stance = np.where(single, stance_foot_of(foot_of[np.maximum(swing, 0)])
+                          if steps else 0, 0)
+        ii = np.arange(n)
+        cols = np.stack([np.where(single, col[stance, ii], col[0]), col[1]], axis=1)
+        consts = np.stack([np.where(single, const[stance, ii], const[0]), const[1]],
+                          axis=1)
+        # Double support: on known feet, the rear is the one behind (the left on a tie);
+        # after a last step, the step's side is known (schedule.direction), which keeps
+        # the hull of both soles linear.
+        known = (landed[0] < 0) & (landed[1] < 0)
+        last = (landed[1] > landed[0]).astype(int)   # slot of the foot landed last
+        after_step = last if schedule.direction > 0 else 1 - last
+        behind_first = (const[0] <= const[1]).astype(int)  # front slot on known feet
+        front = np.where(single, 0, np.where(known, behind_first, after_step))
+        rear = np.where(single, 0, 1 - front)
+        return cols, consts, single, rear, front
 
     def build(self, state: MeasuredState, schedule: Schedule) -> Qp:
-        """The QP for `state` under `schedule` (sparse form: node states are variables)."""
+        """The QP for `state` under `schedule` (sparse form: node states are variables).
+
+        The constraints and the cost residuals are gathered as (row, column, value)
+        triplets and summed into the data arrays of the layout's fixed pattern; the
+        cost's P = 2 R'R is summed over the pairs of entries of each residual row.
+        """
         b, w, mpc = self.body, self.weights, self.mpc
         n, M = schedule.n, len(schedule.steps)
         L = Layout(n, M, self.max_intervals, self.max_steps)
         nx = L.nx
         # A schedule larger than the padded shape (e.g. Fig 1's steps shorter than
         # min_step_duration_s) gets a layout, and so a workspace, of its own size.
-        row_blocks, max_rows = (self.row_blocks, self.max_rows) if \
-            (L.n_max, L.M_max) == (self.max_intervals, self.max_steps) else \
-            self.row_layout(L.n_max, L.M_max)
+        row_blocks, max_rows, pattern = self.shape(L.n_max, L.M_max)
         dt = schedule.dt
         T = mpc.period_s
         kc, kt = cop_coefficients(b)
         heel, toe = b.heel_from_ankle_m, b.toe_from_ankle_m
         center = b.sole_center_from_ankle_m
-        nodes = np.arange(1, n + 1)
-        A = np.zeros((max_rows, nx))
+        ix = self._indices(L)
+        nodes, ii = ix["nodes"], ix["ii"]
         lo_all = np.full(max_rows, -np.inf)
         hi_all = np.full(max_rows, np.inf)
         names = []
+        ar, ac, av = [], [], []   # constraint triplets
 
-        def add_rows(name, Mm, lo, hi):
-            """Rows in their fixed block (unused rows of a block stay free)."""
-            Mm = np.atleast_2d(Mm)
+        def add_rows(name, k, rows, cols, vals, lo, hi):
+            """k rows in their fixed block (unused rows of a block stay free); the
+            entries are (block row, column, value), rows and columns as arrays, vals an
+            array or one value for all."""
             start, size = row_blocks[name]
-            k = Mm.shape[0]
             if k > size:
                 raise AssertionError(f"{name}: {k} rows, block holds {size}")
-            A[start:start + k] = Mm
+            rows = np.asarray(rows)
+            ar.append(start + rows)
+            ac.append(np.asarray(cols))
+            av.append(np.full(rows.size, vals) if np.ndim(vals) == 0 else vals)
             lo_all[start:start + k] = lo
             hi_all[start:start + k] = hi
             names.append((name, start, start + k))
 
-        def sel(cols, scale):
-            cols = np.atleast_1d(cols)
-            Mm = np.zeros((cols.size, nx))
-            Mm[np.arange(cols.size), cols] = scale
-            return Mm
-
         # Initial state and dynamics: X_{i+1} = A(dt_i) X_i + B(dt_i) u_i, per axis.
         x0 = np.concatenate([np.asarray(state.com, float), np.asarray(state.trunk, float)])
-        add_rows("initial_state", sel(L.state(0, np.arange(6)), 1.0), x0, x0)
+        add_rows("initial_state", 6, np.arange(6), np.arange(6), 1.0, x0, x0)
         # Rows 6i + 3 axis + (0, 1, 2) hold, for interval i (all intervals at once):
         # X_{i+1} - A(dt_i) X_i - B(dt_i) u_i = 0, A and B of `transition`.
-        Dyn = np.zeros((6 * n, nx))
-        ii = np.arange(n)
-        d1, d2, d3 = dt, dt * dt / 2, dt ** 3 / 6
-        for axis in (0, 1):
-            r0_ = 6 * ii + 3 * axis
-            p, v, a = (L.state(ii, 3 * axis + k) for k in range(3))
-            pn, vn, an = (L.state(ii + 1, 3 * axis + k) for k in range(3))
-            u_ = L.jerk(ii, axis)
-            for r, cols, vals in ((r0_, (pn, p, v, a, u_), (1, -1, -d1, -d2, -d3)),
-                                  (r0_ + 1, (vn, v, a, u_), (1, -1, -d1, -d2)),
-                                  (r0_ + 2, (an, a, u_), (1, -1, -d1))):
-                for c_, v_ in zip(cols, vals):
-                    Dyn[r, c_] = v_
-        add_rows("dynamics", Dyn, 0.0, 0.0)
+        add_rows("dynamics", 6 * n, ix["dyn_rows"], ix["dyn_cols"],
+                 self._dynamics_values(dt), 0.0, 0.0)
 
-        # The CoP (8) at nodes 1..n, and the support of the interval ending there.
-        rows = np.arange(n)
-        Zr = np.zeros((n, nx))
-        Zr[rows, L.state(nodes, 0)] = 1.0
-        Zr[rows, L.state(nodes, 2)] = -kc
-        Zr[rows, L.state(nodes, 5)] = -kt
-        # Rear and front edges of the support, and its centre, as (row, constant) with
-        # the variable part in S_lo / S_hi / S_mid.
-        S_lo, S_hi, S_mid = np.zeros((n, nx)), np.zeros((n, nx)), np.zeros((n, nx))
-        s_lo, s_hi, s_mid = np.zeros(n), np.zeros(n), np.zeros(n)
-        reach = []               # (node, column, constant) of feet on the ground
+        # The CoP (8) at nodes 1..n, z = c - kc c'' - kt theta'', and the support of
+        # the interval ending there: rear and front edges, and its centre.
+        z_cols = ix["z_cols"]
+        z_vals = np.array([1.0, -kc, -kt])
+        cols, consts, single, rear, front = self.supports(schedule, state, L)
+        rear_col, rear_c = cols[ii, rear], consts[ii, rear]
+        front_col, front_c = cols[ii, front], consts[ii, front]
+        # Feet on the ground, per interval: both slots in double support, slot 0 alone
+        # in single support; with their weight in the support's centre.
+        on_ground = np.stack([np.ones(n, bool), ~single], 1)
+        share = np.where(on_ground, 1.0 / on_ground.sum(1, keepdims=True), 0.0)
+        s_mid = np.sum(share * (consts + center), 1)
         ordering = None          # (front column/const, rear column/const) to keep sorted
-        for i in range(n):
-            feet, mid = self.support_at(schedule, i)
-            exprs = [self.foot_expression(schedule, state, L, f, mid) for f in feet]
-            if len(exprs) == 1:
-                rear = front = exprs[0]
-            elif all(col < 0 for col, _ in exprs):   # standing on known feet
-                rear, front = sorted(exprs, key=lambda e: e[1])
-            else:
-                # Double support after a last step: the step's side is known
-                # (schedule.direction), which keeps the hull of both soles linear.
-                last = [schedule.latest_landing(f, mid) for f in feet]
-                k = int(np.argmax([-1 if x is None else x for x in last]))
-                landed, other = exprs[k], exprs[1 - k]
-                front, rear = (landed, other) if schedule.direction > 0 else (other, landed)
-                ordering = (front, rear)
-            for M_, c_, (col, c), off in ((S_lo, s_lo, rear, heel), (S_hi, s_hi, front, toe)):
-                if col >= 0:
-                    M_[i, col] += 1.0
-                c_[i] = c + off
-            for col, c in exprs:
-                if col >= 0:
-                    S_mid[i, col] += 1.0 / len(exprs)
-                s_mid[i] += (c + center) / len(exprs)
-                reach.append((i + 1, col, c))
+        after_step = ~single & ((cols[:, 0] >= 0) | (cols[:, 1] >= 0))
+        if np.any(after_step):
+            i = int(np.flatnonzero(after_step)[-1])
+            ordering = ((int(front_col[i]), float(front_c[i])),
+                        (int(rear_col[i]), float(rear_c[i])))
 
         # ---- Cost residuals ------------------------------------------------------------
+        # Rows of one entry (a weight on one variable), and rows of up to five entries
+        # (padded with zero weights on the row's first column).
         wq = np.sqrt(dt / T)
-        R_blocks = [sel(L.state(nodes, 1), wq / w.alpha1),
-                    sel(L.state(nodes, 4), wq / w.alpha2),
-                    sel(L.jerk(rows, 0), wq / w.alpha4),
-                    sel(L.jerk(rows, 1), wq / w.alpha5),
-                    (wq / w.alpha6)[:, None] * (Zr - S_mid)]
-        r_blocks = [np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n),
-                    -(wq / w.alpha6) * s_mid]
+        s_cols = ix["single_cols"]
+        s_vals = np.concatenate([wq / w.alpha1, wq / w.alpha2, wq / w.alpha4,
+                                 wq / w.alpha5,
+                                 np.full(ix["unused"].size, _PADDING_REGULARISATION)])
+        z6 = wq / w.alpha6
+        m_cols = [np.concatenate([z_cols, np.where(cols >= 0, cols, z_cols[:, :1])], 1)]
+        m_vals = [np.concatenate([z6[:, None] * z_vals,
+                                  np.where(cols >= 0, -z6[:, None] * share, 0.0)], 1)]
+        m_r0 = [-z6 * s_mid]
 
-        # Swing feet: cost over each whole swing, and the bound (16).
-        swing_rows, swing_consts = [], []
+        # Swing feet: the step-length regularisation, the cost over each whole swing,
+        # and the bound (16). Per step: its column, its previous step's (or -1), the
+        # swing's start p0, v0, a0 (the previous step's landing enters through its
+        # column) and the duration D.
+        steps = []
+        swings = []       # indices into steps of the swings with a cost and a bound
         for j, s in enumerate(schedule.steps):
-            col = int(L.foot(j))
-            p0row = np.zeros(nx)
+            col, prev = int(L.foot(j)), -1
             if s.in_progress:
                 p0c = float(state.feet[s.foot, 0])
                 v0, a0 = float(state.feet[s.foot, 1]), float(state.feet[s.foot, 2])
@@ -378,85 +551,140 @@ class MpcProblem:
                 if s.previous_step is None:
                     p0c = float(state.feet[s.foot, 0])
                 else:
-                    p0row[int(L.foot(s.previous_step))] = 1.0
-                    p0c = 0.0
+                    prev, p0c = int(L.foot(s.previous_step)), 0.0
                 v0 = a0 = 0.0
                 D = s.touchdown_s - s.liftoff_s
-            e = np.zeros(nx)
-            e[col] = 1.0
-            # Step-length regularisation (tiny): keeps F-bar unique without alpha3.
-            R_blocks.append((_FOOT_REGULARISATION * (e - p0row))[None, :])
-            r_blocks.append(np.array([-_FOOT_REGULARISATION * p0c]))
+            steps.append((col, prev, p0c, v0, a0, D))
             if s.in_progress and D < LANDING_FREEZE_S + 1e-9:
                 target = state.swing_target_m if state.swing_target_m is not None \
                     else float(state.feet[s.foot, 0])
-                add_rows("landing_frozen", e, target, target)
-                continue
-            if w.alpha3 is None:
-                continue
-            g = quintic.acceleration_energy_map(D)
-            scale = 1.0 / (w.alpha3 * np.sqrt(T))
-            R_blocks.append(scale * (np.outer(g[:, 0], p0row) + np.outer(g[:, 3], e)))
-            r_blocks.append(scale * (g[:, 0] * p0c + g[:, 1] * v0 + g[:, 2] * a0))
-            g = quintic.acceleration_map(quintic.PEAK_FRACTIONS, D)
-            swing_rows.append(np.outer(g[:, 0], p0row) + np.outer(g[:, 3], e))
-            swing_consts.append(g[:, 0] * p0c + g[:, 1] * v0 + g[:, 2] * a0)
+                add_rows("landing_frozen", 1, [0], [col], 1.0, target, target)
+            elif w.alpha3 is not None:
+                swings.append(j)
 
-        unused = L.unused()
-        if unused.size:
-            R_blocks.append(sel(unused, _PADDING_REGULARISATION))
-            r_blocks.append(np.zeros(unused.size))
-        R = np.vstack(R_blocks)
-        r0 = np.concatenate(r_blocks)
+        def step_rows(col, prev, v_col, v_prev):
+            """Residual rows (k per step) over each step's column and its previous
+            step's, padded to five entries: (cols, vals) of shape (steps * k, 5)."""
+            k = v_col.shape[1]
+            c = np.repeat(col[:, None], 5, 1)
+            c[:, 1] = np.where(prev >= 0, prev, col)
+            c = np.repeat(c, k, 0)
+            v = np.zeros((c.shape[0], 5))
+            v[:, 0] = v_col.ravel()
+            v[:, 1] = np.where(prev >= 0, 1.0, 0.0).repeat(k) * v_prev.ravel()
+            return c, v
+
+        if steps:
+            col, prev, p0c, v0, a0, D = (np.array(x) for x in zip(*steps))
+            # Step-length regularisation (tiny): keeps F-bar unique without alpha3.
+            eps = np.full((len(steps), 1), _FOOT_REGULARISATION)
+            c, v = step_rows(col, prev, eps, -eps)
+            m_cols.append(c)
+            m_vals.append(v)
+            m_r0.append(-_FOOT_REGULARISATION * p0c)
+            if swings:
+                sw = np.array(swings)
+                col, prev, p0c, v0, a0, D = col[sw], prev[sw], p0c[sw], v0[sw], \
+                    a0[sw], D[sw]
+                Dc = D[:, None, None]
+                g = self._energy_map_1s * np.concatenate(
+                    [Dc ** -1.5, Dc ** -0.5, Dc ** 0.5, Dc ** -1.5], 2)
+                scale = 1.0 / (w.alpha3 * np.sqrt(T))
+                c, v = step_rows(col, prev, scale * g[:, :, 3], scale * g[:, :, 0])
+                m_cols.append(c)
+                m_vals.append(v)
+                m_r0.append((scale * (g[:, :, 0] * p0c[:, None] + g[:, :, 1] * v0[:, None]
+                                      + g[:, :, 2] * a0[:, None])).ravel())
+                g = self._peak_map_1s * np.concatenate(
+                    [Dc ** -2, Dc ** -1, np.ones_like(Dc), Dc ** -2], 2)
+                swing_bound = (col, prev, g[:, :, 0], g[:, :, 3],
+                               g[:, :, 0] * p0c[:, None] + g[:, :, 1] * v0[:, None]
+                               + g[:, :, 2] * a0[:, None])
+
+        m_cols, m_vals = np.concatenate(m_cols), np.concatenate(m_vals)
+        m_r0 = np.concatenate(m_r0)
+        # P = 2 R'R: one-entry rows fill the diagonal; the others every pair (k, l) of
+        # their entries with col_k <= col_l (the upper triangle; k = l the diagonal).
+        ci, cj = m_cols[:, :, None], m_cols[:, None, :]
+        upper = ci <= cj
+        vv = 2.0 * m_vals[:, :, None] * m_vals[:, None, :]
+        p_rows = np.concatenate([s_cols, np.broadcast_to(ci, upper.shape)[upper]])
+        p_cols = np.concatenate([s_cols, np.broadcast_to(cj, upper.shape)[upper]])
+        P_data = pattern.p_data(p_rows, p_cols,
+                                np.concatenate([2.0 * s_vals ** 2, vv[upper]]))
+        # q = 2 R'r0 (the one-entry rows have r0 = 0), const = |r0|^2.
+        q = np.bincount(m_cols.ravel(), weights=(2.0 * m_vals * m_r0[:, None]).ravel(),
+                        minlength=nx)
+        const = float(m_r0 @ m_r0)
+        n_s = s_cols.size
+        residual = (np.concatenate([np.arange(n_s),
+                                    n_s + np.repeat(np.arange(m_r0.size), 5)]),
+                    np.concatenate([s_cols, m_cols.ravel()]),
+                    np.concatenate([s_vals, m_vals.ravel()]),
+                    np.concatenate([np.zeros(n_s), m_r0]))
 
         # ---- Constraints ---------------------------------------------------------------
-        # (17) CoP in the support polygon.
-        add_rows("cop_rear", Zr - S_lo, s_lo, np.inf)
-        add_rows("cop_front", Zr - S_hi, -np.inf, s_hi)
+        # (17) CoP in the support polygon: Z - rear >= heel, Z - front <= toe.
+        for name, edge, lo, hi in (("cop_rear", rear_col, rear_c + heel, np.inf),
+                                   ("cop_front", front_col, -np.inf, front_c + toe)):
+            has = edge >= 0
+            add_rows(name, n, np.concatenate([ix["z_rows"], ii[has]]),
+                     np.concatenate([z_cols.ravel(), edge[has]]),
+                     np.concatenate([np.tile(z_vals, n), -np.ones(int(has.sum()))]),
+                     lo, hi)
         if ordering is not None:
             (fcol, fc), (rcol, rc_) = ordering
-            row = np.zeros(nx)
-            if fcol >= 0:
-                row[fcol] += 1.0
-            if rcol >= 0:
-                row[rcol] -= 1.0
-            add_rows("feet_order", row, rc_ - fc, np.inf)
+            entries = [(c_, v_) for c_, v_ in ((fcol, 1.0), (rcol, -1.0)) if c_ >= 0]
+            add_rows("feet_order", 1, np.zeros(len(entries), int),
+                     [c_ for c_, _ in entries], np.array([v_ for _, v_ in entries]),
+                     rc_ - fc, np.inf)
         for j, s in enumerate(schedule.steps):
             if s.fixed_landing_m is not None:
-                add_rows("landing_fixed", sel(L.foot(j), 1.0), s.fixed_landing_m,
-                         s.fixed_landing_m)
+                add_rows("landing_fixed", 1, [0], [int(L.foot(j))], 1.0,
+                         s.fixed_landing_m, s.fixed_landing_m)
         # (13), (14) trunk.
         if mpc.hip_strategy:
-            add_rows("trunk_angle", sel(L.state(nodes, 3), 1.0), b.theta_min_rad,
+            add_rows("trunk_angle", n, ii, L.state(nodes, 3), 1.0, b.theta_min_rad,
                      b.theta_max_rad)
-            add_rows("hip_torque", sel(L.state(nodes, 5), b.trunk_inertia_kgm2),
+            add_rows("hip_torque", n, ii, L.state(nodes, 5), b.trunk_inertia_kgm2,
                      -b.hip_torque_max_Nm, b.hip_torque_max_Nm)
         else:
-            add_rows("trunk_locked", sel(L.jerk(rows, 1), 1.0), 0.0, 0.0)
+            add_rows("trunk_locked", n, ii, L.jerk(ii, 1), 1.0, 0.0, 0.0)
         # (15) leg reach, for feet on the ground and for landing feet at touch-down.
+        r_node = [np.repeat(nodes[:, None], 2, 1)[on_ground]]
+        r_col, r_c = [cols[on_ground]], [consts[on_ground]]
         for j, k in enumerate(schedule.touchdown_node):
             if k >= 1:
-                reach.append((k, int(L.foot(j)), 0.0))
-        Rr = np.zeros((len(reach), nx))
-        rc = np.zeros(len(reach))
-        for r, (node, col, c) in enumerate(reach):
-            Rr[r, L.state(node, 0)] = 1.0
-            if col >= 0:
-                Rr[r, col] = -1.0
-            rc[r] = c
+                r_node.append([k])
+                r_col.append([int(L.foot(j))])
+                r_c.append([0.0])
+        r_node, r_col = np.concatenate(r_node), np.concatenate(r_col)
+        rc = np.concatenate(r_c)
+        k = r_node.size
+        has = r_col >= 0
         lmax = b.leg_reach_max_m
-        add_rows("leg_reach", Rr, rc - lmax, rc + lmax)
+        add_rows("leg_reach", k, np.concatenate([np.arange(k), np.flatnonzero(has)]),
+                 np.concatenate([L.state(r_node, 0), r_col[has]]),
+                 np.concatenate([np.ones(k), -np.ones(int(has.sum()))]),
+                 rc - lmax, rc + lmax)
         # (16) swing-foot acceleration.
-        if swing_rows:
+        if swings:
             amax = b.swing_acceleration_max_mps2
-            cc = np.concatenate(swing_consts)
-            add_rows("swing_acceleration", np.vstack(swing_rows), -amax - cc, amax - cc)
+            col, prev, g0, g3, cc = swing_bound
+            nf = g0.shape[1]
+            rows = np.arange(col.size * nf)
+            has = np.repeat(prev >= 0, nf)
+            cc = cc.ravel()
+            add_rows("swing_acceleration", cc.size, np.concatenate([rows, rows[has]]),
+                     np.concatenate([np.repeat(col, nf), np.repeat(prev, nf)[has]]),
+                     np.concatenate([g3.ravel(), g0.ravel()[has]]), -amax - cc, amax - cc)
 
-        Rs = sp.csr_matrix(R)  # R is mostly zeros: its Gram matrix is cheap sparse
-        return Qp(P=2.0 * (Rs.T @ Rs).toarray(), q=2.0 * (Rs.T @ r0),
-                  const=float(r0 @ r0),
-                  A=A, l=lo_all, u=hi_all,
-                  schedule=schedule, layout=L, state=state, row_names=names, R=R, r0=r0)
+        A_data = pattern.a_data(np.concatenate(ar), np.concatenate(ac), np.concatenate(av))
+        x_scale = ix["x_scale"].copy()
+        x_scale[ix["jerks"]] = 1.0 / dt.mean() ** 2
+        return Qp(P_data=P_data, q=q, const=const, A_data=A_data, l=lo_all, u=hi_all,
+                  pattern=pattern, schedule=schedule, layout=L, state=state,
+                  row_names=names, x_scale=x_scale, residual=residual)
 
 
 def stance_foot_of(swing_foot: int) -> int:

@@ -1,49 +1,89 @@
-"""Solving the planner's QPs: built once per shape, updated and warm-started per tick.
+"""Solving the planner's QPs: set up once per layout, updated and warm-started per QP.
 
-For each QP shape (interval count, step count, touch-down nodes) a `QpWorkspace` holds
-a MathematicalProgram with one QuadraticCost and one LinearConstraint over all the
-variables (the problem as Drake states it, for any of Drake's solvers) and a persistent
-`osqp.OSQP` workspace set up once from that program's matrices. Each tick only the
-coefficients change: `osqp.update()` then a warm-started `solve()`, which Drake's
-OsqpSolver cannot do (it re-runs OSQP's setup on every Solve).
+Every QP of one padded layout has the same sparsity (`mpc_problem.QpPattern`): a
+`QpWorkspace` sets a persistent `osqp.OSQP` workspace up once with that pattern, and
+each QP is then an `update()` of the data arrays and a warm-started `solve()` (Drake's
+OsqpSolver cannot do this: it re-runs OSQP's setup on every Solve). There is one
+workspace per gait (the schedule's key), so that each warm start comes from a QP of
+the same kind.
 
-A workspace keeps the sparsity pattern it was set up with; new coefficients that fit it
-are an `update()`, and a nonzero outside it widens the pattern (the union) with one new
-setup, so the pattern settles after a few ticks. OSQP sees a preconditioned copy: variables scaled
-by `x_scale` (the planner scales its jerks by T^2, which takes OSQP from ~15000 to ~200
-iterations on this problem) and constraint rows normalised to unit length. The program
-keeps the physical variables.
+OSQP sees a preconditioned copy: variables scaled by the QP's `x_scale` (the jerks by
+T^2, which takes OSQP from ~15000 to ~200 iterations on this problem) and constraint
+rows normalised to unit length in those variables. Both are O(nonzeros) products on
+the data arrays; nothing dense is formed per QP.
 
-OSQP near the limits of feasibility can report false infeasibility with loose
-tolerances; a failed OSQP solve is therefore re-checked with Drake's Clarabel (an
-interior-point solver) on the same MathematicalProgram before it is believed.
+A solution of OSQP is accepted only when its polishing (a KKT solve on the guessed
+active set) succeeded, it meets every constraint to `FEASIBILITY_TOL` on the scaled
+rows, and with OSQP's multipliers it meets the KKT conditions to `KKT_TOL` (a duality
+gap that bounds its distance to the optimum). Anything else is re-solved by Clarabel
+(interior point, through Drake's MathematicalProgram, built once per workspace and
+updated in place), which also checks every OSQP failure before it is believed (OSQP
+near the limits of feasibility can report false infeasibility). What that buys is
+measured, not assumed: on the QPs of the Fig 5 recovery and of a 0.9 m/s push, an
+accepted OSQP solution's cost agrees with Clarabel's to 1.2e-8 (relative; Clarabel's
+own tolerance is 1e-8) and it meets every constraint to 4e-9 on the scaled rows (5e-8
+in physical units); the polished solutions turned away missed a constraint by 2e-6 or
+more and had costs up to 3 % off (tests/systems/test_qp_solver.py checks the
+agreement, to 1e-7 in cost and 1e-6 in the constraints).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 from typing import Dict, Optional
 
 import numpy as np
 import osqp
-import scipy.sparse as sp
 from pydrake.solvers import (ClarabelSolver, IpoptSolver, MathematicalProgram,
-                             OsqpSolver, SolverOptions)
+                             OsqpSolver, SolutionResult, SolverOptions)
 
 _log = logging.getLogger("balance_mpc.planner")
 
 OSQP_SETTINGS = dict(
     verbose=False, eps_abs=1e-3, eps_rel=1e-3, eps_prim_inf=1e-7, eps_dual_inf=1e-7,
-    max_iter=4000, polishing=True, polish_refine_iter=5, scaling=10, adaptive_rho=True,
+    max_iter=200, polishing=True, polish_refine_iter=5, scaling=2, adaptive_rho=True,
     check_termination=5,
 )
 """ADMM to a moderate tolerance, then OSQP's polishing: a KKT solve on the active set
-that makes the solution exact (3e-9 relative to Clarabel on the planner's QPs) in ~40
-iterations instead of ~500 at eps = 1e-7. A solve whose polishing fails (about 1 in 8)
-is redone by Clarabel, which costs a few ms where tight OSQP tolerances cost hundreds.
-(Loose tolerances without polishing understate the limits.)"""
+the ADMM iterates suggest, in a median of ~15 warm-started iterations. Polishing is not
+exact: with a wrong guess of the active set the polished point violates a constraint
+(measured on the Fig 5 run: from 2e-6 to 1e-2 on the scaled rows) and its cost is off
+the optimum (by 9e-5 to 3 %, mostly below it); such a solution fails `FEASIBILITY_TOL`
+and is redone by Clarabel, as is a solve whose polishing fails (about 1 in 12). So is a
+solve that needs more than `max_iter` iterations (1 in 25 on the Fig 5 run, most of
+them infeasible or nearly so, where ADMM can run to 4000 iterations and 70 ms): every
+QP accepted on that run took at most 155 iterations, and 200 iterations (~4 ms) plus a
+Clarabel solve (~3 ms) beat the iterations beyond. Two rounds of OSQP's own (Ruiz)
+scaling on top of ours: its update costs less than with ten, and on the Fig 5 run and
+a 0.9 m/s push it settles more QPs (the planner's time per run falls by 10-15 %)."""
+
+FEASIBILITY_TOL = 1e-7
+"""Largest constraint violation of an accepted OSQP solution, measured on the rows
+OSQP sees (unit-length rows in the scaled variables: a distance, in the variables'
+typical magnitudes, from the solution to each constraint). On the Fig 5 run and a 0.9
+m/s push a polished solution either meets every row to 4e-9 and has Clarabel's cost to
+1.2e-8 (relative), or misses a row by 2e-6 or more; the tolerance sits between the
+two."""
+
+KKT_TOL = 1e-8
+"""An accepted OSQP solution also meets the KKT conditions with OSQP's multipliers:
+stationarity |P x + q + A'y|_inf <= KKT_TOL (scaled problem) and a complementarity
+(duality) gap <= KKT_TOL max(1, cost), which bounds how far its cost is above the
+optimum. Measured on the accepted solutions of the Fig 5 run and a 0.9 m/s push:
+stationarity below 2e-12, gap below 2e-15. (About 1 polished solution in 100 is
+optimal but comes with inexact multipliers, stationarity ~1e-3: it goes to Clarabel.)"""
+
+CLARABEL_OPTIONS = {"iterative_refinement_enable": 0}
+"""Clarabel without iterative refinement of its Newton steps: 35 % faster on these QPs
+(3.4 ms instead of 5.4, median), with the same verdicts and costs to 4e-9 (relative) on
+every QP of the Fig 5 run. A solve that does not end in a solution or an infeasibility
+certificate is redone with Clarabel's defaults."""
+
+CLARABEL_FEASIBILITY_TOL = 1e-5
+"""Largest violation (physical units) of a Clarabel solution taken as a solution."""
 
 _INF = 1e20
 
@@ -60,8 +100,9 @@ class QpSolution:
         status: the solver's own status text.
         iterations: solver iterations (-1 if unknown).
         solve_time_s: wall time (s).
-        polished: OSQP's polishing succeeded (the solution is exact); always True for
-            the interior-point solvers.
+        polished: OSQP's polishing succeeded; always True for the interior-point
+            solvers.
+        violation: OSQP's worst violation on its scaled rows (nan for other solvers).
     """
 
     success: bool
@@ -72,104 +113,110 @@ class QpSolution:
     iterations: int
     solve_time_s: float
     polished: bool = True
-
-
-def _pattern(mask: np.ndarray):
-    """(rows, cols) of a boolean mask, in CSC order (by column, then row)."""
-    rows, cols = np.nonzero(mask)
-    order = np.lexsort((rows, cols))
-    return rows[order], cols[order]
+    violation: float = float("nan")
 
 
 class QpWorkspace:
-    """One QP shape: its MathematicalProgram and its persistent OSQP workspace."""
+    """The QPs of one layout and gait: a persistent OSQP workspace (and, for the second
+    solver, a MathematicalProgram), both built once.
 
-    def __init__(self, nx: int, nc: int, masks=None):
-        """Args: nx, nc: the QP's size; masks: optional (P upper, A) boolean structural
-        patterns to set OSQP up with, so that later coefficients never widen it."""
-        self.nx, self.nc = nx, nc
-        self.prog = MathematicalProgram()
-        self.x = self.prog.NewContinuousVariables(nx, "x")
-        self.cost = self.prog.AddQuadraticCost(np.eye(nx), np.zeros(nx), 0.0, self.x,
-                                               is_convex=True)
-        self.constraint = self.prog.AddLinearConstraint(
-            np.zeros((nc, nx)), -np.inf * np.ones(nc), np.inf * np.ones(nc), self.x)
-        self._p_mask = np.zeros((nx, nx), bool) if masks is None else masks[0].copy()
-        self._a_mask = np.zeros((nc, nx), bool) if masks is None else masks[1].copy()
-        self._p_rows = self._p_cols = self._a_rows = self._a_cols = None
+    Args:
+        pattern: the layout's `QpPattern`.
+    """
+
+    def __init__(self, pattern):
+        self.pattern = pattern
+        self.nx, self.nc = pattern.nx, pattern.nc
         self.setups = 0
         self._osqp: Optional[osqp.OSQP] = None
         self._last_x: Optional[np.ndarray] = None
         self._last_y: Optional[np.ndarray] = None
+        self._qp = None
         self._program_current = False
-        self._P = self._q = self._A = self._l = self._u = None
-        self._const = 0.0
+        self.prog: Optional[MathematicalProgram] = None
 
-    def _csc(self, M, rows, cols, shape):
-        data = M[rows, cols]
-        counts = np.bincount(cols, minlength=shape[1])
-        indptr = np.concatenate([[0], np.cumsum(counts)])
-        return sp.csc_matrix((data, rows, indptr), shape=shape)
-
-    def set_coefficients(self, P, q, const, A, l, u, x_scale=None) -> None:
-        """New cost and constraint coefficients (the program is synced lazily).
-
-        Args:
-            P, q, const, A, l, u: the QP in physical variables.
-            x_scale: (nx,) positive variable scaling for OSQP (x = x_scale * x_osqp).
-        """
-        self._P, self._q, self._const = P, q, const
-        self._A, self._l, self._u = A, np.clip(l, -_INF, _INF), np.clip(u, -_INF, _INF)
-        s = np.ones(self.nx) if x_scale is None else np.asarray(x_scale, float)
-        As = A * s[None, :]
-        rn = np.linalg.norm(As, axis=1)
+    def set_qp(self, qp) -> None:
+        """The next QP to solve (a `Qp` of this workspace's pattern); computes OSQP's
+        preconditioned data arrays."""
+        if qp.pattern is not self.pattern:
+            raise AssertionError("the QP's pattern is not this workspace's")
+        pat = self.pattern
+        s = qp.x_scale
+        self._qp, self._s = qp, s
+        self._Ps = qp.P_data * s[pat.p_rows] * s[pat.p_cols]
+        self._qs = qp.q * s
+        As = qp.A_data * s[pat.a_cols]
+        rn = np.sqrt(np.bincount(pat.a_rows, weights=As * As, minlength=self.nc))
         rn[rn == 0] = 1.0
-        self._s = s
-        self._Ps = P * np.outer(s, s)
-        self._qs = q * s
-        self._As = As / rn[:, None]
-        self._ls = np.clip(l / rn, -_INF, _INF)
-        self._us = np.clip(u / rn, -_INF, _INF)
+        self._As = As / rn[pat.a_rows]
+        self._ls = np.clip(qp.l / rn, -_INF, _INF)
+        self._us = np.clip(qp.u / rn, -_INF, _INF)
         self._program_current = False
+
+    def scaled_violation(self, x: np.ndarray) -> float:
+        """The worst violation of the current QP's constraints at x, on the rows OSQP
+        sees (unit length in the scaled variables)."""
+        pat = self.pattern
+        ax = np.bincount(pat.a_rows, weights=self._As * (x / self._s)[pat.a_cols],
+                         minlength=self.nc)
+        return float(max(0.0, np.max(self._ls - ax), np.max(ax - self._us)))
+
+    def kkt_residuals(self, x: np.ndarray, y: np.ndarray):
+        """(stationarity, gap) of a primal-dual pair of the current QP, in the problem
+        OSQP sees (x in physical units, y OSQP's multipliers).
+
+        stationarity = |P x + q + A'y|_inf. gap = sum_i y_i+ (u_i - a_i x) + y_i- (l_i -
+        a_i x), the complementarity: with x feasible and stationarity 0 it is the
+        duality gap, a bound on how far the cost of x is above the optimum (infinite
+        when a multiplier pushes against an infinite bound: a wrong sign).
+        """
+        pat = self.pattern
+        xs = x / self._s
+        Px = np.bincount(pat.p_rows, weights=self._Ps * xs[pat.p_cols], minlength=self.nx)
+        off = pat.p_rows != pat.p_cols
+        Px += np.bincount(pat.p_cols[off], weights=self._Ps[off] * xs[pat.p_rows[off]],
+                          minlength=self.nx)
+        Aty = np.bincount(pat.a_cols, weights=self._As * y[pat.a_rows], minlength=self.nx)
+        ax = np.bincount(pat.a_rows, weights=self._As * xs[pat.a_cols], minlength=self.nc)
+        yp, ym = np.maximum(y, 0.0), np.minimum(y, 0.0)
+        with np.errstate(invalid="ignore"):
+            gap = np.where(yp > 0, yp * (self._us - ax), 0.0) + \
+                np.where(ym < 0, ym * (self._ls - ax), 0.0)
+        return float(np.max(np.abs(Px + self._qs + Aty))), float(np.sum(gap))
 
     def sync_program(self) -> MathematicalProgram:
-        """Writes the current coefficients into the MathematicalProgram and returns it."""
+        """Writes the current QP into the MathematicalProgram and returns it."""
+        qp = self._qp
+        if self.prog is None:
+            self.prog = MathematicalProgram()
+            self.x = self.prog.NewContinuousVariables(self.nx, "x")
+            self.cost = self.prog.AddQuadraticCost(np.eye(self.nx), np.zeros(self.nx),
+                                                   0.0, self.x, is_convex=True)
+            self.constraint = self.prog.AddLinearConstraint(
+                qp.A_csc, np.full(self.nc, -np.inf), np.full(self.nc, np.inf), self.x)
         if not self._program_current:
             self.cost.evaluator().UpdateCoefficients(
-                new_Q=self._P, new_b=self._q, new_c=self._const, is_convex=True)
-            lb = np.where(self._l <= -_INF, -np.inf, self._l)
-            ub = np.where(self._u >= _INF, np.inf, self._u)
-            self.constraint.evaluator().UpdateCoefficients(new_A=self._A, new_lb=lb,
-                                                           new_ub=ub)
+                new_Q=qp.P, new_b=qp.q, new_c=qp.const, is_convex=True)
+            self.constraint.evaluator().UpdateCoefficients(new_A=qp.A_csc, new_lb=qp.l,
+                                                           new_ub=qp.u)
             self._program_current = True
         return self.prog
 
     def solve_osqp(self, warm_start: Optional[np.ndarray] = None) -> QpSolution:
-        """The fast path: update the persistent OSQP workspace and solve, warm-started."""
+        """The fast path: update the persistent OSQP workspace and solve, warm-started.
+
+        Successful only when the solution is polished and within `FEASIBILITY_TOL` of
+        every (scaled) constraint.
+        """
         start = time.perf_counter()
-        # A nonzero outside the pattern? Counting is enough: the pattern's entries are
-        # gathered for the update anyway, and a full boolean scan costs more.
-        fits = self._osqp is not None and \
-            np.count_nonzero(np.triu(self._Ps)) == \
-            np.count_nonzero(self._Ps[self._p_rows, self._p_cols]) and \
-            np.count_nonzero(self._As) == \
-            np.count_nonzero(self._As[self._a_rows, self._a_cols])
-        if not fits:
-            self._p_mask |= np.triu(self._Ps != 0.0)
-            self._p_mask[np.diag_indices(self.nx)] = True
-            self._a_mask |= self._As != 0.0
-            self._p_rows, self._p_cols = _pattern(self._p_mask)
-            self._a_rows, self._a_cols = _pattern(self._a_mask)
+        if self._osqp is None:
             self.setups += 1
             self._osqp = osqp.OSQP()
-            self._osqp.setup(self._csc(self._Ps, self._p_rows, self._p_cols,
-                                       (self.nx, self.nx)),
-                             self._qs, self._csc(self._As, self._a_rows, self._a_cols,
-                                                 (self.nc, self.nx)),
-                             self._ls, self._us, **OSQP_SETTINGS)
+            self._osqp.setup(self.pattern.csc_p(self._Ps), self._qs,
+                             self.pattern.csc_a(self._As), self._ls, self._us,
+                             **OSQP_SETTINGS)
         else:
-            self._osqp.update(Px=self._Ps[self._p_rows, self._p_cols], q=self._qs,
-                              Ax=self._As[self._a_rows, self._a_cols], l=self._ls,
+            self._osqp.update(Px=self._Ps, q=self._qs, Ax=self._As, l=self._ls,
                               u=self._us)
         x0 = warm_start if warm_start is not None else self._last_x
         if x0 is not None and x0.shape == (self.nx,):
@@ -181,17 +228,25 @@ class QpWorkspace:
         status = res.info.status
         ok = res.info.status_val in (1, 2) and res.x is not None \
             and np.all(np.isfinite(res.x))  # solved, solved inaccurate
-        x = self._s * np.asarray(res.x, float) if ok else None
+        polished = bool(ok and res.info.status_polish == 1)
+        x, viol = None, float("nan")
         if ok:
+            x = self._s * np.asarray(res.x, float)
             self._last_x, self._last_y = x.copy(), np.asarray(res.y, float).copy()
-            viol = max(0.0, np.max(self._l - self._A @ x), np.max(self._A @ x - self._u))
-            if viol > 1e-4:
-                ok, x = False, None
-                status = f"{status} (violation {viol:.2e})"
-        cost = float(0.5 * x @ self._P @ x + self._q @ x + self._const) if ok else np.inf
-        return QpSolution(ok, x, cost, "osqp", status, int(res.info.iter),
-                          time.perf_counter() - start,
-                          polished=bool(ok and res.info.status_polish == 1))
+            viol = self.scaled_violation(x)
+            if not polished:
+                ok, status = False, f"{status} (not polished)"
+            elif viol > FEASIBILITY_TOL:
+                ok, status = False, f"{status} (violation {viol:.1e})"
+        cost = self._qp.cost(x) if ok else np.inf
+        if ok:
+            stationarity, gap = self.kkt_residuals(x, self._last_y)
+            if stationarity > KKT_TOL or not gap <= KKT_TOL * max(1.0, abs(cost)):
+                ok, cost = False, np.inf
+                status = f"{status} (KKT: stationarity {stationarity:.1e}, gap {gap:.1e})"
+        return QpSolution(ok, x if ok else None, cost, "osqp", status,
+                          int(res.info.iter), time.perf_counter() - start,
+                          polished=polished, violation=viol)
 
     def solve_drake(self, solver_name: str = "clarabel") -> QpSolution:
         """A solve through Drake's MathematicalProgram with another solver.
@@ -209,7 +264,15 @@ class QpWorkspace:
             for k, v in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("polishing", 1),
                          ("max_iter", 20000)):
                 options.SetOption(OsqpSolver.id(), k, v)
+        if solver_name == "clarabel":
+            for k, v in CLARABEL_OPTIONS.items():
+                options.SetOption(ClarabelSolver.id(), k, v)
         result = solver.Solve(prog, None, options)
+        if solver_name == "clarabel" and not (
+                result.is_success() and self._qp.max_violation(result.GetSolution(self.x))
+                < CLARABEL_FEASIBILITY_TOL) and \
+                result.get_solution_result() != SolutionResult.kInfeasibleConstraints:
+            result = solver.Solve(prog, None, SolverOptions())
         ok = result.is_success()
         x = np.asarray(result.GetSolution(self.x), float) if ok else None
         cost = float(result.get_optimal_cost()) if ok else np.inf
@@ -218,50 +281,53 @@ class QpWorkspace:
 
 
 class QpSolverCache:
-    """Workspaces by QP shape: a shape seen before reuses its factorised workspace."""
+    """Workspaces by gait and layout: a QP of a kind seen before reuses its workspace."""
 
-    def __init__(self, masks=None):
-        """Args: masks: structural (P upper, A) patterns for workspaces of that size."""
+    def __init__(self):
         self._workspaces: Dict[tuple, QpWorkspace] = {}
-        self._masks = masks
 
     def __len__(self) -> int:
         return len(self._workspaces)
 
-    def workspace(self, key: tuple, nx: int, nc: int) -> QpWorkspace:
-        full = (key, nx, nc)
+    def workspace(self, key: tuple, pattern) -> QpWorkspace:
+        """The workspace of QPs of gait `key` over `pattern`."""
+        full = (key, pattern.nx, pattern.nc)
         ws = self._workspaces.get(full)
         if ws is None:
-            masks = self._masks if self._masks is not None and \
-                self._masks[1].shape == (nc, nx) else None
-            ws = self._workspaces[full] = QpWorkspace(nx, nc, masks)
+            ws = self._workspaces[full] = QpWorkspace(pattern)
         return ws
 
     def solve(self, qp, key: tuple, *, verify_failure: bool = True,
               warm_start: Optional[np.ndarray] = None) -> QpSolution:
-        """Solves a `Qp` (from MpcProblem.build) with OSQP; a failure is re-checked.
+        """Solves a `Qp` (from MpcProblem.build) with OSQP, else with Clarabel.
 
         Args:
             qp: the QP.
-            key: its shape key.
-            verify_failure: re-solve with Clarabel when OSQP fails, before reporting it.
-            warm_start: a primal guess (defaults to this shape's last solution).
+            key: its gait's key (`Schedule.key`).
+            verify_failure: re-solve with Clarabel when OSQP reports the QP infeasible
+                or fails to converge, before reporting a failure. (An OSQP solution
+                that is not accepted, unpolished or violating a constraint, is always
+                redone by Clarabel.)
+            warm_start: a primal guess (defaults to this workspace's last solution).
         """
-        ws = self.workspace(key, qp.num_variables, qp.num_constraints)
-        ws.set_coefficients(qp.P, qp.q, qp.const, qp.A, qp.l, qp.u, qp.x_scale)
+        ws = self.workspace(key, qp.pattern)
+        ws.set_qp(qp)
         sol = ws.solve_osqp(warm_start)
-        if sol.success and not sol.polished:
-            exact = ws.solve_drake("clarabel")
-            if exact.success and qp.max_violation(exact.x) < 1e-5:
-                exact.solve_time_s += sol.solve_time_s
-                return exact
+        if sol.success:
             return sol
-        if not sol.success and verify_failure:
-            second = ws.solve_drake("clarabel")
-            if second.success and qp.max_violation(second.x) < 1e-5:
-                _log.debug("OSQP reported %s; Clarabel solved it", sol.status)
-                return second
-            return QpSolution(False, None, np.inf, "osqp+clarabel",
-                              f"osqp: {sol.status}; clarabel: {second.status}",
-                              sol.iterations, sol.solve_time_s + second.solve_time_s)
+        found_point = not math.isnan(sol.violation)  # polished or not
+        if found_point or verify_failure:
+            return self._clarabel(ws, qp, sol)
         return sol
+
+    @staticmethod
+    def _clarabel(ws: QpWorkspace, qp, sol: QpSolution) -> QpSolution:
+        """Clarabel on the workspace's QP, after OSQP's `sol`."""
+        second = ws.solve_drake("clarabel")
+        second.solve_time_s += sol.solve_time_s
+        if second.success and qp.max_violation(second.x) < CLARABEL_FEASIBILITY_TOL:
+            _log.debug("OSQP: %s; Clarabel solved it", sol.status)
+            return second
+        return QpSolution(False, None, np.inf, "osqp+clarabel",
+                          f"osqp: {sol.status}; clarabel: {second.status}",
+                          sol.iterations, second.solve_time_s)

@@ -35,7 +35,7 @@ def test_osqp_matches_clarabel(v, d):
     c = core()
     sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
     cand = c.solve_schedule(standing_state(v), sch)
-    ws = c.solvers.workspace(sch.key(), cand.qp.num_variables, cand.qp.num_constraints)
+    ws = c.solvers.workspace(sch.key(), cand.qp.pattern)
     ref = ws.solve_drake("clarabel")
     assert cand.solution.success and ref.success
     assert cand.solution.cost == pytest.approx(ref.cost, rel=1e-6)
@@ -179,7 +179,7 @@ def test_schedules_beyond_the_padded_shape():
     sch = c.schedule_for(GaitState(), 0.0, 0.1, 0.1, RIGHT)
     assert len(sch.steps) > c.problem.max_steps
     cand = c.solve_schedule(standing_state(1.0), sch)
-    ws = c.solvers.workspace(sch.key(), cand.qp.num_variables, cand.qp.num_constraints)
+    ws = c.solvers.workspace(sch.key(), cand.qp.pattern)
     assert cand.solution.success
     assert cand.solution.cost == pytest.approx(ws.solve_drake("clarabel").cost, rel=1e-6)
 
@@ -192,3 +192,41 @@ def test_one_factorisation_per_gait():
         c.solve_schedule(standing_state(0.9), c.schedule_for(GaitState(), 0.0, d, d, RIGHT))
     assert len(c.solvers) == 1
     assert sum(ws.setups for ws in c.solvers._workspaces.values()) == 1
+
+
+def test_sparse_qp_is_its_residual_form():
+    """The QP built into the layout's fixed pattern is the residual form of (21): the
+    dense P (from its upper-triangle data) is 2 R'R, q = 2 R'r0, const = |r0|^2, and
+    1/2 x'Px + q'x + const = |R x + r0|^2 at any x; every schedule of a gait fills the
+    same pattern (one OSQP setup serves them all)."""
+    c = core()
+    rng = np.random.default_rng(1)
+    for d1, d2, foot in ((0.3, 0.3, RIGHT), (0.17, 0.45, LEFT), (1.0, 1.0, None)):
+        qp = c.problem.build(standing_state(0.7), c.schedule_for(GaitState(), 0.0, d1, d2,
+                                                                 foot))
+        R = qp.R.toarray()
+        np.testing.assert_allclose(qp.P, 2 * R.T @ R, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(qp.q, 2 * R.T @ qp.r0, rtol=1e-12, atol=1e-14)
+        assert qp.const == pytest.approx(qp.r0 @ qp.r0, rel=1e-12)
+        x = rng.normal(size=qp.num_variables)
+        assert 0.5 * x @ qp.P @ x + qp.q @ x + qp.const == pytest.approx(qp.cost(x),
+                                                                          rel=1e-9)
+        np.testing.assert_allclose(qp.A @ x, qp.constraint_values(x), rtol=1e-12,
+                                   atol=1e-12)
+        assert qp.pattern is c.problem.shape(c.problem.max_intervals,
+                                             c.problem.max_steps)[2]
+
+
+def test_swing_maps_scale_with_duration():
+    """The swing-foot maps the QP uses at any duration D (the maps at D = 1 s, columns
+    scaled by [D^-2, D^-1, 1, D^-2]; the energy map by a further sqrt(D)) are the
+    quintic's own maps at D."""
+    from balance_mpc.models import quintic
+    p = core().problem
+    for D in (0.02, 0.13, 0.3, 0.77):
+        np.testing.assert_allclose(
+            p._peak_map_1s * np.array([D ** -2, D ** -1, 1.0, D ** -2]),
+            quintic.acceleration_map(quintic.PEAK_FRACTIONS, D), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            p._energy_map_1s * np.array([D ** -1.5, D ** -0.5, D ** 0.5, D ** -1.5]),
+            quintic.acceleration_energy_map(D), rtol=1e-12, atol=1e-12)
