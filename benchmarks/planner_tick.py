@@ -1,6 +1,6 @@
 """Planner time per tick on the Fig 5 recovery, as ratios measured in one run.
 
-    python benchmarks/planner_tick.py [--repeats 3] [--ipopt-ticks 4]
+    python benchmarks/planner_tick.py [--repeats 3] [--ipopt-ticks 4] [--baseline DIR]
 
 1. Runs the Fig 5 scenario (1.5 m g forward, 0.05 s) on the reduced model once, and
    records the planner's inputs at every tick.
@@ -12,7 +12,11 @@
    - per QP, on the QP each tick chose: the persistent OSQP update+solve, Drake's
      OsqpSolver through MathematicalProgram (set up anew each solve), and Clarabel;
    - the Ipopt reference of the durations (systems/step_timing_reference.py) on a few
-     stepping ticks.
+     stepping ticks;
+   - with `--baseline DIR` (another checkout, e.g. `git worktree add /tmp/old HEAD~1`),
+     that checkout's planner core (systems/mpc_problem.py, qp_solver.py, mpc_core.py)
+     on the same ticks in the same process, repeats interleaved with this one's, and
+     the ratios of medians and p95 (this / baseline).
 Prints medians and p95 in ms and every figure as a ratio to the production tick's
 median measured in the same run. Not a test: nothing here passes or fails.
 """
@@ -21,7 +25,10 @@ from __future__ import annotations
 
 import argparse
 import copy
+import importlib.util
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -53,29 +60,62 @@ def record_ticks(scenario: Scenario):
 
 def time_ticks(make_core, ticks, repeats):
     """Median over repeats of each tick's wall time (s), and the last core."""
-    per = np.zeros((repeats, len(ticks)))
-    core = None
+    medians, cores = time_interleaved({"": make_core}, ticks, repeats)
+    return medians[""], cores[""]
+
+
+def time_interleaved(makers, ticks, repeats):
+    """Like `time_ticks` for several cores, their repeats interleaved (so that the
+    machine's load drifts alike for all): ({name: per-tick medians (s)}, {name: core})."""
+    per = {name: np.zeros((repeats, len(ticks))) for name in makers}
+    cores = {}
     for r in range(repeats):
-        core = make_core()
-        for i, (t, com, trunk, feet, gait, last) in enumerate(ticks):
-            start = time.perf_counter()
-            core.plan(t, com, trunk, feet, gait, last)
-            per[r, i] = time.perf_counter() - start
-    return np.median(per, axis=0), core
+        for name, make_core in makers.items():
+            core = cores[name] = make_core()
+            for i, (t, com, trunk, feet, gait, last) in enumerate(ticks):
+                start = time.perf_counter()
+                core.plan(t, com, trunk, feet, gait, last)
+                per[name][r, i] = time.perf_counter() - start
+    return {name: np.median(x, axis=0) for name, x in per.items()}, cores
+
+
+def load_baseline_core(checkout: str):
+    """`BalanceMpcCore` of another checkout's systems/{mpc_problem, qp_solver,
+    mpc_core}.py, imported beside this one's (the rest of the package is shared)."""
+    names = ("mpc_problem", "qp_solver", "mpc_core")
+    saved = {n: sys.modules.get(f"balance_mpc.systems.{n}") for n in names}
+    try:
+        for n in names:
+            full = f"balance_mpc.systems.{n}"
+            spec = importlib.util.spec_from_file_location(
+                full, Path(checkout) / "systems" / f"{n}.py")
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[full] = module   # what the next module's imports bind to
+            spec.loader.exec_module(module)
+        return module.BalanceMpcCore
+    finally:
+        for n, m in saved.items():
+            sys.modules[f"balance_mpc.systems.{n}"] = m
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--ipopt-ticks", type=int, default=4)
+    ap.add_argument("--baseline", default=None,
+                    help="another checkout whose planner core to time alongside")
     args = ap.parse_args()
     sc = Scenario()
     ticks = record_ticks(sc)
     stepping = [i for i, tk in enumerate(ticks) if tk[4].swing_foot != DOUBLE_SUPPORT]
     print(f"Fig 5 run: {len(ticks)} ticks, {len(stepping)} in single support")
 
-    prod, core = time_ticks(lambda: BalanceMpcCore(sc.body, sc.weights, sc.mpc), ticks,
-                            args.repeats)
+    makers = {"this": lambda: BalanceMpcCore(sc.body, sc.weights, sc.mpc)}
+    if args.baseline:
+        Baseline = load_baseline_core(args.baseline)
+        makers["baseline"] = lambda: Baseline(sc.body, sc.weights, sc.mpc)
+    medians, cores = time_interleaved(makers, ticks, args.repeats)
+    prod, core = medians["this"], cores["this"]
     fixed_mpc = MpcParameters(optimize_durations=False)
     fixed, _ = time_ticks(lambda: BalanceMpcCore(sc.body, sc.weights, fixed_mpc), ticks,
                           args.repeats)
@@ -103,9 +143,18 @@ def main():
     row("production", prod, stepping)
     row("fixed durations", fixed, stepping)
     row("rebuild every tick", rebuild, stepping)
+    if args.baseline:
+        old = medians["baseline"]
+        print(f"Against the baseline {args.baseline} (same ticks, interleaved repeats):")
+        for name, idx in (("all ticks", None), ("single-support ticks", stepping)):
+            a = prod if idx is None else prod[idx]
+            b = old if idx is None else old[idx]
+            row(f"baseline production, {name}", b)
+            print(f"    this / baseline, {name}: median x{np.median(a) / np.median(b):.2f},"
+                  f" p95 x{np.percentile(a, 95) / np.percentile(b, 95):.2f}")
 
     # Per-QP comparison on the QP each tick chose.
-    warm, drake_osqp, clarabel, sizes = [], [], [], []
+    build, warm, drake_osqp, clarabel, sizes = [], [], [], [], []
     qcore = BalanceMpcCore(sc.body, sc.weights, sc.mpc)
     for (t, com, trunk, feet, gait, last) in ticks:
         plan, g = qcore.plan(t, com, trunk, feet, gait, last)
@@ -120,14 +169,15 @@ def main():
         d1 = max(1e-3, g.touchdown_time_s - t) if g.swing_foot >= 0 else 0.3
         sch = qcore.schedule_for(g, t, d1, 0.3, foot)
         cand = qcore.solve_schedule(st, sch, d1, 0.3)
-        ws = qcore.solvers.workspace(sch.key(), cand.qp.num_variables,
-                                     cand.qp.num_constraints)
+        ws = qcore.solvers.workspace(sch.key(), cand.qp.pattern)
         sizes.append((cand.qp.num_variables, cand.qp.num_constraints))
         start = time.perf_counter()
-        ws.set_coefficients(cand.qp.P, cand.qp.q, cand.qp.const, cand.qp.A, cand.qp.l,
-                            cand.qp.u, cand.qp.x_scale)
+        qp = qcore.problem.build(st, sch)
+        built = time.perf_counter()
+        ws.set_qp(qp)
         ws.solve_osqp()
-        warm.append(time.perf_counter() - start)
+        warm.append(time.perf_counter() - built)
+        build.append(built - start)
         ws.sync_program()
         drake_osqp.append(ws.solve_drake("osqp").solve_time_s)
         clarabel.append(ws.solve_drake("clarabel").solve_time_s)
@@ -135,9 +185,10 @@ def main():
     print(f"One QP (the tick's schedule): {int(np.median(nv[:, 0]))} variables, "
           f"{int(np.median(nv[:, 1]))} constraints (median; range "
           f"{nv[:, 0].min()}-{nv[:, 0].max()} / {nv[:, 1].min()}-{nv[:, 1].max()})")
+    row("QP: build (MpcProblem.build)", build)
     row("QP: persistent OSQP, update + warm solve", warm)
     row("QP: Drake OsqpSolver via MathematicalProgram (new setup)", drake_osqp)
-    row("QP: Drake ClarabelSolver via MathematicalProgram", clarabel)
+    row("QP: Drake ClarabelSolver via MathematicalProgram (fallback)", clarabel)
 
     try:
         from balance_mpc.systems.step_timing_reference import solve_durations_with_ipopt
