@@ -121,8 +121,8 @@ class IpoptReference:
         qp_cost: the production QP's optimal cost at (d1, d2) (solve_schedule of a
             fresh core like `core`).
         qp_cost_gap: |cost - qp_cost| / max(1, |qp_cost|), the check of the x part.
-        exact_qp_cost: the same QP's optimal cost by Clarabel (not the production
-            path's OSQP, whose polished solutions may undercut it by ~1e-5 relative).
+        exact_qp_cost: the same QP's optimal cost by Clarabel, a check that does not
+            rest on the production path's OSQP.
         exact_qp_cost_gap: |cost - exact_qp_cost| / max(1, |exact_qp_cost|).
         starts: the start points (d1, d2) (s).
         cells: every cell's result, in the order solved.
@@ -785,9 +785,9 @@ def solve_durations_with_ipopt(core: BalanceMpcCore, state: MeasuredState,
             f"{r.d1:.4f}, {r.d2:.4f}: {r.status}" for r in results.values()))
     best = min(ok, key=lambda r: r.cost)
     schedule = problem.schedule((best.d1, best.d2))
-    # The production QP on a fresh core: without the warm starts the scan left, whose
-    # polished OSQP solutions were seen to undercut the optimum by 4e-5 relative (with
-    # 2e-6 constraint violations).
+    # The production QP on a fresh core, without the warm starts the scan left (OSQP
+    # answers that undercut the optimum by 4e-5 with 2e-6 violations were once accepted;
+    # qp_solver's KKT acceptance now sends those to Clarabel).
     fresh = BalanceMpcCore(core.body, core.weights, core.mpc)
     qp_cost = fresh.solve_schedule(state, schedule, best.d1, best.d2).cost
     exact = exact_qp_cost(core.problem.build(state, schedule))
