@@ -36,6 +36,7 @@ from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.parameters import MpcParameters
 from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore
+from balance_mpc.systems.mpc_problem import MeasuredState
 
 
 def record_ticks(scenario: Scenario):
@@ -114,8 +115,8 @@ def main():
     if args.baseline:
         Baseline = load_baseline_core(args.baseline)
         makers["baseline"] = lambda: Baseline(sc.body, sc.weights, sc.mpc)
-    medians, cores = time_interleaved(makers, ticks, args.repeats)
-    prod, core = medians["this"], cores["this"]
+    medians, _ = time_interleaved(makers, ticks, args.repeats)
+    prod = medians["this"]
     fixed_mpc = MpcParameters(optimize_durations=False)
     fixed, _ = time_ticks(lambda: BalanceMpcCore(sc.body, sc.weights, fixed_mpc), ticks,
                           args.repeats)
@@ -143,6 +144,11 @@ def main():
     row("production", prod, stepping)
     row("fixed durations", fixed, stepping)
     row("rebuild every tick", rebuild, stepping)
+    bound = 10e-3  # the paper's "less than 10 ms" for the nonlinear scheme
+    print(f"Production ticks under the paper's 10 ms: {int(np.sum(prod < bound))} of "
+          f"{len(prod)}; the slowest: " + ", ".join(
+              f"t = {ticks[i][0]:.2f} s {prod[i] * 1e3:.1f} ms (x{prod[i] / base:.0f})"
+              for i in np.argsort(-prod)[:5]))
     if args.baseline:
         old = medians["baseline"]
         print(f"Against the baseline {args.baseline} (same ticks, interleaved repeats):")
@@ -160,7 +166,6 @@ def main():
         plan, g = qcore.plan(t, com, trunk, feet, gait, last)
     for (t, com, trunk, feet, gait, last) in ticks:
         g = qcore.advance_gait(gait, t)
-        from balance_mpc.systems.mpc_problem import MeasuredState
         f = feet.reshape(2, 4)
         st = MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
                            swing_target_m=g.target_m if g.swing_foot >= 0 else None)
@@ -202,7 +207,6 @@ def main():
         if g.swing_foot < 0:
             continue
         f = feet.reshape(2, 4)
-        from balance_mpc.systems.mpc_problem import MeasuredState
         st = MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
                            swing_target_m=g.target_m)
         start = time.perf_counter()
