@@ -138,6 +138,15 @@ class SwingFootInterpolator(LeafSystem):
       ground at its landing x. A swing whose step has left the plan carries on to its
       landing x (a foot is not stopped in the air).
 
+    Measured feet (optional). With `measured_feet_state` connected (the estimator's
+    feet_state: [x, xdot, xddot, in_contact] of each measured ankle), the same update
+    moves a foot that is on the ground (not in a swing) to where the measured foot
+    stands, when the measured foot is in contact, slower than `anchor_speed_mps` and
+    more than `anchor_tolerance_m` away: a real foot lands a few centimetres off its
+    target (it bounces and slides at the impact), and the planner, which reads this
+    system's feet, then plans the CoP and the next footstep (grouping the feet) about
+    the feet as they are rather than as they were meant to be.
+
     Height (our choice: the paper is sagittal and gives none). The ankle height is
     `ankle_height_m + step_height_m * height_bump(s)`, with s the fraction of the swing
     done: 0 when the foot leaves the ground, 1 at touchdown, growing linearly in time.
@@ -150,6 +159,8 @@ class SwingFootInterpolator(LeafSystem):
 
     Input ports:
         plan: AbstractValue of `BalancePlan`; only `steps` is read.
+        measured_feet_state (optional, 8): the measured feet [x, xdot, xddot,
+            in_contact] of LEFT then RIGHT (m, m/s, m/s^2, 1 or 0); see above.
 
     Output ports:
         feet_state: 8-vector [x, xdot, xddot, in_contact] of LEFT then RIGHT: ankle x
@@ -162,7 +173,8 @@ class SwingFootInterpolator(LeafSystem):
     def __init__(self, initial_foot_positions_m: Sequence[float] = (0.0, 0.0), *,
                  update_period_s: float = 0.005, step_height_m: float = 0.05,
                  ankle_height_m: float = 0.039 * BodyParameters().height_m,
-                 min_swing_time_s: float = 0.001):
+                 min_swing_time_s: float = 0.001, anchor_speed_mps: float = 0.05,
+                 anchor_tolerance_m: float = 0.001):
         """Declares the `plan` input, one abstract state per foot, the update and outputs.
 
         Args:
@@ -175,6 +187,9 @@ class SwingFootInterpolator(LeafSystem):
                 see `BodyParameters`).
             min_swing_time_s: a re-target with less time than this left lands the foot
                 at once (s), > 0.
+            anchor_speed_mps: a foot on the ground moves to the measured one only when
+                that is slower than this (m/s), > 0.
+            anchor_tolerance_m: ... and farther than this (m), >= 0.
 
         Raises:
             ParameterError: an argument is outside what is allowed.
@@ -190,6 +205,12 @@ class SwingFootInterpolator(LeafSystem):
                 f"{name}.ankle_height_m", ankle_height_m, "a finite number >= 0")
         require(_is_finite_number(min_swing_time_s) and min_swing_time_s > 0,
                 f"{name}.min_swing_time_s", min_swing_time_s, "a finite number > 0")
+        require(_is_finite_number(anchor_speed_mps) and anchor_speed_mps > 0,
+                f"{name}.anchor_speed_mps", anchor_speed_mps, "a finite number > 0")
+        require(_is_finite_number(anchor_tolerance_m) and anchor_tolerance_m >= 0,
+                f"{name}.anchor_tolerance_m", anchor_tolerance_m, "a finite number >= 0")
+        self._anchor_speed_mps = float(anchor_speed_mps)
+        self._anchor_tolerance_m = float(anchor_tolerance_m)
         self._update_period_s = float(update_period_s)
         self._step_height_m = float(step_height_m)
         self._ankle_height_m = float(ankle_height_m)
@@ -197,6 +218,7 @@ class SwingFootInterpolator(LeafSystem):
 
         self._plan_port = self.DeclareAbstractInputPort(
             "plan", AbstractValue.Make(_empty_plan()))
+        self._measured_port = self.DeclareVectorInputPort("measured_feet_state", 8)
         self._motion_indices = tuple(
             self.DeclareAbstractState(AbstractValue.Make(_OnGround(float(x))))
             for x in initial_foot_positions_m)
@@ -212,6 +234,9 @@ class SwingFootInterpolator(LeafSystem):
 
     def get_plan_input_port(self) -> InputPort:
         return self._plan_port
+
+    def get_measured_feet_state_input_port(self) -> InputPort:
+        return self._measured_port
 
     def get_feet_state_output_port(self) -> OutputPort:
         return self._feet_state_port
@@ -250,9 +275,16 @@ class SwingFootInterpolator(LeafSystem):
     def _update_motions(self, context: Context, state: State) -> None:
         plan: BalancePlan = self._plan_port.Eval(context)
         t = context.get_time()
+        measured = (self._measured_port.Eval(context)
+                    if self._measured_port.HasValue(context) else None)
         for foot in (LEFT, RIGHT):
             motion = self._motion(context, foot)
             new_motion = self._next_motion(motion, plan, foot, t)
+            if measured is not None and isinstance(new_motion, _OnGround):
+                x, xdot, _, in_contact = measured[4 * foot:4 * foot + 4]
+                if in_contact > 0.5 and abs(xdot) < self._anchor_speed_mps and \
+                        abs(x - new_motion.position_m) > self._anchor_tolerance_m:
+                    new_motion = _OnGround(float(x))
             if new_motion is not motion:
                 state.get_mutable_abstract_state(self._motion_indices[foot]).set_value(
                     new_motion)

@@ -80,11 +80,14 @@ def foot(feet_state, which):
 
 
 def test_ports_are_named_sized_and_without_feedthrough():
-    """Ports: input `plan` (abstract), outputs `feet_state` (8) and `feet_pose` (6),
-    reachable by getters, and neither output depends directly on `plan`."""
+    """Ports: inputs `plan` (abstract) and `measured_feet_state` (8, optional),
+    outputs `feet_state` (8) and `feet_pose` (6), reachable by getters, and neither
+    output depends directly on an input."""
     system = SwingFootInterpolator()
-    assert system.num_input_ports() == 1
+    assert system.num_input_ports() == 2
     assert system.get_plan_input_port().get_name() == "plan"
+    measured = system.get_measured_feet_state_input_port()
+    assert measured.get_name() == "measured_feet_state" and measured.size() == 8
     plan_port = system.get_plan_input_port()
     assert system.GetInputPort("plan").get_index() == plan_port.get_index()
     assert system.num_output_ports() == 2
@@ -93,8 +96,9 @@ def test_ports_are_named_sized_and_without_feedthrough():
         assert port.get_name() == name
         assert port.size() == size
         assert system.GetOutputPort(name).get_index() == port.get_index()
-        assert not system.HasDirectFeedthrough(
-            system.get_plan_input_port().get_index(), port.get_index())
+        for input_port in (system.get_plan_input_port(), measured):
+            assert not system.HasDirectFeedthrough(input_port.get_index(),
+                                                   port.get_index())
     assert system.update_period_s == 0.005
 
 
@@ -149,6 +153,40 @@ def test_boundary_conditions_and_contact_flags():
         state, _ = rig.advance(t)
         np.testing.assert_array_equal(foot(state, LEFT), [TARGET_M, 0, 0, 1])
         np.testing.assert_array_equal(foot(state, RIGHT), right_still)
+
+
+def test_a_foot_on_the_ground_moves_to_the_measured_foot():
+    """With measured feet connected, a foot on the ground is put where the measured
+    foot stands (the planner then plans about the real foot) at the next update, when
+    that is in contact, slower than 0.05 m/s and more than 1 mm away; a landed swing
+    too, from its target to the measured landing point; not a foot the measurement
+    has in the air or sliding, nor a foot in a swing (the quintic is unchanged)."""
+    rig = Rig(make_plan([REFERENCE_STEP]))
+    port = rig.system.get_measured_feet_state_input_port()
+    # The left foot is 2 cm behind the interpolator's, still and loaded; the right
+    # one 0.5 mm off (within the tolerance).
+    port.FixValue(rig.context,
+                  [FEET_M[LEFT] - 0.02, 0, 0, 1, FEET_M[RIGHT] + 5e-4, 0, 0, 1])
+    state, _ = rig.advance(0.05)
+    np.testing.assert_array_equal(foot(state, LEFT), [FEET_M[LEFT] - 0.02, 0, 0, 1])
+    np.testing.assert_array_equal(foot(state, RIGHT), [FEET_M[RIGHT], 0, 0, 1])
+    # In the air, or sliding: left where it is.
+    port.FixValue(rig.context, [0.05, 0, 0, 0, 0.15, 0.2, 0, 1])
+    state, _ = rig.advance(0.08)
+    assert foot(state, LEFT)[0] == FEET_M[LEFT] - 0.02
+    assert foot(state, RIGHT)[0] == FEET_M[RIGHT]
+    # During the swing the measurement (the foot in the air) changes nothing: the
+    # swing starts from the anchored position and lands on the plan's target.
+    port.FixValue(rig.context, [0.2, 1.0, 0, 0, FEET_M[RIGHT], 0, 0, 1])
+    state, _ = rig.advance(LIFTOFF_S + DURATION_S / 2)
+    assert foot(state, LEFT)[0] == pytest.approx(
+        (FEET_M[LEFT] - 0.02 + TARGET_M) / 2, abs=1e-9)
+    state, _ = rig.advance(TOUCHDOWN_S)
+    np.testing.assert_array_equal(foot(state, LEFT), [TARGET_M, 0, 0, 1])
+    # Landed 3 cm short and still: the next update moves it there.
+    port.FixValue(rig.context, [TARGET_M - 0.03, 0, 0, 1, FEET_M[RIGHT], 0, 0, 1])
+    state, _ = rig.advance(TOUCHDOWN_S + 0.01)
+    np.testing.assert_array_equal(foot(state, LEFT), [TARGET_M - 0.03, 0, 0, 1])
 
 
 @pytest.mark.parametrize("new_target_m, new_touchdown_s", [
