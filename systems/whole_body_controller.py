@@ -44,7 +44,9 @@ each a feed-forward from the plan plus a PD on the plan's position and velocity:
 - a support foot does not accelerate (its velocity is damped). This weight is by far
   the largest: the feet stay flat unless the torque limits cannot hold them;
 - CoM x: the plan's xddot + kp (x_plan - x) + kd (xdot_plan - xdot); CoM z: a PD that
-  keeps the height h (constant, as the paper's LIP assumes);
+  keeps the height h (constant, as the paper's LIP assumes), less the drop of the
+  whole-body CoM that the trunk's bend alone causes (`com_height_trunk_drop`), so
+  that bending the trunk does not stretch the legs;
 - CoP: sum_i (x_i - z_plan) f_z,i = 0, the ankle torque the plan asks for, (8);
 - trunk pitch: the plan's thetaddot + PD. Together with the CoM and CoP tasks this
   realises the hip torque j thetaddot of the plan (the flywheel of (1));
@@ -140,12 +142,22 @@ class WholeBodyControllerParameters:
         force_weight: ground forces.
         limit_weight: joint-limit reactions.
         acceleration_weight: all accelerations (regularisation).
-        friction_coefficient: mu of the friction cones (below the ground's 1.0).
+        friction_coefficient: mu of the friction cones, a margin below the ground's
+            1.0 (the QP's model of the contact is rigid, the plant's compliant). 0.45
+            (was 0.6) is measured, not derived: on the pushes of WholeBodyScenario's
+            sweep it slid the supports less than 0.6 did; 0.35-0.4 lost a recovery.
         joint_limit_margin_rad: a joint this close to a limit is kept from crossing it
             (rad).
         joint_limit_horizon_s: ... within this time (s).
         support_height_m: a foot the interpolator puts on the ground supports (carries
             force) only when its lower sole point is less than this high (m).
+        com_height_trunk_drop: the CoM height target is h - c m_T d_T / m
+            (1 - cos theta), c this number (dimensionless): with c = 1 the CoM drops
+            as much as the trunk's own bend (mass m_T, its CoM d_T = 0.317 m above
+            the hips) lowers it, so the legs keep their height; with c = 0 it stays
+            at h and the legs must stretch as the trunk bends (3.8 cm at 0.6 rad),
+            which in the Fig 4 grouping step drove the stance knee onto its straight
+            limit at 2.5 rad/s and jerked that foot off its heel (a 2 cm slide).
     """
 
     com_kp: float = 100.0
@@ -176,10 +188,11 @@ class WholeBodyControllerParameters:
     force_weight: float = 1e-3
     limit_weight: float = 1.0
     acceleration_weight: float = 1e-6
-    friction_coefficient: float = 0.6
+    friction_coefficient: float = 0.45
     joint_limit_margin_rad: float = 0.05
     joint_limit_horizon_s: float = 0.02
     support_height_m: float = 0.01
+    com_height_trunk_drop: float = 1.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -495,6 +508,11 @@ class WholeBodyController(LeafSystem):
                         for side in range(2)
                         for n in (HumanoidNames.HEELS[side], HumanoidNames.TOES[side])]
         mass = plant.CalcTotalMass(self._context, [model_instance])
+        trunk_body = plant.GetBodyByName(HumanoidNames.TRUNK, model_instance)
+        # m_T |p_TTcm| / m: how far the whole-body CoM drops per unit of 1 - cos(theta)
+        # when the trunk bends about its frame's origin (the hips) (m).
+        self._trunk_drop_m = float(trunk_body.default_mass() * np.linalg.norm(
+            trunk_body.CalcCenterOfMassInBodyFrame(self._context)) / mass)
         self._mg = mass * float(-plant.gravity_field().gravity_vector()[2])
 
         B = plant.MakeActuationMatrix()
@@ -579,6 +597,12 @@ class WholeBodyController(LeafSystem):
     def com_height_target_m(self) -> float:
         """The CoM height h the controller keeps (m): the nominal posture's."""
         return self._h_target
+
+    def com_height_target(self, trunk_pitch_rad: float) -> float:
+        """The CoM height the controller keeps with the trunk at this pitch (m):
+        h - com_height_trunk_drop m_T d_T / m (1 - cos theta) (see the parameters)."""
+        return self._h_target - self._p.com_height_trunk_drop * self._trunk_drop_m * (
+            1.0 - math.cos(trunk_pitch_rad))
 
     def Clear(self) -> None:
         """Forgets the tick records, the failures and the warm start."""
@@ -701,20 +725,22 @@ class WholeBodyController(LeafSystem):
                 p.swing_height_kp * (feet_pose[3 * side + 1] - z)
                 - p.swing_height_kd * vel[2]])
             task(J, a_des - a0, p.swing_weight)
+        R = self._trunk.CalcPoseInWorld(ctx).rotation().matrix()
+        theta = math.atan2(R[0, 2], R[2, 2])
         # CoM.
+        h_target = self.com_height_target(theta)
         Jcom = plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, kv, W, W)
         acom = plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, kv, W, W)
         c = plant.CalcCenterOfMassPositionInWorld(ctx, [self._instance])
         cdot = Jcom @ v
         a_des = np.array([
             com_ref[2] + p.com_kp * (com_ref[0] - c[0]) + p.com_kd * (com_ref[1] - cdot[0]),
-            p.com_height_kp * (self._h_target - c[2]) - p.com_height_kd * cdot[2]])
+            p.com_height_kp * (h_target - c[2]) - p.com_height_kd * cdot[2]])
         task(Jcom[[0, 2]], a_des - acom[[0, 2]], p.com_weight)
         # Trunk pitch: the y component of its angular velocity in W.
         Jt = plant.CalcJacobianSpatialVelocity(ctx, kv, self._trunk, zero, W, W)[[1]]
         at = plant.CalcBiasSpatialAcceleration(ctx, kv, self._trunk, zero, W, W)
-        R = self._trunk.CalcPoseInWorld(ctx).rotation().matrix()
-        theta, thetadot = math.atan2(R[0, 2], R[2, 2]), float(Jt[0] @ v)
+        thetadot = float(Jt[0] @ v)
         alpha = trunk_ref[2] + p.trunk_kp * (trunk_ref[0] - theta) \
             + p.trunk_kd * (trunk_ref[1] - thetadot)
         task(Jt, np.array([alpha - at.rotational()[1]]), p.trunk_weight)

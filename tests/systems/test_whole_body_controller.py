@@ -246,3 +246,24 @@ def test_active_set_answers_are_the_qp_minimisers(standing):
             workspace.solve_active_set = original
         assert controller.ticks[-1].solver in ("osqp", "clarabel")
         assert answers["chain"] == pytest.approx(without, abs=1e-3)
+
+
+def test_com_height_target_drops_with_the_trunk_bend(standing):
+    """The CoM height target is the nominal h upright and drops by the whole-body CoM's
+    drop that the trunk's bend alone causes, m_T |p_TTcm| / m (1 - cos theta), hand
+    checked from the plant's trunk (51.5 kg, its CoM 0.317 m above the hips: 3.8 cm
+    at 0.6 rad); with com_height_trunk_drop = 0 it stays at h."""
+    plant, q0, controller, _ = standing
+    context = plant.CreateDefaultContext()
+    trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
+    drop = trunk.default_mass() * np.linalg.norm(
+        trunk.CalcCenterOfMassInBodyFrame(context)) / plant.CalcTotalMass(context)
+    h = controller.com_height_target_m
+    assert controller.com_height_target(0.0) == h
+    for theta in (0.6, -0.4):
+        assert controller.com_height_target(theta) == pytest.approx(
+            h - drop * (1 - np.cos(theta)), abs=1e-12)
+    assert h - controller.com_height_target(0.6) == pytest.approx(0.038, abs=0.002)
+    level = WholeBodyController(plant, nominal_positions=q0, parameters=(
+        WholeBodyControllerParameters(com_height_trunk_drop=0.0)))
+    assert level.com_height_target(0.6) == h
