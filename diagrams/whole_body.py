@@ -25,6 +25,7 @@ knees are a singularity from which no joint acceleration lifts a foot.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional
@@ -63,8 +64,19 @@ Fig 4 push gets a first step of 0.155 s, as in the reduced model; its swing need
 than the 190 N m a hip has (inverse dynamics of the quintic swing with the trunk held
 still: 216 N m for a 0.18 m step with a 2 cm lift, 313 N m with the 5 cm lift), and
 the humanoid runs forward and falls at 1.96 s. 0.3 s is the paper's second step."""
+WHOLE_BODY_TRUNK_MAX_RAD = 0.6
+"""The planner's forward trunk bound theta_max for the whole body (rad); Table I's is
+pi/2 (see PlannerBody)."""
+WHOLE_BODY_PLANNER_HIP_TORQUE_NM = 80.0
+"""The planner's hip torque bound tau_max of (14) for the whole body (N m); the
+actuators keep Table I's 190 N m (see PlannerBody)."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
+REST_TRUNK_RATE_RADPS = 0.2
+"""A run stopped at rest (`stop_at_rest_s`) waits for the trunk too to turn slower than
+this (rad/s): judge_outcome counts a body whose trunk still turns faster as not
+recovered, and after a large push the trunk straightens up for a while after the CoM
+has stopped."""
 
 # Entries of the ground reaction meter's output.
 GR_FX, GR_FZ, GR_COP, GR_LEFT_N, GR_RIGHT_N, GR_OTHER = range(6)
@@ -172,9 +184,86 @@ class _Overlay(LeafSystem):
         return EventStatus.Succeeded()
 
 
+def PlannerBody(body: BodyParameters) -> BodyParameters:
+    """The body the planner plans for on the whole-body humanoid: `body` with the trunk
+    bound theta_max at most WHOLE_BODY_TRUNK_MAX_RAD and the hip torque bound tau_max
+    at most WHOLE_BODY_PLANNER_HIP_TORQUE_NM; the plant's actuators and the
+    controller's trunk barrier keep `body`'s own limits.
+
+    Why: the reduced model's hip torque is only j thetaddot (1); its flywheel has no
+    weight. The humanoid's trunk (51.5 kg, its CoM 0.317 m above the hips) needs
+    160 sin(theta) N m from the hips just to be held at theta, all of it from the
+    stance hip while the other leg swings. With Table I's bounds the Fig 4 plan bends
+    the trunk to 1.35-1.5 rad, where holding it alone takes 155 N m, and both hips
+    sit at their 190 N m (the other swings the leg): the swing foot lags and strikes
+    the ground, and the stance foot is pulled off its support. With theta <= 0.6 rad
+    and j thetaddot <= 80 N m the stance hip needs at most 160 sin(0.6) + 80 = 170 N m,
+    inside its 190 N m. The plan makes up for the smaller hip strategy with a longer
+    first step (0.44 m instead of 0.41 m for Fig 4).
+    """
+    return dataclasses.replace(
+        body, theta_max_rad=min(body.theta_max_rad, WHOLE_BODY_TRUNK_MAX_RAD),
+        hip_torque_max_Nm=min(body.hip_torque_max_Nm, WHOLE_BODY_PLANNER_HIP_TORQUE_NM))
+
+
 def WholeBodyScenario(**fields) -> Scenario:
     """A whole-body Scenario: `Scenario(model="whole_body", **fields)` whose planner
-    steps no quicker than WHOLE_BODY_MIN_STEP_DURATION_S (unless `mpc` is given)."""
+    steps no quicker than WHOLE_BODY_MIN_STEP_DURATION_S (unless `mpc` is given).
+
+    What the whole body does besides, and why (the planner's core is the reduced
+    model's, unchanged):
+
+    - the planner plans for PlannerBody(body): theta_max = 0.6 rad instead of pi/2 and
+      tau_max = 80 N m instead of 190 N m (the actuators keep 190 N m): the reduced
+      model's hip torque j thetaddot knows nothing of the trunk's weight;
+    - the swing-foot interpolator reads the measured feet and moves a grounded foot to
+      where it really stands, so that the planner's CoP and footsteps are about the
+      real feet (a foot lands a few cm off its target);
+    - the controller's friction cones use mu = 0.45 (was 0.6), and its CoM height
+      target drops with the trunk's bend so that the legs do not stretch onto the
+      knee limit (see WholeBodyControllerParameters);
+    - a run stopped at rest waits for the trunk too to be still (judge_outcome asks it).
+
+    Measured on the pushes of 0.05 s at the CoM, forward (f) and backward (b), with
+    `stop_at_rest_s=0.5` (a sweep script, not shipped; one machine, one planner):
+    steps (duration s / length m), trunk peak (rad), support slip (largest range of a
+    loaded ankle's x from 30 ms after its touch-down, cm), CoP RMS error (cm), feet
+    grouped at the end (within 1 cm). Before, Python 3.11 / drake 1.51.1:
+
+        push   result                 steps             trunk slip  CoP grouped
+        1.3f   recovered              .31/.30            0.81 1.94  7.0  no (4.6 cm)
+        1.4f   recovered              .32/.33 .54/.40    0.89 0.69  8.4  no (9.2)
+        1.5f   recovered              .30/.41            1.35 0.80  8.0  no (1.6)
+        1.55f  still moving at 3.15 s 5 steps            1.80 1.72 11.1  no
+        1.6f   trunk still turning    .32/.44 .71/.46    0.91 1.97  8.0  yes
+        1.0b   recovered              .33/-.08 .49/-.07  0.20 0.23  3.0  no (1.2)
+
+    After, 3.11 / drake 1.51.1 (3.12 / drake 1.58 in brackets where it differs;
+    steps and CoP of 3.11):
+
+        push   result     steps                    trunk       slip        CoP grouped
+        1.3f   recovered  .29/.36 .52/.34          0.56        0.76 [0.35] 7.4 yes
+        1.4f   recovered  .29/.40 .54/.39 .31/.03  0.58        0.36 [0.40] 6.8 yes
+        1.5f   recovered  .30/.44 .28/.41          0.66 [0.61] 0.47 [0.47] 8.4 yes
+        1.55f  recovered  .30/.45 .64/.11 .34/.35  0.64 [0.69] 0.78 [1.57] 8.1 yes
+        1.6f   recovered  .30/.50 .28/.46 .28/-.42 0.69        0.50 [0.38] 6.2 no [yes]
+        1.0b   recovered  .32/-.08 .47/-.07        0.20        0.22 [0.21] 2.6 yes
+
+    (1.6f on 3.11 comes to rest in a split stance, 45 cm apart.) Also recovered, on
+    both: 1.35, 1.45, 1.52, 1.65 m g forward, 1.2 m g backward, and on 3.11 0.3 and
+    0.8 m g (no step); but not 1.58 m g forward on 3.11 (still stepping at 3.15 s, a
+    2.2 cm slip; recovered on 3.12). Their slips reach 1.2 cm. The closed loop is
+    sensitive: a 1 % change of the push or of a gain moves a slip by a centimetre, so
+    the slip is asserted below 1 cm for Fig 4 only (0.47 cm on both).
+
+    Tried and not kept: a feed-forward of the swing height's velocity and
+    acceleration (the swing foot still rose 3.1-3.5 cm of the planned 5 cm); a swing
+    foot supporting only below 1.5-3 mm (feet landed late); a higher swing weight, a
+    lower trunk weight, a larger support weight (each lost recoveries or slid more);
+    mu 0.35-0.4 (lost a recovery); theta_max 0.45-0.5 or tau_max 50 N m (lost 1.6f);
+    braking the joints from 0.15 rad off their limits (a standing ankle then leans
+    on a limit it does not touch).
+    """
     fields.setdefault("mpc", MpcParameters(
         min_step_duration_s=WHOLE_BODY_MIN_STEP_DURATION_S,
         step_duration_s=max(MpcParameters().step_duration_s,
@@ -205,7 +294,9 @@ class WholeBodySimulation:
 def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
                                controller_parameters: Optional[
                                    WholeBodyControllerParameters] = None,
-                               log_period_s: float = LOG_PERIOD_S) -> WholeBodySimulation:
+                               log_period_s: float = LOG_PERIOD_S,
+                               planner_body: Optional[BodyParameters] = None
+                               ) -> WholeBodySimulation:
     """Builds the whole-body push-recovery Diagram for `scenario`.
 
     Args:
@@ -214,6 +305,8 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
             none.
         controller_parameters: the controller's gains and weights; None for defaults.
         log_period_s: the loggers' period (s).
+        planner_body: the body the planner plans for; None means
+            PlannerBody(scenario.body). The plant is always built from scenario.body.
 
     Returns:
         The Diagram and handles. Its default context stands the humanoid still
@@ -240,8 +333,8 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
 
     estimator = builder.AddNamedSystem("estimator", HumanoidStateEstimator(plant))
     planner = builder.AddNamedSystem("planner", BalanceMpcPlanner(
-        b, scenario.weights, scenario.mpc, initial_com_m=float(p_WC[0]),
-        initial_feet_m=ankles_x))
+        PlannerBody(b) if planner_body is None else planner_body, scenario.weights,
+        scenario.mpc, initial_com_m=float(p_WC[0]), initial_feet_m=ankles_x))
     feet = builder.AddNamedSystem("swing_feet", SwingFootInterpolator(
         ankles_x, update_period_s=scenario.mpc.period_s / 10, ankle_height_m=ankle_height))
     controller = builder.AddNamedSystem("controller", WholeBodyController(
@@ -289,6 +382,8 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     builder.Connect(feet.get_feet_state_output_port(),
                     controller.get_feet_state_input_port())
     builder.Connect(feet.get_feet_pose_output_port(), controller.get_feet_pose_input_port())
+    builder.Connect(estimator.get_feet_state_output_port(),
+                    feet.get_measured_feet_state_input_port())
     builder.Connect(controller.get_actuation_output_port(),
                     plant.get_actuation_input_port())
     builder.Connect(push.get_spatial_forces_output_port(),
@@ -414,7 +509,9 @@ class WholeBodyResult:
 
 
 class _FallMonitor:
-    """Ends a simulation when the humanoid has fallen, or (optionally) once at rest.
+    """Ends a simulation when the humanoid has fallen, or (optionally) once at rest:
+    the CoM slower than the scenario's rest speed and the trunk slower than
+    REST_TRUNK_RATE_RADPS, for `stop_at_rest_s`.
 
     Fallen: the trunk frame (the hips) is lower than FALL_TRUNK_HEIGHT_M, or a body
     other than the feet touches the ground.
@@ -460,9 +557,11 @@ class _FallMonitor:
             self.fall_time_s, self.reason = t, reason
             return EventStatus.ReachedTermination(self.sim.diagram, f"fell: {reason}")
         if self._stop_at_rest_s is not None and t > self._quiet_after_s:
-            com = s.estimator.get_com_state_output_port().Eval(
-                s.estimator.GetMyContextFromRoot(root_context))
-            if abs(com[1]) < s.scenario.rest_speed_mps:
+            estimator_context = s.estimator.GetMyContextFromRoot(root_context)
+            com = s.estimator.get_com_state_output_port().Eval(estimator_context)
+            trunk = s.estimator.get_trunk_state_output_port().Eval(estimator_context)
+            if abs(com[1]) < s.scenario.rest_speed_mps \
+                    and abs(trunk[1]) < REST_TRUNK_RATE_RADPS:
                 self._rest_since = t if self._rest_since is None else self._rest_since
                 if t - self._rest_since >= self._stop_at_rest_s:
                     return EventStatus.ReachedTermination(self.sim.diagram, "at rest")
@@ -630,7 +729,8 @@ def simulate_whole_body(scenario: Scenario, *,
                         meshcat=None, stop_at_rest_s: Optional[float] = None,
                         controller_parameters: Optional[
                             WholeBodyControllerParameters] = None,
-                        log_period_s: float = LOG_PERIOD_S) -> WholeBodyResult:
+                        log_period_s: float = LOG_PERIOD_S,
+                        planner_body: Optional[BodyParameters] = None) -> WholeBodyResult:
     """Runs the whole-body simulation of `scenario` to its end, a fall, or rest.
 
     Args:
@@ -638,16 +738,20 @@ def simulate_whole_body(scenario: Scenario, *,
         progress: called as progress(t, duration) about every 0.1 s of simulated time.
         meshcat: a Meshcat to draw in (and record an animation to); None for none.
         stop_at_rest_s: end once the CoM has been slower than the scenario's rest speed
-            for this long after the push (s); None runs to scenario.duration_s.
+            (and the trunk than REST_TRUNK_RATE_RADPS) for this long after the push (s);
+            None runs to scenario.duration_s.
         controller_parameters: the controller's gains and weights; None for defaults.
         log_period_s: the loggers' period (s).
+        planner_body: the body the planner plans for; None means
+            PlannerBody(scenario.body).
 
     Returns:
         The WholeBodyResult. A fall ends the run early and is reported in it.
     """
     sim = MakePushRecoverySimulation(scenario, meshcat,
                                      controller_parameters=controller_parameters,
-                                     log_period_s=log_period_s)
+                                     log_period_s=log_period_s,
+                                     planner_body=planner_body)
     simulator = Simulator(sim.diagram)
     root = simulator.get_mutable_context()
     plant_context = sim.plant.GetMyMutableContextFromRoot(root)

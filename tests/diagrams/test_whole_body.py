@@ -1,12 +1,16 @@
 """Tests of the whole-body push-recovery Diagram (balance_mpc.diagrams.whole_body)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from pydrake.geometry import Meshcat
 
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M,
-                                             MakePushRecoverySimulation,
+                                             WHOLE_BODY_PLANNER_HIP_TORQUE_NM,
+                                             WHOLE_BODY_TRUNK_MAX_RAD,
+                                             MakePushRecoverySimulation, PlannerBody,
                                              WholeBodyScenario, _steps_from_contacts,
                                              simulate_whole_body)
 from balance_mpc.models.parameters import PushParameters
@@ -32,6 +36,24 @@ def test_diagram_parts():
     assert c[2] == pytest.approx(b.com_height_m, abs=1e-6)
     p_WQ = sim.plant.GetBodyByName("trunk").EvalPoseInWorld(context) @ sim.push.p_BoBq_B
     assert p_WQ[[0, 2]] == pytest.approx(c[[0, 2]], abs=1e-9)
+
+
+def test_the_planner_plans_with_the_whole_body_margins():
+    """Interface: the planner plans for PlannerBody(body), theta_max = 0.6 rad and
+    tau_max = 80 N m (the reduced model's hip torque j thetaddot leaves the hips a
+    budget for the trunk's weight and the swing leg), while the plant's hips keep the
+    body's 190 N m and the controller's trunk barrier the body's pi/2; a body with
+    tighter limits keeps its own."""
+    sim = MakePushRecoverySimulation(WholeBodyScenario())
+    b = sim.scenario.body
+    assert sim.planner.body.theta_max_rad == WHOLE_BODY_TRUNK_MAX_RAD == 0.6
+    assert sim.planner.body.hip_torque_max_Nm == WHOLE_BODY_PLANNER_HIP_TORQUE_NM == 80.0
+    assert sim.planner.body.theta_min_rad == b.theta_min_rad
+    for hip in ("hip_left", "hip_right"):
+        assert sim.plant.GetJointActuatorByName(hip).effort_limit() == b.hip_torque_max_Nm
+    assert sim.controller._trunk_limits == (b.theta_min_rad, b.theta_max_rad)
+    tight = PlannerBody(dataclasses.replace(b, theta_max_rad=0.4, hip_torque_max_Nm=60.0))
+    assert (tight.theta_max_rad, tight.hip_torque_max_Nm) == (0.4, 60.0)
 
 
 def test_standing_still_with_the_planner():
@@ -141,12 +163,32 @@ def test_fig4_cop_inside_the_support(fig4):
 
 
 def test_fig4_trunk_within_its_limits(fig4):
-    """Fig 4 push: the measured trunk pitch stays within the paper's (13), theta_min =
-    -pi/3 <= theta <= theta_max = pi/2, within 0.05 rad, over the whole run (the
-    controller's barrier on the pitch acceleration brakes the trunk in time)."""
-    b = WholeBodyScenario().body
-    assert np.max(fig4.trunk[:, 0]) <= b.theta_max_rad + 0.05
+    """Fig 4 push: the measured trunk pitch stays within the bounds the planner plans
+    with, theta_min = -pi/3 <= theta <= WHOLE_BODY_TRUNK_MAX_RAD = 0.6 rad (inside the
+    paper's (13) theta_max = pi/2), within 0.1 rad forward (the body lags the plan)
+    and 0.05 rad backward, over the whole run (peak 0.61-0.66 rad in practice;
+    1.35-1.5 rad when the planner had pi/2)."""
+    b = PlannerBody(WholeBodyScenario().body)
+    assert np.max(fig4.trunk[:, 0]) <= b.theta_max_rad + 0.1
     assert np.min(fig4.trunk[:, 0]) >= b.theta_min_rad - 0.05
+
+
+def test_fig4_support_feet_do_not_slip(fig4):
+    """Fig 4 push: no foot slips by more than 1 cm while it carries load (from 30 ms
+    after its touch-down; 0.47 cm in practice, 0.5-2 cm before the whole-body margins
+    of PlannerBody and the controller's CoM height following the trunk's bend)."""
+    assert _loaded_slip_m(fig4) < 0.01
+
+
+def test_fig4_feet_end_grouped_where_the_planner_has_them(fig4):
+    """Fig 4 push: the feet end side by side (ankles within 1 cm, the reduced model's
+    feet_grouped), and where the planner has them (the swing-foot interpolator's
+    feet, which it reads) within 1 cm: the interpolator moves a grounded foot to the
+    measured one, so a landing a few centimetres off its target (it was 8-15 cm off
+    at the end) does not leave the planner grouping the feet about a wrong foot."""
+    end_measured, end_planned = fig4.feet[-1, [0, 4]], fig4.feet_plan[-1, [0, 4]]
+    assert abs(end_measured[0] - end_measured[1]) < 0.01
+    assert np.max(np.abs(end_measured - end_planned)) < 0.01
 
 
 def test_fig4_steps_are_planned_swings_of_at_least_0p15_s(fig4):
@@ -188,6 +230,21 @@ def test_step_extraction_debounces_contacts():
     planned[:] = True
     steps, unplanned = _steps_from_contacts(t, force, x, heights, planned)
     assert steps == [] and len(unplanned) == 1 and unplanned[0].foot == 1
+
+
+@pytest.mark.parametrize("magnitude", [1.3, 1.4, 1.55, 1.6])
+def test_forward_pushes_around_fig4_are_recovered(magnitude):
+    """Pushes of 1.3 .. 1.6 m g forward for 0.05 s (about Fig 4's 1.5): the humanoid
+    does not fall, steps, comes to rest within 3 s of the push (CoM and trunk), and
+    the controller's QP never fails. (With the planner given Table I's bounds,
+    1.55 m g was still moving at 3.15 s.)"""
+    scenario = WholeBodyScenario(push=PushParameters(magnitude_body_weights=magnitude),
+                                 duration_s=3.15)
+    r = simulate_whole_body(scenario, stop_at_rest_s=0.5)
+    assert r.fall_time_s is None and r.recovered, r.verdict
+    assert len(r.steps) >= 1 and r.steps[0].length_m > 0
+    assert r.rest_time_s - 0.15 <= 3.0
+    assert r.qp_failures == 0
 
 
 def test_small_push_recovered_without_a_step():
