@@ -8,10 +8,11 @@
 
 `push` runs one push-recovery simulation (default: the paper's Fig 4 push, 1.5 m g
 forward for 0.05 s at the CoM, on the whole-body humanoid in Drake's contact physics;
-`--model reduced` for the paper's own LIP + flywheel) and writes into DIR: summary.json, verdict.txt, log.csv,
-recovery.png (Fig 5-style plots) and replay.html (a self-contained Meshcat replay). Its
-exit status is 0 for a recovery and 1 for a fall. `figures` regenerates the paper's
-Figures 1, 2, 3 and 5 as PNG files with DIR/figures.json.
+`--model reduced` for the paper's own LIP + flywheel) and writes into DIR:
+summary.json, verdict.txt, log.csv, recovery.png (Fig 5-style plots) and replay.html
+(a self-contained Meshcat replay). Its exit status is 0 for a recovery and 1 for a
+fall. `figures` regenerates the paper's Figures 1, 2, 3 and 5 as PNG files with
+DIR/figures.json.
 """
 
 from __future__ import annotations
@@ -85,8 +86,10 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
         meshcat = meshcat or Meshcat()
     except RuntimeError as e:  # e.g. DRAKE_ALLOW_NETWORK forbids Meshcat's server
         meshcat, replay = None, f"skipped: {e}"
+    planner_body = None
     if scenario.model == "whole_body":
-        from balance_mpc.diagrams.whole_body import simulate_whole_body
+        from balance_mpc.diagrams.whole_body import PlannerBody, simulate_whole_body
+        planner_body = PlannerBody(scenario.body)
         result = simulate_whole_body(scenario, progress=progress, meshcat=meshcat)
         html = meshcat.StaticHtml() if meshcat is not None else None
     else:
@@ -146,6 +149,9 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
         "replay": replay,
         "humanoid_replay": kinematic,
         "scenario_used": dataclasses.asdict(scenario),
+        # On the humanoid the planner plans with tighter trunk and hip bounds than the
+        # plant's (whole_body.PlannerBody): what it really used.
+        "planner_body": dataclasses.asdict(planner_body) if planner_body else None,
     }
     with open(os.path.join(output_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)

@@ -13,13 +13,17 @@ from balance_mpc.diagrams.scenario import load_scenario
 
 def test_push_writes_its_outputs(tmp_path, allow_meshcat):
     """`balance-mpc push --out DIR` (the main job: the Fig 4 push on the whole-body
-    humanoid) recovers, exits 0, and writes summary.json (recovered, fall_time_s, steps with touch-down times and
-    lengths, real_time_factor), verdict.txt, log.csv, recovery.png and a
+    humanoid) recovers, exits 0, and writes summary.json (recovered, fall_time_s,
+    steps with touch-down times and lengths, real_time_factor), verdict.txt, log.csv, recovery.png and a
     self-contained replay.html."""
     out = tmp_path / "out"
     assert main(["push", "--out", str(out), "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["model"] == "whole_body"
+    # The planner's own, tighter bounds are recorded beside the plant's.
+    planner, plant = s["planner_body"], s["scenario_used"]["body"]
+    assert planner["theta_max_rad"] < plant["theta_max_rad"]
+    assert planner["hip_torque_max_Nm"] < plant["hip_torque_max_Nm"]
     assert s["recovered"] is True and s["fall_time_s"] is None
     assert s["steps"] and {"touchdown_time_s", "length_m"} <= set(s["steps"][0])
     assert s["real_time_factor"] > 0
