@@ -802,13 +802,22 @@ def solve_durations_with_ipopt(core: BalanceMpcCore, state: MeasuredState,
         cells=list(results.values()))
 
 
-def exact_qp_cost(qp) -> float:
-    """The optimal cost of a QP by Clarabel (an interior-point method, through Drake):
-    a check of the x part that does not rest on the production path's OSQP."""
+def exact_qp_solution(qp):
+    """A QP solved by Clarabel (an interior-point method, through Drake) with its
+    default settings on a MathematicalProgram of its own: a check that does not rest
+    on the production path's OSQP. Returns (optimal cost, x), or (inf, None) when
+    Clarabel does not succeed."""
     prog = MathematicalProgram()
     x = prog.NewContinuousVariables(qp.num_variables, "x")
     prog.AddQuadraticCost(qp.P, qp.q, qp.const, x, is_convex=True)
     rows = np.isfinite(qp.l) | np.isfinite(qp.u)
     prog.AddLinearConstraint(qp.A[rows], qp.l[rows], qp.u[rows], x)
     result = ClarabelSolver().Solve(prog)
-    return float(result.get_optimal_cost()) if result.is_success() else math.inf
+    if not result.is_success():
+        return math.inf, None
+    return float(result.get_optimal_cost()), np.asarray(result.GetSolution(x), float)
+
+
+def exact_qp_cost(qp) -> float:
+    """The optimal cost of a QP by Clarabel (see exact_qp_solution), inf on failure."""
+    return exact_qp_solution(qp)[0]

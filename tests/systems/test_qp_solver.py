@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
 from balance_mpc.systems.mpc_problem import MeasuredState
 from balance_mpc.systems.plan import RIGHT
 from balance_mpc.systems.qp_solver import QpSolverCache
+from balance_mpc.systems.step_timing_reference import exact_qp_solution
 
 B = BodyParameters()
 X0 = B.standing_com_from_ankle_m
@@ -17,14 +17,9 @@ FEET = np.array([0, 0, 0, 1, 0, 0, 0, 1.0])
 
 def clarabel_reference(qp):
     """Clarabel with its default settings on a MathematicalProgram of its own."""
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(qp.num_variables, "x")
-    prog.AddQuadraticCost(qp.P, qp.q, qp.const, x, is_convex=True)
-    rows = np.isfinite(qp.l) | np.isfinite(qp.u)
-    prog.AddLinearConstraint(qp.A[rows], qp.l[rows], qp.u[rows], x)
-    result = ClarabelSolver().Solve(prog)
-    assert result.is_success(), result.get_solution_result()
-    return result.get_optimal_cost(), result.GetSolution(x)
+    cost, x = exact_qp_solution(qp)
+    assert x is not None, "Clarabel did not solve the QP"
+    return cost, x
 
 
 def planner_qps(core):
