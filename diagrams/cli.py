@@ -100,7 +100,7 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     plot_fig5(f5, scenario.body, os.path.join(output_dir, "recovery.png"), title=(
         f"{push.magnitude_body_weights:g} m g for {push.duration_s:g} s "
         f"{'forward' if push.direction_W[0] >= 0 else 'backward'} at the CoM, "
-        f"{scenario.model.replace('_', '-')} model"))
+        f"{scenario.model.replace('_', '-')} model"), planner_body=planner_body)
     write_log_csv(os.path.join(output_dir, "log.csv"), result)
     if html is not None:
         with open(os.path.join(output_dir, "replay.html"), "w", encoding="utf-8") as f:

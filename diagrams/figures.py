@@ -370,11 +370,14 @@ def plot_fig3(f: Fig3, path: Optional[str] = None):
 
 
 def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str] = None,
-              title: str = "Fig 5: 1.5 m g for 0.05 s forward at the CoM"):
+              title: str = "Fig 5: 1.5 m g for 0.05 s forward at the CoM",
+              planner_body: Optional[BodyParameters] = None):
     """The Fig 5 panels of one run: CoM, CoP and support; CoM velocity; trunk angular
-    acceleration and angle. A whole-body run (a result with the plan's references) also
-    shows the plan dashed, and its trunk acceleration is the finite difference of the
-    measured trunk rate (the plant does not output it)."""
+    acceleration and angle, with `body`'s theta_max dotted (and the planner's own,
+    dashed, when `planner_body` says it planned with another). A whole-body run (a
+    result with the plan's references) also shows the plan dashed, and its trunk
+    acceleration is the finite difference of the measured trunk rate (the plant does
+    not output it)."""
     plt = _plt()
     body = body or BodyParameters()
     r = f.result
@@ -411,7 +414,11 @@ def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str
     axs[1, 1].plot(t, r.trunk[:, 0], "k")
     if plan:
         axs[1, 1].plot(t, r.trunk_plan[:, 0], "k--", lw=0.8)
-    axs[1, 1].axhline(body.theta_max_rad, color="0.5", ls=":")
+    axs[1, 1].axhline(body.theta_max_rad, color="0.5", ls=":", label="theta_max")
+    if planner_body is not None and planner_body.theta_max_rad != body.theta_max_rad:
+        axs[1, 1].axhline(planner_body.theta_max_rad, color="0.5", ls="--",
+                          label="the planner's theta_max")
+        axs[1, 1].legend(fontsize=8)
     axs[1, 1].set_ylabel("trunk angle (rad)")
     for a in axs[1]:
         a.set_xlabel("time (s)")
