@@ -90,7 +90,8 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     if scenario.model == "whole_body":
         from balance_mpc.diagrams.whole_body import PlannerBody, simulate_whole_body
         planner_body = PlannerBody(scenario.body)
-        result = simulate_whole_body(scenario, progress=progress, meshcat=meshcat)
+        result = simulate_whole_body(scenario, progress=progress, meshcat=meshcat,
+                                     planner_body=planner_body)
         html = meshcat.StaticHtml() if meshcat is not None else None
     else:
         result = simulate_reduced(scenario, progress=progress)

@@ -238,13 +238,19 @@ class _FallMonitor:
         return EventStatus.Succeeded()
 
 
+REST_TRUNK_RATE_RADPS = 0.2
+"""A body at rest also has its trunk turning slower than this (rad/s): after a large
+push the trunk straightens up for a while after the CoM has stopped."""
+
+
 def judge_outcome(times, com, trunk, feet, steps, body, rest_speed_mps: float,
                   fall_time_s: Optional[float], fall_reason: str):
     """Whether a run recovered, since when it is at rest, and its one-line verdict.
 
     Recovered: no fall, the CoM speed stays below `rest_speed_mps` from some time on,
     the final capture point lies inside the feet on the ground, and the trunk is still
-    (|theta'| < 0.2 rad/s). Used by the reduced and the whole-body Diagrams alike.
+    (|theta'| < REST_TRUNK_RATE_RADPS). Used by the reduced and the whole-body Diagrams
+    alike.
 
     Returns:
         (recovered, rest_time_s or None, verdict).
@@ -262,7 +268,7 @@ def judge_outcome(times, com, trunk, feet, steps, body, rest_speed_mps: float,
     inside = bool(grounded) and (min(grounded) + body.heel_from_ankle_m - 1e-6 <= xi
                                  <= max(grounded) + body.toe_from_ankle_m + 1e-6)
     recovered = fall_time_s is None and rest_time is not None and inside \
-        and abs(trunk[-1, 1]) < 0.2
+        and abs(trunk[-1, 1]) < REST_TRUNK_RATE_RADPS
     if recovered:
         verdict = (f"recovered: at rest from t = {rest_time:.2f} s after "
                    f"{len(steps)} step(s)")

@@ -41,8 +41,8 @@ from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBui
                                        EventStatus, LeafSystem)
 from pydrake.systems.primitives import Adder, LogVectorOutput, MatrixGain, VectorLogSink
 
-from balance_mpc.diagrams.reduced_model import (StepRecord, advance_with_progress,
-                                               judge_outcome)
+from balance_mpc.diagrams.reduced_model import (REST_TRUNK_RATE_RADPS, StepRecord,
+                                               advance_with_progress, judge_outcome)
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
                                          HumanoidPlantConfig, StandingPosition)
@@ -72,11 +72,6 @@ WHOLE_BODY_PLANNER_HIP_TORQUE_NM = 80.0
 actuators keep Table I's 190 N m (see PlannerBody)."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
-REST_TRUNK_RATE_RADPS = 0.2
-"""A run stopped at rest (`stop_at_rest_s`) waits for the trunk too to turn slower than
-this (rad/s): judge_outcome counts a body whose trunk still turns faster as not
-recovered, and after a large push the trunk straightens up for a while after the CoM
-has stopped."""
 
 # Entries of the ground reaction meter's output.
 GR_FX, GR_FZ, GR_COP, GR_LEFT_N, GR_RIGHT_N, GR_OTHER = range(6)

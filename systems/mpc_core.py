@@ -198,6 +198,7 @@ class BalanceMpcCore:
                                         direction=direction)
                 # A failed OSQP solve is re-checked (Clarabel) even inside the search:
                 # taken as infeasible, a spurious failure steers it to a wrong basin.
+                # (So the search's answer needs no second check.)
                 cache[k] = self.solve_schedule(state, sch, d1, d2, verify_failure=True)
             return cache[k]
 
@@ -231,7 +232,7 @@ class BalanceMpcCore:
             stepped = self._newton_durations(value, d1, d2, (lo1, hi1), (lo2, hi2),
                                              keep_stepping)
             if stepped is not None:
-                return self._finish(evaluate(*stepped), state, stepped)
+                return evaluate(*stepped)
         # Brent in a bracket around each start (a scan's best point, or the last
         # tick's optimum), widened to the whole range when the optimum lands on the
         # bracket's edge; D1, D2 (and D1 again after a scan).
@@ -263,14 +264,7 @@ class BalanceMpcCore:
                     d2 = current
             results.append((value(d1, d2), d1, d2))
         _, d1, d2 = min(results)
-        return self._finish(evaluate(d1, d2), state, (d1, d2))
-
-    def _finish(self, best: Candidate, state: MeasuredState, d) -> Candidate:
-        if not best.solution.success:
-            # Re-check the best schedule with the second solver before calling it failed.
-            best = self.solve_schedule(state, best.schedule, d[0], d[1],
-                                       verify_failure=True)
-        return best
+        return evaluate(d1, d2)
 
     @staticmethod
     def _newton_durations(value, d1, d2, b1, b2, both: bool, h: float = 0.01,
@@ -312,7 +306,6 @@ class BalanceMpcCore:
             for xv, fv in ((x_new, f_new), (xm, fm), (xc, fc), (xp, fp)):
                 if fv < best_f:
                     best_f, point[k] = fv, xv
-            f0 = best_f
         return tuple(point)
 
     def solve_step(self, state: MeasuredState, gait: GaitState, t: float,

@@ -274,10 +274,7 @@ class MpcProblem:
         H = mpc.horizon_intervals * mpc.period_s
         self.max_steps = int(np.ceil(H / mpc.min_step_duration_s)) + 2
         self.max_intervals = mpc.horizon_intervals + self.max_steps
-        # Rows: initial 6, dynamics 6 n, CoP 2 n, trunk 2 n, reach 2 n + M, swing
-        # bound |PEAK_FRACTIONS| M, fixed/frozen landing 2, feet order 1.
-        self.row_blocks, self.max_rows = self.row_layout(self.max_intervals,
-                                                         self.max_steps)
+        # Row blocks and patterns per padded layout (see row_layout, shape).
         self._shapes = {}
         self._index_cache = {}
         # The swing maps' value at D = 1 s; their columns scale as [D^-2, D^-1, 1, D^-2]
@@ -289,7 +286,8 @@ class MpcProblem:
     @staticmethod
     def row_layout(n: int, M: int):
         """Fixed row blocks for up to n intervals and M steps: ({name: (start, size)},
-        total rows)."""
+        total rows). Rows: initial 6, dynamics 6 n, CoP 2 n, trunk 2 n, reach 2 n + M,
+        swing bound |PEAK_FRACTIONS| M, frozen and fixed landing 2, feet order 1."""
         blocks = (("initial_state", 6), ("dynamics", 6 * n), ("cop_rear", n),
                   ("cop_front", n), ("trunk_angle", n), ("hip_torque", n),
                   ("leg_reach", 2 * n + M),

@@ -290,8 +290,6 @@ class _QpWorkspace:
         self._clarabel = ClarabelSolver()
         self._clarabel_status = None
         self._clarabel_y = np.zeros(nc)
-        self.last_problem: Optional[Tuple[np.ndarray, ...]] = None
-        """(P, q, A, l, u) of the last solve, for tests and diagnostics."""
 
     def reset(self) -> None:
         self._last_x = self._last_y = None
@@ -299,7 +297,6 @@ class _QpWorkspace:
 
     def solve(self, P, q, A, l, u):
         """Returns (x or None, solver name, status text)."""
-        self.last_problem = (P.copy(), q.copy(), A.copy(), l.copy(), u.copy())
         x = self.solve_active_set(P, q, A, l, u)
         if x is not None:
             return x, "active_set", "solved (KKT conditions hold)"

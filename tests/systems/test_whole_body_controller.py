@@ -223,6 +223,15 @@ def test_active_set_answers_are_the_qp_minimisers(standing):
                   cop=0.2),
              dict(state=leaning, trunk=(1.2, 4.0, 5.0))]
     workspace = controller._qp
+    solve = workspace.solve
+    last_problem = []
+
+    def recording_solve(P, q, A, l, u):
+        # The controller updates its arrays in place: keep copies of this tick's QP.
+        last_problem[:] = [P.copy(), q.copy(), A.copy(), l.copy(), u.copy()]
+        return solve(P, q, A, l, u)
+
+    workspace.solve = recording_solve
     for case in cases:
         controller.Clear()
         answers = {}
@@ -230,7 +239,7 @@ def test_active_set_answers_are_the_qp_minimisers(standing):
             answers["chain"] = Fix(controller, context, **case)
         tick = controller.ticks[-1]
         assert tick.solver == "active_set", tick
-        P, q, A, l, u = workspace.last_problem
+        P, q, A, l, u = last_problem
         x = workspace.solve_active_set(P, q, A, l, u)
         Ax = A @ x
         assert np.all(Ax >= l - 1e-6) and np.all(Ax <= u + 1e-6)
