@@ -64,7 +64,9 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     Args:
         scenario: the scenario.
         output_dir: folder for summary.json, verdict.txt, log.csv, recovery.png and
-            replay.html (created if missing).
+            replay.html (created if missing). When Meshcat cannot run, summary.json
+            says why under "replay" and a replay.html or humanoid_replay.html left
+            there by an earlier run is removed.
         progress: progress(t, total) callback, or None.
         meshcat: a Meshcat to also show the replay live in, or None.
         humanoid_replay: for the reduced model, also show its motion on the humanoid
@@ -86,6 +88,11 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
         meshcat = meshcat or Meshcat()
     except RuntimeError as e:  # e.g. DRAKE_ALLOW_NETWORK forbids Meshcat's server
         meshcat, replay = None, f"skipped: {e}"
+        # A replay left by an earlier run into this folder would show another run.
+        for name in ("replay.html", "humanoid_replay.html"):
+            stale = os.path.join(output_dir, name)
+            if os.path.exists(stale):
+                os.remove(stale)
     planner_body = None
     if scenario.model == "whole_body":
         from balance_mpc.diagrams.whole_body import PlannerBody, simulate_whole_body

@@ -52,6 +52,9 @@ def test_without_meshcat_the_replay_is_skipped_not_fatal(tmp_path):
     """With Drake's network (so Meshcat) denied, the job still runs and says why the
     replay is missing in summary.json."""
     assert os.environ["DRAKE_ALLOW_NETWORK"] == "none"
+    # A replay from an earlier run into the same folder is not left to be mistaken
+    # for this run's.
+    (tmp_path / "replay.html").write_text("<html>an earlier run</html>")
     assert main(["push", "--out", str(tmp_path), "--quiet", "--model", "reduced",
                  "--duration", "1.5"]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
