@@ -46,7 +46,7 @@ from balance_mpc.diagrams.reduced_model import (REST_TRUNK_RATE_RADPS, StepRecor
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
                                          HumanoidPlantConfig, StandingPosition)
-from balance_mpc.models.errors import SolverError
+from balance_mpc.models.errors import SolverError, require
 from balance_mpc.models.parameters import BodyParameters, MpcParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
@@ -70,6 +70,18 @@ pi/2 (see PlannerBody)."""
 WHOLE_BODY_PLANNER_HIP_TORQUE_NM = 80.0
 """The planner's hip torque bound tau_max of (14) for the whole body (N m); the
 actuators keep Table I's 190 N m (see PlannerBody)."""
+CONTROLLER_PERIOD_S = 1e-3
+"""The whole-body controller's default period (s): one QP every plant step, the rate
+the tests and WholeBodyScenario's sweep are measured at. A multiple of the plant step is an
+option (`controller_period_s`), not validated: at 2 ms (torques held over two plant
+steps, the update half a plant step after a plant step) the Fig 4 push is still
+recovered on Python 3.11 / drake 1.51.1, but the trunk tracks the plan worse (0.063
+rad RMS against 0.034 at 1 ms; the tests ask < 0.05), the CoM too (0.97 cm against
+0.53) and the grouping step falls short (0.34 m against 0.41). Also measured and not
+kept: the QP at 2 ms with an inverse-dynamics update between (the QP's
+accelerations and ground forces held, the torques recomputed from M, h and J_c at
+the new state, 1 ms): Fig 4 slid 1.0 cm (3.11) and 1.5 cm (3.12 / drake 1.58), 1.4 m g
+1.1 cm (the tests ask < 1 cm)."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
 
@@ -102,31 +114,49 @@ class _GroundReaction(LeafSystem):
     def get_ground_reaction_output_port(self):
         return self._output_port
 
+    def TouchesOtherBodies(self, results: ContactResults) -> bool:
+        """Whether a contact of `results` is on a body of the humanoid other than the
+        feet (the output's GR_OTHER > 0), read without the forces: the fall monitor
+        asks this every plant step, the loggers want the whole output only every
+        log period."""
+        humanoid, feet = self._humanoid, self._feet
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            b = int(info.bodyB_index())
+            body = b if b in humanoid else int(info.bodyA_index())
+            if body in humanoid and body not in feet:
+                return True
+        return False
+
     def _Calc(self, context: Context, output: BasicVector) -> None:
+        # Plain floats (the same sums as with numpy vectors, without their overhead).
         results: ContactResults = self._contact_port.Eval(context)
-        f = np.zeros(3)
-        moment, fz_feet = 0.0, 0.0
+        humanoid, feet = self._humanoid, self._feet
+        fx = fz = moment = fz_feet = 0.0
         normals = [0.0, 0.0]
         others = 0
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
             a, b = int(info.bodyA_index()), int(info.bodyB_index())
             # contact_force() acts on body B; body A gets its opposite.
-            if b in self._humanoid:
-                body, f_i = b, np.asarray(info.contact_force())
-            elif a in self._humanoid:
-                body, f_i = a, -np.asarray(info.contact_force())
+            if b in humanoid:
+                body, f_i = b, info.contact_force()
+                fx_i, fz_i = float(f_i[0]), float(f_i[2])
+            elif a in humanoid:
+                body, f_i = a, info.contact_force()
+                fx_i, fz_i = -float(f_i[0]), -float(f_i[2])
             else:
                 continue
-            f += f_i
-            if body in self._feet:
-                normals[self._feet.index(body)] += f_i[2]
-                moment += info.contact_point()[0] * f_i[2]
-                fz_feet += f_i[2]
+            fx += fx_i
+            fz += fz_i
+            if body in feet:
+                normals[feet.index(body)] += fz_i
+                moment += float(info.contact_point()[0]) * fz_i
+                fz_feet += fz_i
             else:
                 others += 1
         cop = moment / fz_feet if fz_feet > 1.0 else math.nan
-        output.SetFromVector([f[0], f[2], cop, normals[0], normals[1], float(others)])
+        output.SetFromVector([fx, fz, cop, normals[0], normals[1], float(others)])
 
 
 class _Overlay(LeafSystem):
@@ -290,7 +320,8 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
                                controller_parameters: Optional[
                                    WholeBodyControllerParameters] = None,
                                log_period_s: float = LOG_PERIOD_S,
-                               planner_body: Optional[BodyParameters] = None
+                               planner_body: Optional[BodyParameters] = None,
+                               controller_period_s: float = CONTROLLER_PERIOD_S
                                ) -> WholeBodySimulation:
     """Builds the whole-body push-recovery Diagram for `scenario`.
 
@@ -302,6 +333,9 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         log_period_s: the loggers' period (s).
         planner_body: the body the planner plans for; None means
             PlannerBody(scenario.body). The plant is always built from scenario.body.
+        controller_period_s: the controller's period (s), a whole number of plant
+            steps (1 ms); its torques are held between its updates, which come half a
+            plant step after a plant step.
 
     Returns:
         The Diagram and handles. Its default context stands the humanoid still
@@ -313,6 +347,12 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     plant.set_name("plant")
     AddHumanoid(plant, parameters=HumanoidParameters(body=b))
     plant.Finalize()
+    plant_step = plant.time_step()
+    steps_per_tick = round(controller_period_s / plant_step)
+    require(steps_per_tick >= 1
+            and abs(steps_per_tick * plant_step - controller_period_s) < 1e-12,
+            "controller_period_s", controller_period_s,
+            f"a whole number of plant steps ({plant_step} s)")
     q0 = InitialPositions(plant, b)
     plant.SetDefaultPositions(q0)
     context = plant.CreateDefaultContext()
@@ -334,6 +374,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         ankles_x, update_period_s=scenario.mpc.period_s / 10, ankle_height_m=ankle_height))
     controller = builder.AddNamedSystem("controller", WholeBodyController(
         plant, parameters=controller_parameters, nominal_positions=q0,
+        update_period_s=controller_period_s, update_offset_s=0.5 * plant_step,
         trunk_pitch_limits_rad=(b.theta_min_rad, b.theta_max_rad)))
     push = builder.AddNamedSystem("push", PushSource(
         scenario.push, b.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQ,
@@ -525,6 +566,7 @@ class _FallMonitor:
         self.fall_time_s: Optional[float] = None
         self.reason = ""
         self._trunk = sim.plant.GetBodyByName(HumanoidNames.TRUNK)
+        self._instance = self._trunk.model_instance()
         self._stop_at_rest_s = stop_at_rest_s
         self._rest_since: Optional[float] = None
         p = sim.scenario.push
@@ -541,22 +583,24 @@ class _FallMonitor:
         self._next_check_s = t + 0.75 * self._check_period_s
         plant_context = s.plant.GetMyContextFromRoot(root_context)
         z = self._trunk.EvalPoseInWorld(plant_context).translation()[2]
-        ground = s.ground_reaction.get_ground_reaction_output_port().Eval(
-            s.ground_reaction.GetMyContextFromRoot(root_context))
         reason = ""
         if z < FALL_TRUNK_HEIGHT_M:
             reason = f"the hips are {z:.2f} m high (< {FALL_TRUNK_HEIGHT_M} m)"
-        elif ground[GR_OTHER] > 0:
+        elif s.ground_reaction.TouchesOtherBodies(
+                s.plant.get_contact_results_output_port().Eval(plant_context)):
             reason = "a body other than the feet touches the ground"
         if reason:
             self.fall_time_s, self.reason = t, reason
             return EventStatus.ReachedTermination(self.sim.diagram, f"fell: {reason}")
         if self._stop_at_rest_s is not None and t > self._quiet_after_s:
-            estimator_context = s.estimator.GetMyContextFromRoot(root_context)
-            com = s.estimator.get_com_state_output_port().Eval(estimator_context)
-            trunk = s.estimator.get_trunk_state_output_port().Eval(estimator_context)
-            if abs(com[1]) < s.scenario.rest_speed_mps \
-                    and abs(trunk[1]) < REST_TRUNK_RATE_RADPS:
+            # The estimator's CoM velocity and trunk pitch rate (its com_state[1] and
+            # trunk_state[1], by the same plant queries), without its other outputs.
+            com_speed = s.plant.CalcCenterOfMassTranslationalVelocityInWorld(
+                plant_context, [self._instance])[0]
+            trunk_rate = self._trunk.EvalSpatialVelocityInWorld(
+                plant_context).rotational()[1]
+            if abs(com_speed) < s.scenario.rest_speed_mps \
+                    and abs(trunk_rate) < REST_TRUNK_RATE_RADPS:
                 self._rest_since = t if self._rest_since is None else self._rest_since
                 if t - self._rest_since >= self._stop_at_rest_s:
                     return EventStatus.ReachedTermination(self.sim.diagram, "at rest")
@@ -725,7 +769,9 @@ def simulate_whole_body(scenario: Scenario, *,
                         controller_parameters: Optional[
                             WholeBodyControllerParameters] = None,
                         log_period_s: float = LOG_PERIOD_S,
-                        planner_body: Optional[BodyParameters] = None) -> WholeBodyResult:
+                        planner_body: Optional[BodyParameters] = None,
+                        controller_period_s: float = CONTROLLER_PERIOD_S
+                        ) -> WholeBodyResult:
     """Runs the whole-body simulation of `scenario` to its end, a fall, or rest.
 
     Args:
@@ -739,6 +785,8 @@ def simulate_whole_body(scenario: Scenario, *,
         log_period_s: the loggers' period (s).
         planner_body: the body the planner plans for; None means
             PlannerBody(scenario.body).
+        controller_period_s: the controller's period (s), a whole number of plant
+            steps (see MakePushRecoverySimulation).
 
     Returns:
         The WholeBodyResult. A fall ends the run early and is reported in it.
@@ -746,7 +794,8 @@ def simulate_whole_body(scenario: Scenario, *,
     sim = MakePushRecoverySimulation(scenario, meshcat,
                                      controller_parameters=controller_parameters,
                                      log_period_s=log_period_s,
-                                     planner_body=planner_body)
+                                     planner_body=planner_body,
+                                     controller_period_s=controller_period_s)
     simulator = Simulator(sim.diagram)
     root = simulator.get_mutable_context()
     plant_context = sim.plant.GetMyMutableContextFromRoot(root)

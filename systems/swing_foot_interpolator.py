@@ -21,7 +21,7 @@ from pydrake.systems.framework import (
 
 from balance_mpc.models.errors import require
 from balance_mpc.models.parameters import BodyParameters
-from balance_mpc.models.quintic import evaluate, quintic_coefficients
+from balance_mpc.models.quintic import quintic_coefficients
 from balance_mpc.systems.plan import (
     LEFT, RIGHT, STATUS_NOT_STARTED, BalancePlan, PlannedStep)
 
@@ -67,7 +67,13 @@ class _Swing:
         if not self.is_airborne(t):
             return self.target_m, 0.0, 0.0
         tau = max(t - self.start_time_s, 0.0)
-        return tuple(float(evaluate(self.coefficients, tau, d)) for d in range(3))
+        c = self.coefficients
+        # The derivatives' coefficients and Horner's rule as numpy's polyder and
+        # polyval (models.quintic.evaluate) do them, in plain floats: the same numbers,
+        # without numpy's per-call cost (this runs at every controller tick).
+        c1 = [j * c[j] for j in range(1, len(c))]
+        c2 = [j * c1[j] for j in range(1, len(c1))]
+        return _horner(c, tau), _horner(c1, tau), _horner(c2, tau)
 
     def phase(self, t: float) -> float:
         """Fraction s in [0, 1] of the swing done at time t (dimensionless).
@@ -84,6 +90,15 @@ class _Swing:
 
 
 _FootMotion = Union[_OnGround, _Swing]
+
+
+def _horner(coefficients, t: float) -> float:
+    """The polynomial (coefficients lowest degree first) at t, by Horner's rule in the
+    order of numpy.polynomial.polynomial.polyval."""
+    value = float(coefficients[-1])
+    for c in coefficients[-2::-1]:
+        value = c + value * t
+    return float(value)
 
 
 def height_bump(s: float) -> float:
@@ -352,8 +367,8 @@ class SwingFootInterpolator(LeafSystem):
             [self._foot_state(context, foot) for foot in (LEFT, RIGHT)]))
 
     def _calc_feet_pose(self, context: Context, output: BasicVector) -> None:
+        feet_state = self._feet_state_port.Eval(context)  # cached: the same motions
         pose = []
         for foot in (LEFT, RIGHT):
-            x = self._foot_state(context, foot)[0]
-            pose += [x, self._ankle_height(context, foot), 0.0]
+            pose += [float(feet_state[4 * foot]), self._ankle_height(context, foot), 0.0]
         output.SetFromVector(np.array(pose))

@@ -356,13 +356,13 @@ class _QpWorkspace:
             K[:nx, :nx] = P
             K[:nx, nx:] = A_w.T
             K[nx:, :nx] = A_w
-            rhs = np.r_[-q, b_w]
+            rhs = np.concatenate((-q, b_w))
             try:
                 z = np.linalg.solve(K, rhs)
             except np.linalg.LinAlgError:
                 return None
-            if not np.all(np.isfinite(z)) or np.max(np.abs(K @ z - rhs)) > \
-                    1e-8 * (1.0 + np.max(np.abs(rhs))):
+            if not np.isfinite(z).all() or np.abs(K @ z - rhs).max() > \
+                    1e-8 * (1.0 + np.abs(rhs).max()):
                 return None  # a degenerate working set: rows that depend on others
             x, lam = z[:nx], z[nx:]
             # Multipliers: a row held at its lower bound must push up (lam <= 0), one
@@ -432,8 +432,9 @@ class WholeBodyController(LeafSystem):
             actuator order, within the effort limits: discrete state, computed by a
             periodic update every `update_period_s` (and at initialization) from the
             inputs at that time and held until the next one. The update's offset is
-            half a period: with a discrete plant of the same period, the torques the
-            plant applies at a step were computed from the state its last step made.
+            half a period by default: with a discrete plant of the same period, the
+            torques the plant applies at a step were computed from the state its last
+            step made.
 
     Args:
         plant: the finalized plant holding the humanoid (added by AddHumanoid); used
@@ -443,7 +444,12 @@ class WholeBodyController(LeafSystem):
             joints are the posture reference when desired_state is not connected; None
             means StandingPosition(plant).
         model_instance: the humanoid's model instance; None means the trunk's.
-        update_period_s: the control period (s), e.g. the plant's time step.
+        update_period_s: the control period (s), e.g. the plant's time step or a
+            multiple of it (the torques are held between updates).
+        update_offset_s: the time of the first periodic update (s), in
+            [0, update_period_s); None means half the period. Put it half a plant step
+            off the plant's steps: an update at the time of a plant step reads the
+            state before that step.
         trunk_pitch_limits_rad: (theta_min, theta_max) of the trunk pitch (rad); None
             means Table I's (BodyParameters().theta_min_rad, .theta_max_rad).
 
@@ -457,10 +463,16 @@ class WholeBodyController(LeafSystem):
                  nominal_positions: Optional[Sequence[float]] = None,
                  model_instance: Optional[ModelInstanceIndex] = None,
                  update_period_s: float = 1e-3,
+                 update_offset_s: Optional[float] = None,
                  trunk_pitch_limits_rad: Optional[Tuple[float, float]] = None):
         super().__init__()
         require(_finite(update_period_s) and update_period_s > 0, "update_period_s",
                 update_period_s, "a finite number > 0")
+        if update_offset_s is None:
+            update_offset_s = 0.5 * update_period_s
+        require(_finite(update_offset_s) and 0 <= update_offset_s < update_period_s,
+                "update_offset_s", update_offset_s,
+                "a finite number >= 0 and < update_period_s, or None")
         require(isinstance(plant, MultibodyPlant) and plant.is_finalized(), "plant", plant,
                 "a finalized MultibodyPlant")
         p = WholeBodyControllerParameters() if parameters is None else parameters
@@ -542,12 +554,14 @@ class WholeBodyController(LeafSystem):
         self._feet_state_port = self.DeclareVectorInputPort("feet_state", 8)
         self._feet_pose_port = self.DeclareVectorInputPort("feet_pose", 6)
         self._desired_state_port = self.DeclareVectorInputPort("desired_state", nq + nv)
-        # The torques are discrete state. The update comes half a period after each
-        # step of a discrete plant of the same period, so that the plant applies
-        # torques computed from its latest state (and not from the one before).
+        # The torques are discrete state. By default the update comes half a period
+        # after each step of a discrete plant of the same period, so that the plant
+        # applies torques computed from its latest state (and not from the one before);
+        # a slower controller over a 1 ms plant takes an offset of half a plant step.
         self._period = float(update_period_s)
+        self._offset = float(update_offset_s)
         self._torque_index = self.DeclareDiscreteState(nu)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.5 * self._period,
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, self._offset,
                                                 self._Update)
         self.DeclareInitializationDiscreteUpdateEvent(self._Update)
         self._actuation_port = self.DeclareStateOutputPort("actuation", self._torque_index)
@@ -655,6 +669,7 @@ class WholeBodyController(LeafSystem):
         self._tau_max = np.abs(self._Ba) @ self._effort
         self._S = np.zeros((nu, nv))  # the actuated joints' velocities out of v
         self._S[np.arange(nu), self._actuated] = 1.0
+        self._saturation = self._effort - 1e-6
 
     def _Update(self, context: Context, discrete_state) -> None:
         """One control tick: solves the QP from the inputs now and holds its torques
@@ -705,15 +720,16 @@ class WholeBodyController(LeafSystem):
         # Feet: rows [w_y, v_x, v_z] of the ankle frame.
         for side, ankle in enumerate(self._ankles):
             J = plant.CalcJacobianSpatialVelocity(ctx, kv, ankle, zero, W, W)[[1, 3, 5]]
-            a = plant.CalcBiasSpatialAcceleration(ctx, kv, ankle, zero, W, W)
-            a0 = np.array([a.rotational()[1], a.translational()[0], a.translational()[2]])
-            X = ankle.CalcPoseInWorld(ctx)
-            R = X.rotation().matrix()
-            pitch, (x, _, z) = math.atan2(R[0, 2], R[2, 2]), X.translation()
+            # [w_y, a_x, a_z] of the bias acceleration ([rotational; translational]).
+            a0 = plant.CalcBiasSpatialAcceleration(ctx, kv, ankle, zero, W, W) \
+                .get_coeffs()[[1, 3, 5]]
             vel = J @ v
             if supports[side]:
                 task(J, -p.support_kd * vel - a0, p.support_weight)
                 continue
+            X = ankle.CalcPoseInWorld(ctx)
+            R = X.rotation().matrix()
+            pitch, (x, _, z) = math.atan2(R[0, 2], R[2, 2]), X.translation()
             xs = feet_state[4 * side:4 * side + 3]
             a_des = np.array([
                 p.foot_pitch_kp * (feet_pose[3 * side + 2] - pitch)
@@ -736,11 +752,12 @@ class WholeBodyController(LeafSystem):
         task(Jcom[[0, 2]], a_des - acom[[0, 2]], p.com_weight)
         # Trunk pitch: the y component of its angular velocity in W.
         Jt = plant.CalcJacobianSpatialVelocity(ctx, kv, self._trunk, zero, W, W)[[1]]
-        at = plant.CalcBiasSpatialAcceleration(ctx, kv, self._trunk, zero, W, W)
+        at_y = plant.CalcBiasSpatialAcceleration(ctx, kv, self._trunk, zero, W, W) \
+            .rotational()[1]
         thetadot = float(Jt[0] @ v)
         alpha = trunk_ref[2] + p.trunk_kp * (trunk_ref[0] - theta) \
             + p.trunk_kd * (trunk_ref[1] - thetadot)
-        task(Jt, np.array([alpha - at.rotational()[1]]), p.trunk_weight)
+        task(Jt, np.array([alpha - at_y]), p.trunk_weight)
         # Posture.
         task(self._S, p.posture_kp * (q_post - qj) + p.posture_kd * (v_post - vj),
              p.posture_weight)
@@ -771,8 +788,8 @@ class WholeBodyController(LeafSystem):
         d_lo = theta - self._trunk_limits[0] - p.trunk_limit_margin_rad
         rate_hi = math.copysign(math.sqrt(2.0 * a_b * abs(d_hi)), d_hi)
         rate_lo = -math.copysign(math.sqrt(2.0 * a_b * abs(d_lo)), d_lo)
-        lo[self._row_trunk] = (rate_lo - thetadot) / tau - at.rotational()[1]
-        hi[self._row_trunk] = (rate_hi - thetadot) / tau - at.rotational()[1]
+        lo[self._row_trunk] = (rate_lo - thetadot) / tau - at_y
+        hi[self._row_trunk] = (rate_hi - thetadot) / tau - at_y
         lo[self._rows_dyn] = hi[self._rows_dyn] = -h[ub]
         tau_max = self._tau_max
         lo[self._rows_tau], hi[self._rows_tau] = -tau_max - h[ac], tau_max - h[ac]
@@ -799,20 +816,22 @@ class WholeBodyController(LeafSystem):
         x, solver, status = self._qp.solve(P, qv, A, lo, hi)
         solve_time = time.perf_counter() - solve_start
         cop = alpha_qp = math.nan
-        u = context.get_discrete_state(self._torque_index).get_value().copy()
         if x is not None:
             vdot, f, r = x[:nv], x[f0:r0], x[r0:self._s0]
-            alpha_qp = float(Jt[0] @ vdot + at.rotational()[1])
+            alpha_qp = float(Jt[0] @ vdot + at_y)
             tau = M[ac] @ vdot + h[ac] - JcT[ac] @ f - mg * r
             fz = f[1::2]
-            if fz.sum() > 1e-6:
-                cop = float(px @ fz / fz.sum())
-            u = np.clip(self._Ba.T @ tau, -self._effort, self._effort)
+            fz_sum = fz.sum()
+            if fz_sum > 1e-6:
+                cop = float(px @ fz / fz_sum)
+            # np.clip's result, without its per-call overhead.
+            u = np.minimum(np.maximum(self._Ba.T @ tau, -self._effort), self._effort)
         else:
+            u = context.get_discrete_state(self._torque_index).get_value().copy()
             self.failures += 1
             _log.warning("t = %.3f s: the whole-body QP failed (%s); keeping the last "
                          "torques", context.get_time(), status)
-        saturated = bool(np.any(np.abs(u) >= self._effort - 1e-6))
+        saturated = bool((np.abs(u) >= self._saturation).any())
         self.ticks.append(QpTick(context.get_time(), solve_time,
                                  time.perf_counter() - start, solver, status, supports,
                                  cop, saturated, alpha_qp))

@@ -13,6 +13,7 @@ from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M,
                                              MakePushRecoverySimulation, PlannerBody,
                                              WholeBodyScenario, _steps_from_contacts,
                                              simulate_whole_body)
+from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.parameters import PushParameters
 
 NO_PUSH = PushParameters(magnitude_body_weights=0.0)
@@ -36,6 +37,19 @@ def test_diagram_parts():
     assert c[2] == pytest.approx(b.com_height_m, abs=1e-6)
     p_WQ = sim.plant.GetBodyByName("trunk").EvalPoseInWorld(context) @ sim.push.p_BoBq_B
     assert p_WQ[[0, 2]] == pytest.approx(c[[0, 2]], abs=1e-9)
+
+
+def test_controller_period_is_a_whole_number_of_plant_steps():
+    """controller_period_s: the controller updates every that many seconds, half a
+    plant step after a plant step; a period that is not a whole number of plant steps
+    is refused."""
+    sim = MakePushRecoverySimulation(Scenario(model="whole_body"),
+                                     controller_period_s=0.002)
+    data = sim.controller.GetUniquePeriodicDiscreteUpdateAttribute()
+    assert (data.period_sec(), data.offset_sec()) == pytest.approx((0.002, 0.0005))
+    with pytest.raises(ParameterError, match="controller_period_s"):
+        MakePushRecoverySimulation(Scenario(model="whole_body"),
+                                   controller_period_s=0.0015)
 
 
 def test_the_planner_plans_with_the_whole_body_margins():

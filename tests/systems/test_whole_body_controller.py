@@ -167,6 +167,23 @@ def test_bad_arguments():
         WholeBodyController(raw)
 
 
+def test_update_period_and_offset():
+    """The periodic update comes every update_period_s, from half a period by default
+    or from update_offset_s (half a plant step for a controller slower than a 1 ms
+    plant); an offset outside [0, period) is refused."""
+    _, plant = MakePlant()
+
+    def timing(controller):
+        data = controller.GetUniquePeriodicDiscreteUpdateAttribute()
+        return data.period_sec(), data.offset_sec()
+
+    assert timing(WholeBodyController(plant)) == pytest.approx((1e-3, 5e-4))
+    assert timing(WholeBodyController(plant, update_period_s=2e-3,
+                                      update_offset_s=5e-4)) == pytest.approx((2e-3, 5e-4))
+    with pytest.raises(ParameterError, match="update_offset_s"):
+        WholeBodyController(plant, update_period_s=2e-3, update_offset_s=2e-3)
+
+
 def test_trunk_pitch_barrier_brakes_before_the_limit(standing):
     """The trunk pitch barrier: with the trunk 0.2 rad below theta_max = pi/2 and
     turning towards it at 4 rad/s, faster than the braking curve sqrt(2 a_b d) allows,
