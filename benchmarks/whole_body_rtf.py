@@ -1,7 +1,7 @@
 """Real-time factor of the Fig 4 whole-body push recovery, and where the time goes.
 
     DRAKE_ALLOW_NETWORK=none python benchmarks/whole_body_rtf.py [--runs 3]
-        [--duration 3.0] [--compare] [--cprofile 0]
+        [--duration 3.0] [--compare] [--cprofile 0] [--baseline PACKAGE_DIR]
 
 Runs the paper's Fig 4 scenario on the whole-body humanoid (`WholeBodyScenario()`:
 1.5 m g forward for 0.05 s at the CoM, what `balance-mpc push --model whole_body`
@@ -27,7 +27,15 @@ runs, without Meshcat) `--runs` times and prints:
 - with `--compare`, the same for the controller without its active-set check (every
   QP to OSQP, then Clarabel when OSQP does not polish: the controller before that
   check), its runs alternating with production's so that both see the same load, and
-  the ratio of the two median real-time factors.
+  the ratio of the two median real-time factors;
+- with `--baseline DIR`, another version of the package against this one: DIR holds
+  a `balance_mpc` package (say a checkout of an older commit, installed or linked
+  there), put first on the PYTHONPATH of a child process. Each run is one child
+  process of this script, the baseline's and this version's alternating (each with
+  the same instrumentation, applied to its own classes), so that both see the same
+  load; then their medians side by side: real-time factor, shares, and the wall time
+  per simulated second outside the planner (the part that this version's planner
+  does not decide), with the ratios.
 
 The Python systems are measured by wrapping their methods (the callbacks the Diagram
 calls, and their helpers) with a timer that keeps exclusive time: a callback that
@@ -46,8 +54,14 @@ import contextlib
 import cProfile
 import functools
 import inspect
+import json
+import math
+import os
 import pstats
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections import Counter, defaultdict
 from typing import Dict, List
@@ -266,6 +280,75 @@ class Variant:
               f"{len(last.planner_ticks)}")
 
 
+def _child_summary(variant: Variant) -> dict:
+    """What a `--json-out` child reports of its runs: per run, the real-time factor,
+    the wall and simulated times and the shares."""
+    return {"rtf": variant.rtfs,
+            "wall_s": [r.wall_time_s for r in variant.results],
+            "sim_s": [float(r.times_s[-1]) for r in variant.results],
+            "shares": {k: v for k, v in variant.shares.items()},
+            "tick_ms": [r.controller_tick_time_s * 1e3 for r in variant.results],
+            "qp_ms": [r.qp_solve_time_s * 1e3 for r in variant.results],
+            "verdict": [r.verdict for r in variant.results],
+            "package": os.path.dirname(os.path.dirname(os.path.abspath(
+                whole_body.__file__)))}
+
+
+def _against_baseline(args) -> None:
+    """Alternates child runs of the baseline package and of this one (see the module
+    docstring) and prints their medians side by side."""
+    labels = ("baseline", "this version")
+    runs = {label: [] for label in labels}
+    extra = [] if args.duration is None else ["--duration", str(args.duration)]
+    for run in range(args.runs):
+        for label in labels:
+            env = dict(os.environ)
+            if label == "baseline":
+                env["PYTHONPATH"] = os.pathsep.join(
+                    [os.path.abspath(args.baseline)]
+                    + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+            with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
+                out = f.name
+            subprocess.run([sys.executable, os.path.abspath(__file__), "--runs", "1",
+                            "--json-out", out] + extra, env=env, check=True,
+                           stdout=subprocess.DEVNULL)
+            with open(out) as f:
+                summary = json.load(f)
+            os.unlink(out)
+            runs[label].append(summary)
+            print(f"run {run + 1} [{label}: {summary['package']}]: real-time factor "
+                  f"{summary['rtf'][0]:.3f}; {summary['verdict'][0]}", flush=True)
+
+    def median(label, get):
+        return statistics.median(get(s) for s in runs[label])
+
+    def outside_planner(s):  # wall time per simulated second outside the planner
+        return (1.0 - s["shares"]["planner"][0]) * s["wall_s"][0] / s["sim_s"][0]
+
+    rows = [("real-time factor", lambda s: s["rtf"][0], "{:.3f}"),
+            ("wall s per simulated s", lambda s: s["wall_s"][0] / s["sim_s"][0],
+             "{:.3f}"),
+            ("  outside the planner (s/sim s)", outside_planner, "{:.3f}"),
+            ("controller tick (ms)", lambda s: s["tick_ms"][0], "{:.3f}"),
+            ("  its QP solve (ms)", lambda s: s["qp_ms"][0], "{:.3f}")]
+    for key in runs[labels[1]][0]["shares"]:
+        if all(s["shares"].get(key, [0.0])[0] == 0.0 for label in labels
+               for s in runs[label]):
+            continue  # a category neither version has (the IK)
+        rows.append((f"{key.rstrip():28s}  share",
+                     lambda s, key=key: s["shares"].get(key, [math.nan])[0], "{:.3f}"))
+        rows.append((f"{'':28s}  s/sim s",
+                     lambda s, key=key: s["shares"].get(key, [math.nan])[0]
+                     * s["wall_s"][0] / s["sim_s"][0], "{:.3f}"))
+    print(f"\nmedians of {args.runs} alternated runs each (s/sim s: wall seconds per "
+          f"simulated second)")
+    print(f"  {'':36s} {labels[0]:>10s} {labels[1]:>13s} {'ratio':>7s}")
+    for name, get, fmt in rows:
+        a, b = median(labels[0], get), median(labels[1], get)
+        ratio = b / a if a else math.nan
+        print(f"  {name:36s} {fmt.format(a):>10s} {fmt.format(b):>13s} {ratio:7.2f}")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=3)
@@ -276,7 +359,14 @@ def main(argv=None) -> None:
                              "(OSQP, then Clarabel), alternating with production")
     parser.add_argument("--cprofile", type=int, default=0, metavar="K",
                         help="also profile one run and print its K costliest functions")
+    parser.add_argument("--baseline", metavar="PACKAGE_DIR", default=None,
+                        help="a directory holding another balance_mpc package: time it "
+                             "against this one, runs alternated (child processes)")
+    parser.add_argument("--json-out", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.baseline is not None:
+        _against_baseline(args)
+        return
     fields = {} if args.duration is None else {"duration_s": args.duration}
     scenario = WholeBodyScenario(**fields)
 
@@ -287,6 +377,10 @@ def main(argv=None) -> None:
     for run in range(args.runs):
         for variant in variants:
             variant.run(scenario, f"run {run + 1} [{variant.name}]")
+    if args.json_out is not None:
+        with open(args.json_out, "w") as f:
+            json.dump(_child_summary(variants[-1]), f)
+        return
     for variant in variants:
         variant.report(scenario)
     if args.compare:
