@@ -44,6 +44,7 @@ _log = logging.getLogger("balance_mpc.planner")
 DOUBLE_SUPPORT = -1
 _INFEASIBLE_COST = 1e9
 _WARM_BRACKET_S = 0.04  # half-width of the warm duration search around the last optimum
+_TRUNK_PRECHECK_MARGIN_RAD = 1e-4  # see BalanceMpcCore.trunk_bound_unreachable
 
 
 @dataclass
@@ -97,6 +98,7 @@ class TickStats:
     qp_solves: int = 0
     qp_time_s: float = 0.0
     build_time_s: float = 0.0
+    trunk_prechecks: int = 0  # QPs built but not solved: infeasible by the trunk bounds
 
 
 class BalanceMpcCore:
@@ -141,14 +143,56 @@ class BalanceMpcCore:
 
     def solve_schedule(self, state: MeasuredState, schedule: Schedule, d1=0.0, d2=0.0,
                        verify_failure: bool = True) -> Candidate:
-        """Builds and solves the QP of one schedule."""
+        """Builds and solves the QP of one schedule.
+
+        A QP whose trunk bounds cannot be kept (`trunk_bound_unreachable`) is not
+        given to a solver: it is infeasible whatever the solvers say."""
         start = time.perf_counter()
         qp = self.problem.build(state, schedule)
         self.stats.build_time_s += time.perf_counter() - start
+        why = self.trunk_bound_unreachable(state.trunk, schedule.dt)
+        if why:
+            self.stats.trunk_prechecks += 1
+            return Candidate(d1, d2, schedule, qp, QpSolution(
+                False, None, math.inf, "trunk precheck", why, 0, 0.0))
         sol = self.solvers.solve(qp, schedule.key(), verify_failure=verify_failure)
         self.stats.qp_solves += 1
         self.stats.qp_time_s += sol.solve_time_s
         return Candidate(d1, d2, schedule, qp, sol)
+
+    def trunk_bound_unreachable(self, trunk, dt) -> str:
+        """Why no trunk motion on the grid `dt` (s) keeps the bounds (13) and (14) from
+        the state `trunk` = [theta, theta', theta''], or "" when that is not certain.
+
+        theta'' is piecewise linear (the jerk is constant on each interval), starts at
+        the measured theta'' and is bounded by (14) at the nodes, |theta''| <= a =
+        tau_max / j; so theta'' is at least its value when it falls to -a by the first
+        node and stays there, and the theta of that motion is, at every node, the
+        least any motion reaches. If it still passes theta_max at a node (or, with
+        +a, the most any motion reaches stays below theta_min), the QP is infeasible,
+        with any steps and durations. The margin (1e-4 rad) is far above what the
+        solvers accept as feasible (`CLARABEL_FEASIBILITY_TOL`), so nothing they would
+        solve is turned away. With the hip strategy off the trunk is locked: "".
+        """
+        if not self.mpc.hip_strategy:
+            return ""
+        b = self.body
+        a = b.hip_torque_max_Nm / b.trunk_inertia_kgm2
+        th0, w0, al0 = float(trunk[0]), float(trunk[1]), float(trunk[2])
+        dt = np.asarray(dt, float)
+        d0 = dt[0]
+        tau = np.cumsum(dt) - d0  # node k >= 1: time after the first node
+        for sign, bound in ((-1.0, b.theta_max_rad), (1.0, b.theta_min_rad)):
+            jerk = (sign * a - al0) / d0
+            th1 = th0 + w0 * d0 + al0 * d0**2 / 2 + jerk * d0**3 / 6
+            w1 = w0 + al0 * d0 + jerk * d0**2 / 2
+            extreme = th1 + w1 * tau + sign * a * tau**2 / 2  # at nodes 1..n
+            reached = float(extreme.min() if sign > 0 else extreme.max())
+            if -sign * (reached - bound) > _TRUNK_PRECHECK_MARGIN_RAD:
+                return (f"trunk bound unreachable: from theta = {th0:.3f} rad at "
+                        f"{w0:.2f} rad/s, theta reaches {reached:.3f} rad at best "
+                        f"(bound {bound:.3f} rad, |theta''| <= {a:.1f} rad/s^2)")
+        return ""
 
     # ---- durations --------------------------------------------------------------------
     def duration_bounds(self, gait: GaitState, t: float):

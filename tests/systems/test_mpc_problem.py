@@ -230,3 +230,51 @@ def test_swing_maps_scale_with_duration():
         np.testing.assert_allclose(
             p._energy_map_1s * np.array([D ** -1.5, D ** -0.5, D ** 0.5, D ** -1.5]),
             quintic.acceleration_energy_map(D), rtol=1e-12, atol=1e-12)
+
+
+def test_trunk_precheck_agrees_with_the_solvers():
+    """A QP whose trunk bounds cannot be kept (`trunk_bound_unreachable`) is not given
+    to a solver. Checked against Clarabel on the whole QP: on trunk states around the
+    edge (theta_max 0.6 rad, tau_max 80 N m: a = 10 rad/s^2, as the whole-body planner
+    plans), for standing and stepping grids, every state the precheck calls hopeless
+    is infeasible for Clarabel too, and the precheck catches the clear cases (stopping
+    distance theta'^2 / 2a well past the bound)."""
+    body = BodyParameters(theta_max_rad=0.6, hip_torque_max_Nm=80.0)
+    c = BalanceMpcCore(body, CostWeights(), MpcParameters())
+    a = body.hip_torque_max_Nm / body.trunk_inertia_kgm2
+    flagged, caught = 0, 0
+    lo = body.theta_min_rad
+    for theta, rate, acc in [(0.45, 1.2, 0.0), (0.5, 1.3, 2.0), (0.55, 1.0, -5.0),
+                             (0.4, 1.9, 0.0), (0.5, 1.6, 0.0), (0.58, 0.9, 3.0),
+                             (0.3, 3.0, 0.0), (0.5, 2.0, 0.0), (0.2, 0.8, 0.0),
+                             (0.0, 1.5, 0.0), (lo + 0.1, -2.5, 0.0), (lo + 0.3, -1.0, 0.0)]:
+        state = MeasuredState(com=np.array([X0, 0.3, 0.0]),
+                              trunk=np.array([theta, rate, acc]), feet=np.zeros((2, 3)))
+        for sch in (c.schedule_for(GaitState(), 0.0, 1.0, 1.0, None),
+                    c.schedule_for(GaitState(), 0.0, 0.17, 0.3, RIGHT)):
+            why = c.trunk_bound_unreachable(state.trunk, sch.dt)
+            qp = c.problem.build(state, sch)
+            ws = c.solvers.workspace(sch.key(), qp.pattern)
+            ws.set_qp(qp)
+            ref = ws.solve_drake("clarabel")
+            if why:
+                flagged += 1
+                assert "trunk bound unreachable" in why
+                assert not (ref.success and qp.max_violation(ref.x) < 1e-5), (theta, rate)
+                cand = c.solve_schedule(state, sch)
+                assert not cand.solution.success and cand.solution.status == why
+            # The clear cases: the continuous stopping distance well past the bound.
+            bound = body.theta_max_rad if rate > 0 else body.theta_min_rad
+            stop = rate**2 / (2 * a)
+            if acc == 0.0 and abs(bound - theta) < stop - 0.05:
+                caught += 1
+                assert why, (theta, rate)
+            if acc == 0.0 and abs(bound - theta) > stop + 0.05:  # and the clear reverse
+                assert not why, (theta, rate)
+    assert flagged >= 8 and caught >= 6
+
+
+def test_trunk_precheck_is_off_without_the_hip_strategy():
+    """With the hip strategy off the trunk is locked: nothing to precheck."""
+    c = core(hip_strategy=False)
+    assert c.trunk_bound_unreachable(np.array([1.5, 5.0, 0.0]), np.full(20, 0.05)) == ""
