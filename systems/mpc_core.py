@@ -78,12 +78,13 @@ class GaitState:
 
 @dataclass
 class Candidate:
-    """One solved schedule."""
+    """One solved schedule (qp is None when the trunk precheck turned it away
+    unbuilt; its solution is then a failure)."""
 
     d1: float
     d2: float
     schedule: Schedule
-    qp: Qp
+    qp: Optional[Qp]
     solution: QpSolution
 
     @property
@@ -98,7 +99,7 @@ class TickStats:
     qp_solves: int = 0
     qp_time_s: float = 0.0
     build_time_s: float = 0.0
-    trunk_prechecks: int = 0  # QPs built but not solved: infeasible by the trunk bounds
+    trunk_prechecks: int = 0  # schedules turned away unbuilt by the trunk bounds
 
 
 class BalanceMpcCore:
@@ -145,16 +146,17 @@ class BalanceMpcCore:
                        verify_failure: bool = True) -> Candidate:
         """Builds and solves the QP of one schedule.
 
-        A QP whose trunk bounds cannot be kept (`trunk_bound_unreachable`) is not
-        given to a solver: it is infeasible whatever the solvers say."""
-        start = time.perf_counter()
-        qp = self.problem.build(state, schedule)
-        self.stats.build_time_s += time.perf_counter() - start
+        A schedule whose trunk bounds cannot be kept (`trunk_bound_unreachable`) is
+        infeasible whatever the steps: its QP is neither built nor solved (the
+        Candidate's qp is None)."""
         why = self.trunk_bound_unreachable(state.trunk, schedule.dt)
         if why:
             self.stats.trunk_prechecks += 1
-            return Candidate(d1, d2, schedule, qp, QpSolution(
+            return Candidate(d1, d2, schedule, None, QpSolution(
                 False, None, math.inf, "trunk precheck", why, 0, 0.0))
+        start = time.perf_counter()
+        qp = self.problem.build(state, schedule)
+        self.stats.build_time_s += time.perf_counter() - start
         sol = self.solvers.solve(qp, schedule.key(), verify_failure=verify_failure)
         self.stats.qp_solves += 1
         self.stats.qp_time_s += sol.solve_time_s

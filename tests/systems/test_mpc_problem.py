@@ -263,6 +263,7 @@ def test_trunk_precheck_agrees_with_the_solvers():
                 assert not (ref.success and qp.max_violation(ref.x) < 1e-5), (theta, rate)
                 cand = c.solve_schedule(state, sch)
                 assert not cand.solution.success and cand.solution.status == why
+                assert cand.qp is None  # neither built nor solved
             # The clear cases: the continuous stopping distance well past the bound.
             bound = body.theta_max_rad if rate > 0 else body.theta_min_rad
             stop = rate**2 / (2 * a)
