@@ -60,7 +60,7 @@ from balance_mpc.systems.whole_body_controller import (WholeBodyController,
 LOG_PERIOD_S = 0.005
 WHOLE_BODY_MIN_STEP_DURATION_S = 0.3
 """The planner's shortest step for the whole body (s). With MpcParameters' 0.15 s the
-Fig 4 push gets a first step of 0.155 s, as in the reduced model; its swing needs more
+Fig 4 push gets a first step of about 0.16 s, as in the reduced model; its swing needs more
 than the 190 N m a hip has (inverse dynamics of the quintic swing with the trunk held
 still: 216 N m for a 0.18 m step with a 2 cm lift, 313 N m with the 5 cm lift), and
 the humanoid runs forward and falls at 1.96 s. 0.3 s is the paper's second step."""
@@ -119,34 +119,36 @@ class _GroundReaction(LeafSystem):
         feet (the output's GR_OTHER > 0), read without the forces: the fall monitor
         asks this every plant step, the loggers want the whole output only every
         log period."""
-        humanoid, feet = self._humanoid, self._feet
         for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            b = int(info.bodyB_index())
-            body = b if b in humanoid else int(info.bodyA_index())
-            if body in humanoid and body not in feet:
+            body, _ = self._HumanoidBody(results.point_pair_contact_info(i))
+            if body is not None and body not in self._feet:
                 return True
         return False
+
+    def _HumanoidBody(self, info):
+        """(the humanoid's body in the contact `info`, the sign that turns
+        contact_force() into the force on it), or (None, 0) when the contact is not
+        the humanoid's: contact_force() acts on body B, body A gets its opposite."""
+        b = int(info.bodyB_index())
+        if b in self._humanoid:
+            return b, 1.0
+        a = int(info.bodyA_index())
+        return (a, -1.0) if a in self._humanoid else (None, 0.0)
 
     def _Calc(self, context: Context, output: BasicVector) -> None:
         # Plain floats (the same sums as with numpy vectors, without their overhead).
         results: ContactResults = self._contact_port.Eval(context)
-        humanoid, feet = self._humanoid, self._feet
+        feet = self._feet
         fx = fz = moment = fz_feet = 0.0
         normals = [0.0, 0.0]
         others = 0
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            # contact_force() acts on body B; body A gets its opposite.
-            if b in humanoid:
-                body, f_i = b, info.contact_force()
-                fx_i, fz_i = float(f_i[0]), float(f_i[2])
-            elif a in humanoid:
-                body, f_i = a, info.contact_force()
-                fx_i, fz_i = -float(f_i[0]), -float(f_i[2])
-            else:
+            body, sign = self._HumanoidBody(info)
+            if body is None:
                 continue
+            f_i = info.contact_force()
+            fx_i, fz_i = sign * float(f_i[0]), sign * float(f_i[2])
             fx += fx_i
             fz += fz_i
             if body in feet:

@@ -46,6 +46,26 @@ def evaluate(coefficients: np.ndarray, t, derivative: int = 0):
     return np.polynomial.polynomial.polyval(t, c)
 
 
+def evaluate_state(coefficients, t: float):
+    """(value, first, second derivative) of the polynomial at one time t, as floats:
+    `evaluate(coefficients, t, d)` for d = 0, 1, 2, the same numbers (numpy's polyder
+    coefficients and polyval's Horner order, in plain floats), without numpy's
+    per-call cost: for a swing foot evaluated at every control tick."""
+    c0 = [float(c) for c in coefficients]
+    c1 = [j * c0[j] for j in range(1, len(c0))]
+    c2 = [j * c1[j] for j in range(1, len(c1))]
+    return _horner(c0, t), _horner(c1, t), _horner(c2, t)
+
+
+def _horner(coefficients, t: float) -> float:
+    """The polynomial (coefficients lowest degree first) at t, by Horner's rule in the
+    order of numpy.polynomial.polynomial.polyval."""
+    value = coefficients[-1]
+    for c in coefficients[-2::-1]:
+        value = c + value * t
+    return float(value)
+
+
 def acceleration_map(s, duration: float) -> np.ndarray:
     """Rows g(t) with x''(t) = g(t) . [p0, v0, a0, pf] for a rest landing (vf = af = 0).
 

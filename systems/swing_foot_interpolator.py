@@ -21,7 +21,7 @@ from pydrake.systems.framework import (
 
 from balance_mpc.models.errors import require
 from balance_mpc.models.parameters import BodyParameters
-from balance_mpc.models.quintic import quintic_coefficients
+from balance_mpc.models.quintic import evaluate_state, quintic_coefficients
 from balance_mpc.systems.plan import (
     LEFT, RIGHT, STATUS_NOT_STARTED, BalancePlan, PlannedStep)
 
@@ -67,13 +67,7 @@ class _Swing:
         if not self.is_airborne(t):
             return self.target_m, 0.0, 0.0
         tau = max(t - self.start_time_s, 0.0)
-        c = self.coefficients
-        # The derivatives' coefficients and Horner's rule as numpy's polyder and
-        # polyval (models.quintic.evaluate) do them, in plain floats: the same numbers,
-        # without numpy's per-call cost (this runs at every controller tick).
-        c1 = [j * c[j] for j in range(1, len(c))]
-        c2 = [j * c1[j] for j in range(1, len(c1))]
-        return _horner(c, tau), _horner(c1, tau), _horner(c2, tau)
+        return evaluate_state(self.coefficients, tau)  # at every controller tick
 
     def phase(self, t: float) -> float:
         """Fraction s in [0, 1] of the swing done at time t (dimensionless).
@@ -90,15 +84,6 @@ class _Swing:
 
 
 _FootMotion = Union[_OnGround, _Swing]
-
-
-def _horner(coefficients, t: float) -> float:
-    """The polynomial (coefficients lowest degree first) at t, by Horner's rule in the
-    order of numpy.polynomial.polynomial.polyval."""
-    value = float(coefficients[-1])
-    for c in coefficients[-2::-1]:
-        value = c + value * t
-    return float(value)
 
 
 def height_bump(s: float) -> float:

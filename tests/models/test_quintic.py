@@ -5,7 +5,7 @@ import pytest
 
 from balance_mpc.models.quintic import (
     GAUSS_FRACTIONS, GAUSS_WEIGHTS, PEAK_FRACTIONS, acceleration_energy_map,
-    acceleration_map, evaluate, quintic_coefficients)
+    acceleration_map, evaluate, evaluate_state, quintic_coefficients)
 
 # (p0, v0, a0, pf, D): a rest-to-rest step, and swings caught mid-flight.
 CASES = [
@@ -97,3 +97,16 @@ def test_peak_fractions_hold_the_true_acceleration_peaks():
         assert abs(evaluate(c, nearest * D, 3)) < 1e-9 * L / D**3
         assert abs(evaluate(c, nearest * D, 2)) == pytest.approx(
             np.max(np.abs(acceleration)), rel=1e-9)
+
+
+def test_evaluate_state_is_evaluate_in_plain_floats():
+    """evaluate_state (the swing foot's per-tick path) gives exactly evaluate's numbers
+    for the value and the first two derivatives: the same operations in the same
+    order, so the closed loop does not depend on which is called."""
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        p0, v0, a0, pf = rng.uniform(-1, 1, 4) * [0.5, 2.0, 30.0, 0.5]
+        D = rng.uniform(0.05, 0.8)
+        c = quintic_coefficients(p0, v0, a0, pf, D)
+        t = rng.uniform(0.0, D)
+        assert evaluate_state(c, t) == tuple(float(evaluate(c, t, d)) for d in range(3))
