@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pydrake.geometry import Meshcat
 
+from balance_mpc.diagrams.recovery_metrics import cop_outside_support_m, loaded_slip_m
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M,
                                              WHOLE_BODY_PLANNER_HIP_TORQUE_NM,
@@ -98,46 +99,6 @@ def test_meshcat_overlay(monkeypatch):
 
 
 # ---- pushes ---------------------------------------------------------------------------
-def _loaded_slip_m(r, settle_s=0.03):
-    """The largest range of an ankle's x while its foot carries load (contact from the
-    forces), from `settle_s` after each touch-down on (m)."""
-    dt = r.times_s[1] - r.times_s[0]
-    worst = 0.0
-    for foot in (0, 1):
-        loaded = r.feet[:, 4 * foot + 3] > 0.5
-        loaded[0] = True
-        x = r.feet[:, 4 * foot]
-        k = 0
-        while k < len(loaded):
-            if not loaded[k]:
-                k += 1
-                continue
-            j = k
-            while j < len(loaded) and loaded[j]:
-                j += 1
-            first = k if k == 0 else k + int(round(settle_s / dt))
-            if j - first > 1:
-                worst = max(worst, float(np.ptp(x[first:j])))
-            k = j
-    return worst
-
-
-def _cop_outside_support_m(r, body):
-    """The largest distance of the measured CoP outside the support polygon of the
-    feet that touch the ground (m), over the samples where the feet carry 10 % of m g."""
-    worst = 0.0
-    for k in range(len(r.times_s)):
-        weight = body.mass_kg * body.gravity_mps2
-        if not np.isfinite(r.cop[k]) or r.ground_normal_force[k] < 0.1 * weight:
-            continue
-        xs = [r.feet[k, 4 * f] for f in (0, 1) if r.foot_normal_forces[k, f] > 0.0]
-        if not xs:
-            return np.inf
-        lo, hi = min(xs) + body.heel_from_ankle_m, max(xs) + body.toe_from_ankle_m
-        worst = max(worst, lo - r.cop[k], r.cop[k] - hi)
-    return worst
-
-
 @pytest.fixture(scope="module")
 def fig4():
     """The paper's Fig 4 push, 1.5 m g forward for 0.05 s at t = 0.1 s."""
@@ -173,7 +134,7 @@ def test_fig4_cop_inside_the_support(fig4):
     polygon of the feet that touch the ground (heel to toe; within 1 cm, the radius of
     the sole's contact spheres, whose contact points move with a tilted foot), so no
     contact other than the soles' carries the body."""
-    assert _cop_outside_support_m(fig4, WholeBodyScenario().body) < 0.01
+    assert cop_outside_support_m(fig4, WholeBodyScenario().body) < 0.01
 
 
 def test_fig4_trunk_within_its_limits(fig4):
@@ -191,7 +152,7 @@ def test_fig4_support_feet_do_not_slip(fig4):
     """Fig 4 push: no foot slips by more than 1 cm while it carries load (from 30 ms
     after its touch-down; 0.47 cm in practice, 0.5-2 cm before the whole-body margins
     of PlannerBody and the controller's CoM height following the trunk's bend)."""
-    assert _loaded_slip_m(fig4) < 0.01
+    assert loaded_slip_m(fig4) < 0.01
 
 
 def test_fig4_feet_end_grouped_where_the_planner_has_them(fig4):
@@ -269,8 +230,8 @@ def test_small_push_recovered_without_a_step():
     r = simulate_whole_body(scenario, stop_at_rest_s=0.5)
     assert r.recovered, r.verdict
     assert r.steps == []
-    assert _loaded_slip_m(r) < 0.01
-    assert _cop_outside_support_m(r, scenario.body) < 0.01
+    assert loaded_slip_m(r) < 0.01
+    assert cop_outside_support_m(r, scenario.body) < 0.01
 
 
 def test_backward_push_recovered():
@@ -284,8 +245,8 @@ def test_backward_push_recovered():
     assert r.fall_time_s is None and r.recovered, r.verdict
     assert len(r.steps) >= 1 and all(s.length_m < 0 for s in r.steps[:1])
     assert r.rest_time_s - 0.15 <= 3.0
-    assert _loaded_slip_m(r) < 0.01
-    assert _cop_outside_support_m(r, scenario.body) < 0.01
+    assert loaded_slip_m(r) < 0.01
+    assert cop_outside_support_m(r, scenario.body) < 0.01
 
 
 def test_momentum_balance_across_the_push():
