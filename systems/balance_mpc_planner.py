@@ -3,7 +3,10 @@
 Every `period_s` (T, default 0.05 s) a periodic unrestricted update re-plans from the
 input ports (and once at initialisation, so that the outputs are valid from t = 0). The
 plan and the gait are abstract state; the outputs only read them and the time, so they
-are cached and have no direct feedthrough from the inputs.
+are cached and have no direct feedthrough from the inputs. The reference outputs, which
+a whole-body controller reads at every tick, evaluate the plan from a cache entry that
+holds its nodes as plain floats (`_PlanTable`, refreshed only when the plan changes);
+they equal BalancePlan.com_at and .trunk_at bit for bit.
 
 Frames and units: x is horizontal, forward, in the world frame W (m); the trunk angle is
 a pitch, forward positive (rad); feet are indexed LEFT = 0, RIGHT = 1 and a foot's x is
@@ -26,13 +29,14 @@ Output ports:
 
 from __future__ import annotations
 
+import bisect
 import logging
-from typing import Optional, Sequence
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import (BasicVector, Context, EventStatus, InputPort,
-                                       LeafSystem, OutputPort, State)
+                                       LeafSystem, OutputPort, State, ValueProducer)
 
 from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
@@ -72,7 +76,12 @@ class BalanceMpcPlanner(LeafSystem):
         self._gait_index = self.DeclareAbstractState(AbstractValue.Make(GaitState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(self.mpc.period_s, 0.0, self._Replan)
         self.DeclareInitializationUnrestrictedUpdateEvent(self._Replan)
-        reads_plan = {self.time_ticket(), self.abstract_state_ticket(self._plan_index)}
+        plan_ticket = self.abstract_state_ticket(self._plan_index)
+        self._table_entry = self.DeclareCacheEntry(
+            "the plan's nodes as plain floats", ValueProducer(
+                allocate=lambda: AbstractValue.Make(_PlanTable(default_plan)),
+                calc=self._CalcPlanTable), prerequisites_of_calc={plan_ticket})
+        reads_plan = {self.time_ticket(), plan_ticket}
         self._plan_port = self.DeclareAbstractOutputPort(
             "plan", lambda: AbstractValue.Make(default_plan), self._CalcPlan,
             prerequisites_of_calc={self.abstract_state_ticket(self._plan_index)})
@@ -136,17 +145,66 @@ class BalanceMpcPlanner(LeafSystem):
     def _CalcPlan(self, context: Context, output: AbstractValue) -> None:
         output.set_value(self.GetPlan(context))
 
+    def _CalcPlanTable(self, context: Context, value: AbstractValue) -> None:
+        value.set_value(_PlanTable(self.GetPlan(context)))
+
     def _CalcComReference(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self.GetPlan(context).com_at(context.get_time()))
+        table = self._table_entry.Eval(context)
+        output.SetFromVector(table.com_at(context.get_time()))
 
     def _CalcTrunkReference(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self.GetPlan(context).trunk_at(context.get_time()))
+        table = self._table_entry.Eval(context)
+        output.SetFromVector(table.trunk_at(context.get_time()))
 
     def _CalcCopReference(self, context: Context, output: BasicVector) -> None:
-        plan, t = self.GetPlan(context), context.get_time()
-        c, th = plan.com_at(t), plan.trunk_at(t)
+        table, t = self._table_entry.Eval(context), context.get_time()
+        c, th = table.com_at(t), table.trunk_at(t)
         output.SetAtIndex(0, c[0] - self._kc * c[2] - self._kt * th[2])
 
     def _CalcTorqueReference(self, context: Context, output: BasicVector) -> None:
-        th = self.GetPlan(context).trunk_at(context.get_time())
+        th = self._table_entry.Eval(context).trunk_at(context.get_time())
         output.SetAtIndex(0, self.body.trunk_inertia_kgm2 * th[2])
+
+
+class _PlanTable:
+    """A BalancePlan's nodes and jerks as lists of Python floats, so that the reference
+    ports evaluate the plan at a time without numpy's per-call overhead (they run at
+    every controller tick, 1 kHz; numpy's searchsorted and clip on the few-dozen nodes
+    cost more than the arithmetic).
+
+    `com_at` and `trunk_at` return what BalancePlan.com_at and .trunk_at return, bit for
+    bit: the same interval (bisect_right is searchsorted(side="right")), clamped the
+    same way, and the same float64 operations in the same order as
+    BalancePlan._propagate.
+    """
+
+    __slots__ = ("_times", "_last", "_com", "_trunk", "_com_jerk", "_trunk_jerk")
+
+    def __init__(self, plan: BalancePlan):
+        self._times: List[float] = [float(t) for t in plan.node_times_s]
+        self._last = len(self._times) - 2  # the last interval's index
+        self._com = [tuple(float(v) for v in row) for row in plan.com]
+        self._trunk = [tuple(float(v) for v in row) for row in plan.trunk]
+        self._com_jerk = [float(j) for j in plan.com_jerk]
+        self._trunk_jerk = [float(j) for j in plan.trunk_jerk]
+
+    def _interval(self, t: float) -> Tuple[int, float]:
+        i = min(max(bisect.bisect_right(self._times, t) - 1, 0), self._last)
+        return i, t - self._times[i]
+
+    @staticmethod
+    def _propagate(x: Tuple[float, float, float], jerk: float, tau: float) -> List[float]:
+        p, v, a = x
+        return [p + v * tau + a * tau**2 / 2 + jerk * tau**3 / 6,
+                v + a * tau + jerk * tau**2 / 2,
+                a + jerk * tau]
+
+    def com_at(self, t: float) -> List[float]:
+        """CoM [x, xdot, xddot] at time t (s), as BalancePlan.com_at."""
+        i, tau = self._interval(t)
+        return self._propagate(self._com[i], self._com_jerk[i], tau)
+
+    def trunk_at(self, t: float) -> List[float]:
+        """Trunk [theta, thetadot, thetaddot] at time t (s), as BalancePlan.trunk_at."""
+        i, tau = self._interval(t)
+        return self._propagate(self._trunk[i], self._trunk_jerk[i], tau)

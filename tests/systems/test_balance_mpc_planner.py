@@ -116,3 +116,37 @@ def test_drops_into_a_users_diagram():
     com = plant.get_com_state_output_port().Eval(
         plant.GetMyContextFromRoot(sim.get_context()))
     assert abs(com[1]) < 0.01 and com[0] < B.toe_from_ankle_m
+
+
+def test_references_are_the_plans_values_bit_for_bit():
+    """The reference ports (which evaluate the plan from plain floats, at every
+    controller tick) equal the plan's own com_at / trunk_at and the CoP (8) and hip
+    torque j thetaddot computed from them, exactly (np.array_equal), at times inside
+    the horizon, on its nodes, before its start and past its end; and they follow
+    the plan when the plan state changes (the plan table is a cache entry of the
+    plan)."""
+    p = BalanceMpcPlanner()
+    ctx = fixed_context(p, [X0, 0.3, 0])
+    initialize(p, ctx)
+    rng = np.random.default_rng(0)
+    n = 30
+    times = np.cumsum(np.r_[0.2, rng.uniform(0.01, 0.1, n)])
+    made_up = BalancePlan(
+        start_time_s=float(times[0]), node_times_s=times, com=rng.normal(size=(n + 1, 3)),
+        trunk=rng.normal(size=(n + 1, 3)), com_jerk=50 * rng.normal(size=n),
+        trunk_jerk=50 * rng.normal(size=n), cop=np.zeros(n + 1),
+        support_min=np.zeros(n + 1), support_max=np.zeros(n + 1))
+    kc, kt = p._kc, p._kt
+    j = p.body.trunk_inertia_kgm2
+    for plan in (p.GetPlan(ctx), made_up):
+        ctx.SetAbstractState(int(p._plan_index), plan)
+        probe = np.r_[plan.node_times_s, rng.uniform(plan.node_times_s[0] - 0.5,
+                                                      plan.end_time_s + 0.5, 200)]
+        for t in probe:
+            ctx.SetTime(float(t))
+            c, th = plan.com_at(float(t)), plan.trunk_at(float(t))
+            assert np.array_equal(p.get_com_reference_output_port().Eval(ctx), c)
+            assert np.array_equal(p.get_trunk_reference_output_port().Eval(ctx), th)
+            assert p.get_cop_reference_output_port().Eval(ctx)[0] == \
+                c[0] - kc * c[2] - kt * th[2]
+            assert p.get_trunk_torque_reference_output_port().Eval(ctx)[0] == j * th[2]
