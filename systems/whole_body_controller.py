@@ -670,13 +670,36 @@ class WholeBodyController(LeafSystem):
         self._S = np.zeros((nu, nv))  # the actuated joints' velocities out of v
         self._S[np.arange(nu), self._actuated] = 1.0
         self._saturation = self._effort - 1e-6
+        self._minus_effort = -self._effort
+        self._zero3 = np.zeros(3)
+        self._q_post_nominal = self._q_nominal[self._joint_q]
+        self._v_post_nominal = np.zeros(nu)
+        # Templates of the bounds l <= A x <= u: the rows and columns that no tick
+        # changes (friction cones, the base's accelerations, the barrier's slack),
+        # and what the others are when no joint is near a limit and every sole point
+        # carries force (each tick then sets its own).
+        lo, hi = np.full(nc, -_INF), np.full(nc, _INF)
+        lo[self._rows_fric], hi[self._rows_fric] = -_INF, 0.0
+        box = self._rows_box.start
+        self._box_vdot_ac = box + self._actuated
+        self._box_r = np.arange(box + self._r0, box + self._s0)
+        self._box_f0 = box + self._f0
+        lo[self._box_r] = hi[self._box_r] = 0.0
+        self._lo_template, self._hi_template = lo, hi
 
     def _Update(self, context: Context, discrete_state) -> None:
         """One control tick: solves the QP from the inputs now and holds its torques
-        until the next tick."""
+        until the next tick.
+
+        It runs at every plant step (1 kHz): the constant parts of the QP's bounds are
+        templates built once (`_build_qp`), each product and index that two places
+        need is computed once, and a value is only computed in a different way when
+        the result is the same floating-point number (rows copied by a slice rather
+        than one by one; the matrices that enter a product are still taken by the
+        same indexing, so that the product runs the same kernel on the same layout)."""
         start = time.perf_counter()
         p, plant, ctx, W = self._p, self._plant, self._context, self._W
-        nv, nx, f0, r0 = self._nv, self._nx, self._f0, self._r0
+        nv, nx, f0, r0, s0 = self._nv, self._nx, self._f0, self._r0, self._s0
         x_state = self._state_port.Eval(context)
         plant.SetPositionsAndVelocities(ctx, x_state)
         q, v = x_state[:self._nq], x_state[self._nq:]
@@ -690,18 +713,19 @@ class WholeBodyController(LeafSystem):
             xd = self._desired_state_port.Eval(context)
             q_post, v_post = xd[self._joint_q], xd[self._nq + self._actuated]
         else:
-            q_post, v_post = self._q_nominal[self._joint_q], np.zeros(self._nu)
+            q_post, v_post = self._q_post_nominal, self._v_post_nominal
 
         M = plant.CalcMassMatrix(ctx)
         h = plant.CalcBiasTerm(ctx) - plant.CalcGravityGeneralizedForces(ctx)
         kv = JacobianWrtVariable.kV
-        zero = np.zeros(3)
+        zero = self._zero3
 
-        Jc = np.zeros((8, nv))
-        px, pz = np.zeros(4), np.zeros(4)
+        Jc = np.empty((8, nv))
+        px, pz = [0.0] * 4, [0.0] * 4
         for i, frame in enumerate(self._points):
-            J = plant.CalcJacobianTranslationalVelocity(ctx, kv, frame, zero, W, W)
-            Jc[2 * i], Jc[2 * i + 1] = J[0], J[2]
+            # Rows x and z of the point's translational Jacobian.
+            Jc[2 * i:2 * i + 2] = plant.CalcJacobianTranslationalVelocity(
+                ctx, kv, frame, zero, W, W)[::2]
             px[i], _, pz[i] = frame.CalcPoseInWorld(ctx).translation()
         supports = tuple(bool(feet_state[4 * s + 3] > 0.5
                               and min(pz[2 * s], pz[2 * s + 1]) < p.support_height_m)
@@ -722,7 +746,7 @@ class WholeBodyController(LeafSystem):
             J = plant.CalcJacobianSpatialVelocity(ctx, kv, ankle, zero, W, W)[[1, 3, 5]]
             # [w_y, a_x, a_z] of the bias acceleration ([rotational; translational]).
             a0 = plant.CalcBiasSpatialAcceleration(ctx, kv, ankle, zero, W, W) \
-                .get_coeffs()[[1, 3, 5]]
+                .get_coeffs()[1::2]
             vel = J @ v
             if supports[side]:
                 task(J, -p.support_kd * vel - a0, p.support_weight)
@@ -749,7 +773,7 @@ class WholeBodyController(LeafSystem):
         a_des = np.array([
             com_ref[2] + p.com_kp * (com_ref[0] - c[0]) + p.com_kd * (com_ref[1] - cdot[0]),
             p.com_height_kp * (h_target - c[2]) - p.com_height_kd * cdot[2]])
-        task(Jcom[[0, 2]], a_des - acom[[0, 2]], p.com_weight)
+        task(Jcom[::2], a_des - acom[::2], p.com_weight)
         # Trunk pitch: the y component of its angular velocity in W.
         Jt = plant.CalcJacobianSpatialVelocity(ctx, kv, self._trunk, zero, W, W)[[1]]
         at_y = plant.CalcBiasSpatialAcceleration(ctx, kv, self._trunk, zero, W, W) \
@@ -761,7 +785,7 @@ class WholeBodyController(LeafSystem):
         # Posture.
         task(self._S, p.posture_kp * (q_post - qj) + p.posture_kd * (v_post - vj),
              p.posture_weight)
-        J_all, b_all = np.vstack(task_rows), np.concatenate(task_targets)
+        J_all, b_all = np.concatenate(task_rows), np.concatenate(task_targets)
         P = np.zeros((nx, nx))
         qv = np.zeros(nx)
         P[:nv, :nv] = 2.0 * J_all.T @ J_all
@@ -771,17 +795,19 @@ class WholeBodyController(LeafSystem):
         for i in range(4):
             if supports[i // 2]:
                 a_cop[2 * i + 1] = px[i] - cop_ref
-        P[f0:r0, f0:r0] += 2.0 * p.cop_weight * np.outer(a_cop, a_cop)
+        P[f0:r0, f0:r0] += 2.0 * p.cop_weight * (a_cop[:, None] * a_cop)
         P[self._diag] += self._regularisation
 
         mg = self._mg
         A = self._A
         ub, ac = self._unactuated, self._actuated
         JcT = Jc.T * mg
+        M_ac, JcT_ac, h_ac = M[ac], JcT[ac], h[ac]
         A[self._rows_dyn, :nv], A[self._rows_dyn, f0:r0] = M[ub], -JcT[ub]
-        A[self._rows_tau, :nv], A[self._rows_tau, f0:r0] = M[ac], -JcT[ac]
+        A[self._rows_tau, :nv], A[self._rows_tau, f0:r0] = M_ac, -JcT_ac
         A[self._row_trunk, :nv] = Jt[0]
-        lo, hi = np.empty(len(A)), np.empty(len(A))
+        # The bounds: constant rows and columns from the templates.
+        lo, hi = self._lo_template.copy(), self._hi_template.copy()
         # The trunk barrier: thetaddot = Jt vdot + at between the braking curves'.
         a_b, tau = p.trunk_limit_deceleration_radps2, p.trunk_limit_time_constant_s
         d_hi = self._trunk_limits[1] - p.trunk_limit_margin_rad - theta
@@ -792,40 +818,40 @@ class WholeBodyController(LeafSystem):
         hi[self._row_trunk] = (rate_hi - thetadot) / tau - at_y
         lo[self._rows_dyn] = hi[self._rows_dyn] = -h[ub]
         tau_max = self._tau_max
-        lo[self._rows_tau], hi[self._rows_tau] = -tau_max - h[ac], tau_max - h[ac]
-        lo[self._rows_fric], hi[self._rows_fric] = -_INF, 0.0
-        box_lo, box_hi = np.full(nx, -_INF), np.full(nx, _INF)
+        lo[self._rows_tau], hi[self._rows_tau] = -tau_max - h_ac, tau_max - h_ac
         T = p.joint_limit_horizon_s
         near_lower = qj - self._q_lower < p.joint_limit_margin_rad
         near_upper = self._q_upper - qj < p.joint_limit_margin_rad
-        vdot_lower = 2.0 * (self._q_lower - qj - vj * T) / T**2
-        vdot_upper = 2.0 * (self._q_upper - qj - vj * T) / T**2
-        box_lo[ac] = np.where(near_lower, vdot_lower, -_INF)
-        box_hi[ac] = np.where(near_upper, vdot_upper, _INF)
-        box_lo[r0:self._s0] = np.where(near_upper, -_INF, 0.0)
-        box_hi[r0:self._s0] = np.where(near_lower, _INF, 0.0)
+        if near_lower.any():
+            vdot_lower = 2.0 * (self._q_lower - qj - vj * T) / T**2
+            lo[self._box_vdot_ac] = np.where(near_lower, vdot_lower, -_INF)
+            hi[self._box_r] = np.where(near_lower, _INF, 0.0)
+        if near_upper.any():
+            vdot_upper = 2.0 * (self._q_upper - qj - vj * T) / T**2
+            hi[self._box_vdot_ac] = np.where(near_upper, vdot_upper, _INF)
+            lo[self._box_r] = np.where(near_upper, -_INF, 0.0)
+        box_f = self._box_f0
         for i in range(4):
-            col = f0 + 2 * i
+            col = box_f + 2 * i
             if supports[i // 2]:
-                box_lo[col + 1] = 0.0
+                lo[col + 1] = 0.0
             else:
-                box_lo[col:col + 2] = box_hi[col:col + 2] = 0.0
-        lo[self._rows_box], hi[self._rows_box] = box_lo, box_hi
+                lo[col:col + 2] = hi[col:col + 2] = 0.0
 
         solve_start = time.perf_counter()
         x, solver, status = self._qp.solve(P, qv, A, lo, hi)
         solve_time = time.perf_counter() - solve_start
         cop = alpha_qp = math.nan
         if x is not None:
-            vdot, f, r = x[:nv], x[f0:r0], x[r0:self._s0]
+            vdot, f, r = x[:nv], x[f0:r0], x[r0:s0]
             alpha_qp = float(Jt[0] @ vdot + at_y)
-            tau = M[ac] @ vdot + h[ac] - JcT[ac] @ f - mg * r
+            tau = M_ac @ vdot + h_ac - JcT_ac @ f - mg * r
             fz = f[1::2]
             fz_sum = fz.sum()
             if fz_sum > 1e-6:
-                cop = float(px @ fz / fz_sum)
+                cop = float(np.array(px) @ fz / fz_sum)
             # np.clip's result, without its per-call overhead.
-            u = np.minimum(np.maximum(self._Ba.T @ tau, -self._effort), self._effort)
+            u = np.minimum(np.maximum(self._Ba.T @ tau, self._minus_effort), self._effort)
         else:
             u = context.get_discrete_state(self._torque_index).get_value().copy()
             self.failures += 1

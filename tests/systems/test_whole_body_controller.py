@@ -293,3 +293,64 @@ def test_com_height_target_drops_with_the_trunk_bend(standing):
     level = WholeBodyController(plant, nominal_positions=q0, parameters=(
         WholeBodyControllerParameters(com_height_trunk_drop=0.0)))
     assert level.com_height_target(0.6) == h
+
+
+def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
+    """The QP's bounds on its variables (built from templates of their constant parts)
+    are the module docstring's, hand-checked on one tick with the right foot in the
+    air and one joint 1 cm from its lower and another 1 cm from its upper limit:
+    the left sole points' normal forces >= 0 with free tangential forces, the right
+    ones' forces 0; the near-lower joint's vdot >= 2 (q_lower - q) / T^2 (at rest)
+    and its limit reaction >= 0, the near-upper joint's vdot <= 2 (q_upper - q) / T^2
+    and its reaction <= 0; every other reaction 0, every other vdot and the trunk
+    barrier's slack free; the friction rows at most 0."""
+    plant, q0, controller, context = standing
+    workspace = controller._qp
+    solve = workspace.solve
+    bounds = []
+
+    def recording_solve(P, q, A, l, u):
+        bounds[:] = [l.copy(), u.copy()]
+        return solve(P, q, A, l, u)
+
+    ac = controller._actuated
+    joint_q = controller._joint_q
+    lower, upper = controller._q_lower, controller._q_upper
+    low, high = 2, 4  # two actuated joints, by their index among the actuated
+    q = q0.copy()
+    q[joint_q[low]] = lower[low] + 0.01
+    q[joint_q[high]] = upper[high] - 0.01
+    state = np.r_[q, np.zeros(plant.num_velocities())]
+    workspace.solve = recording_solve
+    try:
+        controller.Clear()
+        Fix(controller, context, state, feet_state=ON_GROUND[:4] + [0.0] * 4,
+            feet_pose=FLAT_FEET[:3] + [0.0, ANKLE_HEIGHT_M + 0.02, 0.0])
+    finally:
+        workspace.solve = solve
+    l, u = bounds
+    box = controller._rows_box.start
+    f0, r0, s0, nv = controller._f0, controller._r0, controller._s0, plant.num_velocities()
+    big = 1e19
+    f_lo, f_hi = l[box + f0:box + r0], u[box + f0:box + r0]
+    assert np.all(f_lo[[0, 2]] < -big) and np.all(f_lo[[1, 3]] == 0.0)
+    assert np.all(f_hi[:4] > big)
+    assert np.all(f_lo[4:] == 0.0) and np.all(f_hi[4:] == 0.0)
+    T = controller.parameters.joint_limit_horizon_s
+    vdot_lo, vdot_hi = l[box:box + nv], u[box:box + nv]
+    assert vdot_lo[ac[low]] == pytest.approx(2 * -0.01 / T**2, rel=1e-9)
+    assert vdot_hi[ac[high]] == pytest.approx(2 * 0.01 / T**2, rel=1e-9)
+    others = np.ones(nv, bool)
+    others[ac[low]] = False
+    assert np.all(vdot_lo[others] < -big)
+    others[ac[low]], others[ac[high]] = True, False
+    assert np.all(vdot_hi[others] > big)
+    r_lo, r_hi = l[box + r0:box + s0], u[box + r0:box + s0]
+    assert r_lo[low] == 0.0 and r_hi[low] > big
+    assert r_lo[high] < -big and r_hi[high] == 0.0
+    rest = np.ones(len(ac), bool)
+    rest[[low, high]] = False
+    assert np.all(r_lo[rest] == 0.0) and np.all(r_hi[rest] == 0.0)
+    assert l[box + s0] < -big and u[box + s0] > big
+    fric = controller._rows_fric
+    assert np.all(l[fric] < -big) and np.all(u[fric] == 0.0)
