@@ -194,13 +194,17 @@ class HumanoidStateEstimator(LeafSystem):
         results = self._ContactResults(context)
         normal_N = [0.0, 0.0]
         if results is not None:
+            foot_bodies = self._feet  # body indices read once per contact, not per foot
             for i in range(results.num_point_pair_contacts()):
                 info = results.point_pair_contact_info(i)
+                bodies = (int(info.bodyA_index()), int(info.bodyB_index()))
+                sides = [side for side, foot in enumerate(foot_bodies) if foot in bodies]
+                if not sides:
+                    continue
                 # nhat_BA_W points from B into A; compression pushes B along -nhat_BA_W.
                 f_n = -info.contact_force().dot(info.point_pair().nhat_BA_W)
-                for side, foot in enumerate(self._feet):
-                    if foot in (int(info.bodyA_index()), int(info.bodyB_index())):
-                        normal_N[side] += f_n
+                for side in sides:
+                    normal_N[side] += f_n
         feet = np.zeros(8)
         for side in (0, 1):
             ankle = self._ankles[side]

@@ -40,6 +40,11 @@ class _OnGround:
 
     position_m: float
 
+    def __deepcopy__(self, memo) -> "_OnGround":
+        # Immutable: the copies Drake makes of abstract state (every unrestricted
+        # update clones it) may share it.
+        return self
+
 
 @dataclass(frozen=True)
 class _Swing:
@@ -58,6 +63,9 @@ class _Swing:
     target_m: float
     touchdown_time_s: float
     phase_at_start: float
+
+    def __deepcopy__(self, memo) -> "_Swing":
+        return self  # immutable (floats and a tuple of floats), as _OnGround
 
     def is_airborne(self, t: float) -> bool:
         return t < self.touchdown_time_s
@@ -348,12 +356,13 @@ class SwingFootInterpolator(LeafSystem):
         return self._ankle_height_m + self._step_height_m * height_bump(s)
 
     def _calc_feet_state(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(np.concatenate(
-            [self._foot_state(context, foot) for foot in (LEFT, RIGHT)]))
+        # Tuples of floats, no numpy: this runs at every controller tick.
+        output.SetFromVector(self._foot_state(context, LEFT)
+                             + self._foot_state(context, RIGHT))
 
     def _calc_feet_pose(self, context: Context, output: BasicVector) -> None:
         feet_state = self._feet_state_port.Eval(context)  # cached: the same motions
         pose = []
         for foot in (LEFT, RIGHT):
             pose += [float(feet_state[4 * foot]), self._ankle_height(context, foot), 0.0]
-        output.SetFromVector(np.array(pose))
+        output.SetFromVector(pose)

@@ -1,5 +1,6 @@
 """Tests of SwingFootInterpolator: section II-C's quintic swing-foot motion."""
 
+import copy
 import math
 
 import numpy as np
@@ -316,6 +317,27 @@ def test_in_a_diagram_fed_by_a_plan_source():
     simulator.AdvanceTo(TOUCHDOWN_S + 0.01)
     np.testing.assert_array_equal(feet.get_feet_state_output_port().Eval(feet_context),
                                   [TARGET_M, 0, 0, 1, FEET_M[RIGHT], 0, 0, 1])
+
+
+def test_foot_motions_are_shared_not_copied_by_context_clones():
+    """The foot motions are immutable values: deepcopy (what Drake's clone of an
+    abstract state, at every unrestricted update, calls) returns the motion itself,
+    and a cloned context mid-swing holds the same motions and gives the same outputs,
+    while an update of the clone leaves the original's motions as they were."""
+    rig = Rig(make_plan([REFERENCE_STEP]))
+    rig.simulator.AdvanceTo(LIFTOFF_S + DURATION_S / 2)
+    system, context = rig.system, rig.context
+    motions = [system._motion(context, f) for f in (LEFT, RIGHT)]
+    assert type(motions[LEFT]).__name__ == "_Swing"
+    assert type(motions[RIGHT]).__name__ == "_OnGround"
+    for motion in motions:
+        assert copy.deepcopy(motion) is motion
+    clone = context.Clone()
+    assert [system._motion(clone, f) for f in (LEFT, RIGHT)] == motions
+    for port in (system.get_feet_state_output_port(), system.get_feet_pose_output_port()):
+        np.testing.assert_array_equal(port.Eval(clone), port.Eval(context))
+    clone.SetAbstractState(int(system._motion_indices[LEFT]), motions[RIGHT])
+    assert system._motion(context, LEFT) is motions[LEFT]
 
 
 @pytest.mark.parametrize("kwargs, field", [
