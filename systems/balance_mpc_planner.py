@@ -41,7 +41,7 @@ from pydrake.systems.framework import (BasicVector, Context, EventStatus, InputP
 from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
-from balance_mpc.systems.plan import BalancePlan
+from balance_mpc.systems.plan import BalancePlan, propagate
 
 _log = logging.getLogger("balance_mpc.planner")
 
@@ -174,8 +174,7 @@ class _PlanTable:
 
     `com_at` and `trunk_at` return what BalancePlan.com_at and .trunk_at return, bit for
     bit: the same interval (bisect_right is searchsorted(side="right")), clamped the
-    same way, and the same float64 operations in the same order as
-    BalancePlan._propagate.
+    same way, and the same motion (`plan.propagate`).
     """
 
     __slots__ = ("_times", "_last", "_com", "_trunk", "_com_jerk", "_trunk_jerk")
@@ -192,19 +191,12 @@ class _PlanTable:
         i = min(max(bisect.bisect_right(self._times, t) - 1, 0), self._last)
         return i, t - self._times[i]
 
-    @staticmethod
-    def _propagate(x: Tuple[float, float, float], jerk: float, tau: float) -> List[float]:
-        p, v, a = x
-        return [p + v * tau + a * tau**2 / 2 + jerk * tau**3 / 6,
-                v + a * tau + jerk * tau**2 / 2,
-                a + jerk * tau]
-
     def com_at(self, t: float) -> List[float]:
         """CoM [x, xdot, xddot] at time t (s), as BalancePlan.com_at."""
         i, tau = self._interval(t)
-        return self._propagate(self._com[i], self._com_jerk[i], tau)
+        return propagate(self._com[i], self._com_jerk[i], tau)
 
     def trunk_at(self, t: float) -> List[float]:
         """Trunk [theta, thetadot, thetaddot] at time t (s), as BalancePlan.trunk_at."""
         i, tau = self._interval(t)
-        return self._propagate(self._trunk[i], self._trunk_jerk[i], tau)
+        return propagate(self._trunk[i], self._trunk_jerk[i], tau)

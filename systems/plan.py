@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import List, Optional
+from typing import List, Optional, Sequence
 
 import numpy as np
 
@@ -98,10 +98,7 @@ class BalancePlan:
 
     @staticmethod
     def _propagate(x: np.ndarray, jerk: float, tau: float) -> np.ndarray:
-        p, v, a = x
-        return np.array([p + v * tau + a * tau**2 / 2 + jerk * tau**3 / 6,
-                         v + a * tau + jerk * tau**2 / 2,
-                         a + jerk * tau])
+        return np.array(propagate(x, jerk, tau))
 
     def com_at(self, t: float) -> np.ndarray:
         """CoM [x, xdot, xddot] at time t (s); extrapolated past the horizon's end."""
@@ -123,6 +120,15 @@ class BalancePlan:
     def shifted_copy(self, status: str, message: str) -> "BalancePlan":
         """The same plan relabelled (kept for a failed tick): times stay absolute."""
         return dataclasses.replace(self, status=status, message=message)
+
+
+def propagate(x: Sequence[float], jerk: float, tau: float) -> List[float]:
+    """[p, v, a] after tau (s) of constant jerk from x = [p, v, a]: the piecewise-cubic
+    motion between two nodes of a plan (plain floats, for callers at 1 kHz)."""
+    p, v, a = x
+    return [p + v * tau + a * tau**2 / 2 + jerk * tau**3 / 6,
+            v + a * tau + jerk * tau**2 / 2,
+            a + jerk * tau]
 
 
 def empty_plan() -> BalancePlan:
