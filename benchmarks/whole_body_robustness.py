@@ -99,7 +99,7 @@ def main(argv=None) -> None:
         for c in CRITERIA:
             passed[c] += bool(found[c][0])
         passed_all += not failed
-        print(f"{magnitude:.2f} m g {'backward' if args.backward else 'forward'}: "
+        print(f"{magnitude:g} m g {'backward' if args.backward else 'forward'}: "
               f"{'all hold' if not failed else 'FAILS ' + ', '.join(failed)} "
               f"({wall:.0f} s wall)", flush=True)
         for c in CRITERIA:
