@@ -82,6 +82,10 @@ def main(argv=None) -> None:
     ap.add_argument("--budget", type=int, default=None,
                     help="MpcParameters.max_qps_per_tick, where this version has it")
     args = ap.parse_args(argv)
+    if args.budget is not None and "max_qps_per_tick" not in {
+            f.name for f in dataclasses.fields(WholeBodyScenario().mpc)}:
+        ap.error("--budget: this version's MpcParameters has no max_qps_per_tick "
+                 "(the real-time iteration is on the branch wip/rti-budget)")
     direction = [-1.0, 0.0, 0.0] if args.backward else [1.0, 0.0, 0.0]
     passed = {c: 0 for c in CRITERIA}
     passed_all = 0
