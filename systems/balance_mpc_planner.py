@@ -29,9 +29,8 @@ Output ports:
 
 from __future__ import annotations
 
-import bisect
 import logging
-from typing import List, Optional, Sequence, Tuple
+from typing import List, Optional, Sequence
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -41,7 +40,7 @@ from pydrake.systems.framework import (BasicVector, Context, EventStatus, InputP
 from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
-from balance_mpc.systems.plan import BalancePlan, propagate
+from balance_mpc.systems.plan import BalancePlan, node_interval, propagate
 
 _log = logging.getLogger("balance_mpc.planner")
 
@@ -173,30 +172,25 @@ class _PlanTable:
     cost more than the arithmetic).
 
     `com_at` and `trunk_at` return what BalancePlan.com_at and .trunk_at return, bit for
-    bit: the same interval (bisect_right is searchsorted(side="right")), clamped the
-    same way, and the same motion (`plan.propagate`).
+    bit: the same lookup (`plan.node_interval`) and motion (`plan.propagate`), on
+    floats instead of numpy scalars.
     """
 
-    __slots__ = ("_times", "_last", "_com", "_trunk", "_com_jerk", "_trunk_jerk")
+    __slots__ = ("_times", "_com", "_trunk", "_com_jerk", "_trunk_jerk")
 
     def __init__(self, plan: BalancePlan):
         self._times: List[float] = [float(t) for t in plan.node_times_s]
-        self._last = len(self._times) - 2  # the last interval's index
         self._com = [tuple(float(v) for v in row) for row in plan.com]
         self._trunk = [tuple(float(v) for v in row) for row in plan.trunk]
         self._com_jerk = [float(j) for j in plan.com_jerk]
         self._trunk_jerk = [float(j) for j in plan.trunk_jerk]
 
-    def _interval(self, t: float) -> Tuple[int, float]:
-        i = min(max(bisect.bisect_right(self._times, t) - 1, 0), self._last)
-        return i, t - self._times[i]
-
     def com_at(self, t: float) -> List[float]:
         """CoM [x, xdot, xddot] at time t (s), as BalancePlan.com_at."""
-        i, tau = self._interval(t)
+        i, tau = node_interval(self._times, t)
         return propagate(self._com[i], self._com_jerk[i], tau)
 
     def trunk_at(self, t: float) -> List[float]:
         """Trunk [theta, thetadot, thetaddot] at time t (s), as BalancePlan.trunk_at."""
-        i, tau = self._interval(t)
+        i, tau = node_interval(self._times, t)
         return propagate(self._trunk[i], self._trunk_jerk[i], tau)

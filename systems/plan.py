@@ -8,9 +8,10 @@ positive. Feet are indexed LEFT = 0, RIGHT = 1; a foot's x is its ankle's.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -92,9 +93,7 @@ class BalancePlan:
 
     def _interval(self, t: float):
         """Index i of the interval holding t (clamped), and tau = t - node_times_s[i]."""
-        times = self.node_times_s
-        i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2))
-        return i, t - times[i]
+        return node_interval(self.node_times_s, t)
 
     @staticmethod
     def _propagate(x: np.ndarray, jerk: float, tau: float) -> np.ndarray:
@@ -120,6 +119,13 @@ class BalancePlan:
     def shifted_copy(self, status: str, message: str) -> "BalancePlan":
         """The same plan relabelled (kept for a failed tick): times stay absolute."""
         return dataclasses.replace(self, status=status, message=message)
+
+
+def node_interval(times: Sequence[float], t: float) -> Tuple[int, float]:
+    """(i, tau): the interval [times[i], times[i + 1]) holding t, clamped to the first
+    and the last interval, and tau = t - times[i] (times increasing)."""
+    i = min(max(bisect.bisect_right(times, t) - 1, 0), len(times) - 2)
+    return i, t - times[i]
 
 
 def propagate(x: Sequence[float], jerk: float, tau: float) -> List[float]:
