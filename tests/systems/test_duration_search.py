@@ -1,0 +1,102 @@
+"""The duration search as generators: scipy's bounded Brent to the last bit, and a
+search driven a few points a tick that ends at the converged search's answer."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+from balance_mpc.models.parameters import CostWeights, MpcParameters
+from balance_mpc.systems.duration_search import ResumableSearch, bounded_brent, cold_search
+from balance_mpc.systems.mpc_core import _INFEASIBLE_COST, BalanceMpcCore
+from balance_mpc.systems.plan import RIGHT
+
+from test_step_timing_reference import BODY, CASES, Solve  # noqa: E402
+
+
+@pytest.mark.parametrize("f, bounds", [
+    (lambda x: (x - 0.3) ** 2, (0.1, 0.6)),
+    (lambda x: abs(x - 0.17) + 0.1 * math.sin(40 * x), (0.15, 0.6)),
+    (lambda x: -x, (0.15, 0.6)),
+    (lambda x: 1.0, (0.15, 0.6)),
+])
+def test_bounded_brent_is_scipys(f, bounds):
+    """bounded_brent asks for the very points scipy's minimize_scalar(method="bounded")
+    evaluates, in order, and answers its x and nfev exactly (smooth, kinked, monotone
+    and flat functions)."""
+    scipy_points = []
+    res = minimize_scalar(lambda x: (scipy_points.append(x), f(x))[1], bounds=bounds,
+                          method="bounded", options=dict(xatol=0.002))
+    points, search = [], bounded_brent(*bounds, 0.002)
+    x = next(search)
+    with pytest.raises(StopIteration) as done:
+        while True:
+            points.append(x)
+            x = search.send(f(x))
+    xf, fx, num = done.value.value
+    assert points == scipy_points
+    assert (xf, fx, num) == (res.x, res.fun, res.nfev)
+
+
+def _value(core, state, gait, t):
+    cache = {}
+
+    def value(d1, d2):
+        k = (round(d1, 9), round(d2, 9))
+        if k not in cache:
+            cache[k] = core.solve_schedule(state, core.schedule_for(gait, t, d1, d2, RIGHT),
+                                           d1, d2)
+        c = cache[k].cost
+        return (c if math.isfinite(c) else _INFEASIBLE_COST) + 1e-9 * d1
+    return value, cache
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_search_driven_a_few_points_a_tick_ends_at_the_converged_answer(name):
+    """The cold search driven 6 points a tick (ResumableSearch) on a state that holds
+    still ends, after as many points as the converged search (optimize_durations)
+    evaluates, at exactly its durations, which agree with Ipopt's to 0.01 s and 1e-3
+    in cost (test_step_timing_reference)."""
+    alpha3, state, gait, t = CASES[name]
+    run = Solve(name)
+    core = BalanceMpcCore(BODY, CostWeights(alpha3=alpha3), MpcParameters())
+    value, cache = _value(core, state, gait, t)
+    (lo1, hi1), (lo2, hi2) = core.duration_bounds(gait, t)
+    search = ResumableSearch(cold_search((lo1, hi1), (lo2, hi2),
+                                         core.mpc.duration_tolerance_s, True))
+    ticks = 0
+    while not search.done:
+        before = len(cache)
+        search.advance(value, 6)
+        ticks += 1
+        assert len(cache) - before <= 6
+        assert ticks < 40
+    assert search.answer == (run.production.d1, run.production.d2)
+    assert len(cache) == run.core.stats.qp_solves
+    assert abs(search.answer[0] - run.reference.d1) <= 0.01
+    assert abs(search.answer[1] - run.reference.d2) <= 0.01
+
+
+def test_a_replayed_search_is_the_search_it_was_sent():
+    """ResumableSearch.replay: a new generator sent the values another was sent asks
+    for the same next point, and both end at the same answer; more values than the
+    search asks for are refused."""
+    def f(d1, d2):
+        return (d1 - 0.23) ** 2 + 2 * (d2 - 0.41) ** 2 + 0.01 * math.sin(60 * d1)
+
+    b = ((0.15, 0.6), (0.15, 0.6))
+    live = ResumableSearch(cold_search(*b, 0.002, True))
+    live.advance(f, 17)
+    again = ResumableSearch.replay(cold_search(*b, 0.002, True), live.values)
+    assert again.pending == live.pending and again.values == live.values
+    while not live.done:
+        live.advance(f, 5)
+        again.advance(f, 3)
+    while not again.done:
+        again.advance(f, 3)
+    assert again.answer == live.answer and again.values == live.values
+    with pytest.raises(ValueError, match="more values"):
+        ResumableSearch.replay(cold_search(*b, 0.002, True), live.values + [0.0])
+    with pytest.raises(ValueError, match="ended"):
+        live.feed(0.0)
