@@ -16,8 +16,11 @@
    - with `--baseline DIR` (another checkout, e.g. `git worktree add /tmp/old HEAD~1`),
      that checkout's planner core (systems/mpc_problem.py, qp_solver.py, mpc_core.py)
      on the same ticks in the same process, repeats interleaved with this one's, and
-     the ratios of medians and p95 (this / baseline).
-Prints medians and p95 in ms and every figure as a ratio to the production tick's
+     the ratios of medians and p95 (this / baseline);
+   - with `--budget N` (default 4; 0 for none), the real-time iteration
+     (`MpcParameters.max_qps_per_tick = N`) on the same ticks, interleaved likewise.
+For each: max, p95 and median tick, ticks under the paper's 10 ms, and QP solves per
+tick (a Clarabel solve counted CLARABEL_QP_COST). Prints medians and p95 in ms and every figure as a ratio to the production tick's
 median measured in the same run. Not a test: nothing here passes or fails.
 """
 
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import importlib.util
 import sys
 import time
@@ -34,8 +38,8 @@ import numpy as np
 
 from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation
 from balance_mpc.diagrams.scenario import Scenario
-from balance_mpc.models.parameters import MpcParameters
-from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore
+from balance_mpc.models.parameters import CLARABEL_QP_COST, MpcParameters
+from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore, TickStats
 from balance_mpc.systems.mpc_problem import MeasuredState
 
 
@@ -68,16 +72,33 @@ def time_ticks(make_core, ticks, repeats):
 def time_interleaved(makers, ticks, repeats):
     """Like `time_ticks` for several cores, their repeats interleaved (so that the
     machine's load drifts alike for all): ({name: per-tick medians (s)}, {name: core})."""
-    per = {name: np.zeros((repeats, len(ticks))) for name in makers}
+    per = {name: np.zeros((repeats, len(OWN_TICKS.get(name, ticks)))) for name in makers}
     cores = {}
+    QPS.clear()
     for r in range(repeats):
         for name, make_core in makers.items():
             core = cores[name] = make_core()
-            for i, (t, com, trunk, feet, gait, last) in enumerate(ticks):
+            own = OWN_TICKS.get(name, ticks)
+            if per[name].shape[1] != len(own):
+                per[name] = np.zeros((repeats, len(own)))
+            counts = QPS.setdefault(name, np.zeros(len(own)))
+            for i, (t, com, trunk, feet, gait, last) in enumerate(own):
                 start = time.perf_counter()
                 core.plan(t, com, trunk, feet, gait, last)
                 per[name][r, i] = time.perf_counter() - start
+                st = core.stats
+                counts[i] = st.qp_solves + CLARABEL_QP_COST * getattr(
+                    st, "clarabel_solves", 0)
     return {name: np.median(x, axis=0) for name, x in per.items()}, cores
+
+
+OWN_TICKS = {}
+"""{name: ticks recorded in that core's own closed loop} (the real-time iteration
+carries its search in the gait state, so it replays its own run's inputs)."""
+
+QPS = {}
+"""{name: QP solves of each tick (a Clarabel solve counted CLARABEL_QP_COST), from the
+last repeat of `time_interleaved` (a baseline without Clarabel counts: OSQP only)."""
 
 
 def load_baseline_core(checkout: str):
@@ -105,6 +126,9 @@ def main():
     ap.add_argument("--ipopt-ticks", type=int, default=4)
     ap.add_argument("--baseline", default=None,
                     help="another checkout whose planner core to time alongside")
+    ap.add_argument("--budget", type=int, default=4,
+                    help="max_qps_per_tick of the real-time iteration timed alongside "
+                         "(0: none)")
     args = ap.parse_args()
     sc = Scenario()
     ticks = record_ticks(sc)
@@ -112,10 +136,15 @@ def main():
     print(f"Fig 5 run: {len(ticks)} ticks, {len(stepping)} in single support")
 
     makers = {"this": lambda: BalanceMpcCore(sc.body, sc.weights, sc.mpc)}
+    if args.budget:
+        rti = dataclasses.replace(sc.mpc, max_qps_per_tick=args.budget)
+        makers["rti"] = lambda: BalanceMpcCore(sc.body, sc.weights, rti)
+        OWN_TICKS["rti"] = record_ticks(dataclasses.replace(sc, mpc=rti))
     if args.baseline:
         Baseline = load_baseline_core(args.baseline)
         makers["baseline"] = lambda: Baseline(sc.body, sc.weights, sc.mpc)
     medians, _ = time_interleaved(makers, ticks, args.repeats)
+    qps = dict(QPS)
     prod = medians["this"]
     fixed_mpc = MpcParameters(optimize_durations=False)
     fixed, _ = time_ticks(lambda: BalanceMpcCore(sc.body, sc.weights, fixed_mpc), ticks,
@@ -149,6 +178,30 @@ def main():
           f"{len(prod)}; the slowest: " + ", ".join(
               f"t = {ticks[i][0]:.2f} s {prod[i] * 1e3:.1f} ms (x{prod[i] / base:.0f})"
               for i in np.argsort(-prod)[:5]))
+    print("Every tick (max, p95, ticks under 10 ms; QPs per tick, Clarabel counted "
+          f"{CLARABEL_QP_COST}):")
+    for name, label in (("this", "default (converged search every tick)"),
+                        ("rti", f"real-time iteration, max_qps_per_tick={args.budget}"),
+                        ("baseline", f"baseline {args.baseline}")):
+        if name not in medians:
+            continue
+        x, q = medians[name], qps[name]
+        own = OWN_TICKS.get(name, ticks)
+        print(f"  {label:58s} max {x.max() * 1e3:7.2f} ms  p95 "
+              f"{np.percentile(x, 95) * 1e3:7.2f} ms  median {np.median(x) * 1e3:6.2f} ms"
+              f"  under 10 ms: {int(np.sum(x < bound))} of {len(x)}  QPs/tick median "
+              f"{np.median(q):.0f} max {q.max():.0f}")
+        if name != "this":
+            print(f"    {name} / default: max x{x.max() / prod.max():.3f}, p95 x"
+                  f"{np.percentile(x, 95) / np.percentile(prod, 95):.3f}, median x"
+                  f"{np.median(x) / np.median(prod):.3f}; slowest: " + ", ".join(
+                      f"t = {own[i][0]:.2f} s {x[i] * 1e3:.1f} ms ({q[i]:.0f} QPs)"
+                      for i in np.argsort(-x)[:4]))
+    if "rti" in medians and "baseline" in medians:
+        x, b = medians["rti"], medians["baseline"]
+        print(f"    rti / baseline: max x{x.max() / b.max():.3f}, p95 x"
+              f"{np.percentile(x, 95) / np.percentile(b, 95):.3f}, median x"
+              f"{np.median(x) / np.median(b):.3f}")
     if args.baseline:
         old = medians["baseline"]
         print(f"Against the baseline {args.baseline} (same ticks, interleaved repeats):")
@@ -173,6 +226,7 @@ def main():
             f[:, 0], com, g)
         d1 = max(1e-3, g.touchdown_time_s - t) if g.swing_foot >= 0 else 0.3
         sch = qcore.schedule_for(g, t, d1, 0.3, foot)
+        qcore.stats = TickStats()  # a fresh budget for each QP timed here
         cand = qcore.solve_schedule(st, sch, d1, 0.3)
         ws = qcore.solvers.workspace(sch.key(), cand.qp.pattern)
         sizes.append((cand.qp.num_variables, cand.qp.num_constraints))

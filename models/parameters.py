@@ -18,6 +18,12 @@ GRAVITY = 9.81
 """Norm of gravity (m/s^2): the value the paper's numbers are consistent with."""
 
 
+CLARABEL_QP_COST = 2
+"""What one Clarabel solve counts for in `MpcParameters.max_qps_per_tick`, in QP solves:
+on the Fig 5 run (benchmarks/planner_tick.py) a QP costs ~0.6 ms to build and ~1 ms
+in warm-started OSQP, a Clarabel solve ~3 ms (medians)."""
+
+
 def _finite(x) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)
 
@@ -170,8 +176,18 @@ class MpcParameters:
         step_threshold_m: a planned step shorter than this is not taken (m).
         step_cost_margin: a step is taken (or stepping goes on) only if it lowers the
             optimal cost (21) by more than this fraction of the cost without it.
-        duration_tolerance_s: the accuracy to which the production path locates the
-            optimal durations (s).
+        duration_tolerance_s: the accuracy to which the converged search
+            (`BalanceMpcCore.optimize_durations`) locates the optimal durations (s).
+        max_qps_per_tick: None (the default): every tick searches the durations to
+            convergence (`BalanceMpcCore.optimize_durations`). An integer: the
+            real-time iteration (`BalanceMpcCore.decide_within_budget`), at most this
+            many QP solves per tick, a Clarabel solve counting as `CLARABEL_QP_COST`
+            of them (a count, not a wall-clock deadline, so that a run does not
+            depend on the machine's load); the search goes on over the following
+            ticks from where it stopped (on a state that holds still it ends at
+            the converged search's answer). At least 1 + CLARABEL_QP_COST. Not the
+            default yet: see the README (the whole-body closed loop has not been
+            shown to recover as well with it).
     """
 
     horizon_intervals: int = 20
@@ -185,6 +201,7 @@ class MpcParameters:
     step_threshold_m: float = 0.02
     step_cost_margin: float = 1e-3
     duration_tolerance_s: float = 0.002
+    max_qps_per_tick: Optional[int] = None
 
     def __post_init__(self):
         require(isinstance(self.horizon_intervals, int) and self.horizon_intervals >= 1,
@@ -194,6 +211,12 @@ class MpcParameters:
                   "max_step_duration_s", "duration_tolerance_s"):
             v = getattr(self, f)
             require(_finite(v) and v > 0, f"MpcParameters.{f}", v, "a finite number > 0")
+        require(self.max_qps_per_tick is None or (
+            isinstance(self.max_qps_per_tick, int)
+            and not isinstance(self.max_qps_per_tick, bool)
+            and self.max_qps_per_tick >= 1 + CLARABEL_QP_COST),
+            "MpcParameters.max_qps_per_tick", self.max_qps_per_tick,
+            f"None or an integer >= {1 + CLARABEL_QP_COST}")
         require(_finite(self.step_threshold_m) and self.step_threshold_m >= 0,
                 "MpcParameters.step_threshold_m", self.step_threshold_m, "a number >= 0")
         require(_finite(self.step_cost_margin) and 0 <= self.step_cost_margin < 1,

@@ -9,30 +9,48 @@
 3. In double support the planner considers a step now. If the optimal first step is
    shorter than `step_threshold_m`, no step is taken and the standing schedule (both feet
    on the ground) is used instead.
-4. The durations are found by the production path: a bounded 1-D search on each duration
-   in turn (Brent's method), each evaluation a warm-started OSQP solve of the QP for
-   those durations. `systems/step_timing_reference.py` solves the same nonlinear
-   problem with Ipopt, for checking.
+4. The durations are found, by default (`MpcParameters.max_qps_per_tick = None`), by
+   the converged search `optimize_durations`: a bounded 1-D search on each duration in
+   turn (Brent's method, after a coarse scan at a push; one Newton step per duration
+   in later ticks), each evaluation a warm-started OSQP solve of the QP for those
+   durations. `systems/step_timing_reference.py` solves the same nonlinear problem
+   with Ipopt, for checking.
+   With an integer `max_qps_per_tick` the tick is instead one step of a real-time
+   iteration (`decide_within_budget`, `iterate_durations`): at most that many QP
+   solves (a Clarabel solve counting `CLARABEL_QP_COST`). The search of the converged
+   path, written as a generator (`duration_search`), is carried from tick to tick as
+   data (`DurationSearch` in the GaitState: how it was made and the values it has been
+   sent, from which it is replayed) and driven a few points a tick at each tick's
+   state: a cold search from a push, then warm searches around each answer. On a
+   state that holds still it ends at the converged search's answer (tested on the
+   five reference states against Ipopt). It is not the default: the whole-body
+   closed loop has not been shown to recover as well with it (see the README).
 5. A tick whose QP cannot be solved keeps the last good plan, flags it and logs a line;
    when no schedule is feasible (checked with a second solver) the state is reported as
    unrecoverable.
+
+Every kind of schedule's QP workspace is set up when the core is made, so that no
+tick pays for a solver's setup.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Optional, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.lip_flywheel import cop_coefficients, integrate
-from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
+from balance_mpc.models.parameters import (CLARABEL_QP_COST, BodyParameters, CostWeights,
+                                           MpcParameters)
+from balance_mpc.systems.duration_search import (ResumableSearch, bracketed_sweeps,
+                                                 cold_search, drive)
 from balance_mpc.systems.mpc_problem import LANDING_FREEZE_S, MeasuredState, MpcProblem, Qp
 from balance_mpc.systems.mpc_schedule import Schedule, build_schedule
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
@@ -45,6 +63,38 @@ DOUBLE_SUPPORT = -1
 _INFEASIBLE_COST = 1e9
 _WARM_BRACKET_S = 0.04  # half-width of the warm duration search around the last optimum
 _TRUNK_PRECHECK_MARGIN_RAD = 1e-4  # see BalanceMpcCore.trunk_bound_unreachable
+
+
+@dataclass(frozen=True)
+class DurationSearch:
+    """The real-time iteration's duration search, carried from tick to tick as data.
+
+    The search is one of `duration_search`'s generators: a cold search (`cold`: the
+    coarse scan and the bracketed Brent sweeps of `optimize_durations`'s cold tick)
+    or a warm one (bracketed Brent sweeps around `origin_s`), made in terms of the
+    first step's total duration from lift-off, so that its points stay put while the
+    step runs. What it has been sent so far (`values`) remakes it on any tick
+    (`ResumableSearch.replay`); the core keeps the live generator as a cache only.
+
+    Attributes:
+        keep_stepping: which schedule's durations are searched: stepping on after the
+            first step (D1 and D2), or stopping after it (D1 only).
+        center_s: the best (D1 total, D2) (s) known: the first point evaluated next
+            tick, and the plan's durations when nothing better turns up.
+        bounds_s: ((lo1, hi1), (lo2, hi2)) (s), D1 total, when the search was made.
+        cold: a cold search (else warm, around origin_s).
+        origin_s: a warm search's start (D1 total, D2) (s).
+        values: the values the search has been sent, in order.
+        direction: side of a last step (see build_schedule).
+    """
+
+    keep_stepping: bool
+    center_s: Tuple[float, float]
+    bounds_s: Tuple[Tuple[float, float], Tuple[float, float]]
+    cold: bool = False
+    origin_s: Tuple[float, float] = (0.0, 0.0)
+    values: Tuple[float, ...] = ()
+    direction: int = 1
 
 
 @dataclass
@@ -63,6 +113,7 @@ class GaitState:
         keep_stepping: whether the other foot lifts off when this swing lands.
         next_target_m: where that next step is planned to land (m).
         grouping: whether the swing in progress is the final grouping step.
+        search: the duration search of the swing in progress (None: none yet).
     """
 
     swing_foot: int = DOUBLE_SUPPORT
@@ -74,6 +125,7 @@ class GaitState:
     keep_stepping: bool = False
     next_target_m: float = 0.0
     grouping: bool = False
+    search: Optional[DurationSearch] = None
 
 
 @dataclass
@@ -86,6 +138,7 @@ class Candidate:
     schedule: Schedule
     qp: Optional[Qp]
     solution: QpSolution
+    search: Optional[DurationSearch] = None
 
     @property
     def cost(self) -> float:
@@ -94,12 +147,27 @@ class Candidate:
 
 @dataclass
 class TickStats:
-    """What one tick cost: counts of QPs and their time."""
+    """What one tick cost: counts of QPs and their time.
+
+    Attributes:
+        qp_solves: QPs built and solved (OSQP, then Clarabel when needed).
+        refine_solves: second OSQP passes (`QpWorkspace.refine_osqp`).
+        clarabel_solves: how many of them went to Clarabel.
+        qp_time_s: solvers' wall time (s).
+        build_time_s: QP building wall time (s).
+    """
 
     qp_solves: int = 0
+    refine_solves: int = 0
+    clarabel_solves: int = 0
     qp_time_s: float = 0.0
     build_time_s: float = 0.0
     trunk_prechecks: int = 0  # schedules turned away unbuilt by the trunk bounds
+
+    @property
+    def budget_used(self) -> int:
+        """The tick's count against `MpcParameters.max_qps_per_tick`."""
+        return self.qp_solves + self.refine_solves + CLARABEL_QP_COST * self.clarabel_solves
 
 
 class BalanceMpcCore:
@@ -122,6 +190,26 @@ class BalanceMpcCore:
         self.problem = MpcProblem(body, weights, mpc)
         self.solvers = QpSolverCache()
         self.stats = TickStats()
+        self._budget: Optional[int] = None
+        # The real-time iteration's live search generator, a cache of the one the
+        # gait state's DurationSearch describes: (that DurationSearch, its generator).
+        self._live: Optional[Tuple[DurationSearch, ResumableSearch]] = None
+        if mpc.max_qps_per_tick is not None:
+            self._prepare_workspaces()
+
+    def _prepare_workspaces(self) -> None:
+        """Sets up the QP workspace of every kind of schedule (standing, stepping on,
+        stopping, grouping) once, on a body at rest, so that no tick pays for a
+        solver's setup."""
+        at_rest = MeasuredState(com=np.array([self.body.standing_com_from_ankle_m, 0, 0]),
+                                trunk=np.zeros(3), feet=np.zeros((2, 3)))
+        gait, d = GaitState(), self.mpc.step_duration_s
+        for schedule in (self.schedule_for(gait, 0.0, 1.0, 1.0, None),
+                         self.schedule_for(gait, 0.0, d, d, RIGHT),
+                         self.schedule_for(gait, 0.0, d, d, RIGHT, False),
+                         self.schedule_for(gait, 0.0, d, d, RIGHT, False,
+                                           fixed_landing_m=0.0)):
+            self.solvers.prepare(self.problem.build(at_rest, schedule), schedule.key())
 
     # ---- one QP -----------------------------------------------------------------------
     def schedule_for(self, gait: GaitState, t: float, d1: float, d2: float,
@@ -142,23 +230,54 @@ class BalanceMpcCore:
         """The standing schedule (no step)."""
         return self.solve_schedule(state, self.schedule_for(gait, t, 1.0, 1.0, None))
 
+    @contextlib.contextmanager
+    def tick(self):
+        """One tick's accounting: `stats` starts afresh and, inside, QP solves count
+        against `MpcParameters.max_qps_per_tick` (outside, e.g. in a scan of
+        durations for a figure, there is no budget)."""
+        self.stats = TickStats()
+        self._budget = self.mpc.max_qps_per_tick
+        try:
+            yield self.stats
+        finally:
+            self._budget = None
+
+    def budget_left(self) -> float:
+        """QP solves left in this tick's budget (inf without a budget)."""
+        cap = self._budget
+        return math.inf if cap is None else cap - self.stats.budget_used
+
     def solve_schedule(self, state: MeasuredState, schedule: Schedule, d1=0.0, d2=0.0,
-                       verify_failure: bool = True) -> Candidate:
-        """Builds and solves the QP of one schedule.
+                       verify_failure: bool = True, clarabel: bool = True) -> Candidate:
+        """Builds and solves the QP of one schedule, within the tick's budget.
 
         A schedule whose trunk bounds cannot be kept (`trunk_bound_unreachable`) is
         infeasible whatever the steps: its QP is neither built nor solved (the
-        Candidate's qp is None)."""
+        Candidate's qp is None).
+
+        With a budget (`MpcParameters.max_qps_per_tick`) a QP is not even built when
+        the budget is spent (the candidate is a failure, "budget spent"), and Clarabel
+        re-checks an OSQP answer that is not accepted only when the budget has room
+        for it; else that answer is a failure, never a solution. `clarabel=False`
+        leaves that check to a later `recheck`.
+        """
         why = self.trunk_bound_unreachable(state.trunk, schedule.dt)
         if why:
             self.stats.trunk_prechecks += 1
             return Candidate(d1, d2, schedule, None, QpSolution(
                 False, None, math.inf, "trunk precheck", why, 0, 0.0))
+        if self.budget_left() < 1:
+            return Candidate(d1, d2, schedule, None, QpSolution(
+                False, None, math.inf, "none", "budget spent", 0, 0.0))
         start = time.perf_counter()
         qp = self.problem.build(state, schedule)
         self.stats.build_time_s += time.perf_counter() - start
-        sol = self.solvers.solve(qp, schedule.key(), verify_failure=verify_failure)
+        sol = self.solvers.solve(qp, schedule.key(), verify_failure=verify_failure,
+                                 allow_clarabel=clarabel, budget=self.budget_left(),
+                                 refine=self._budget is not None)
         self.stats.qp_solves += 1
+        self.stats.refine_solves += sol.refine_solves
+        self.stats.clarabel_solves += sol.clarabel_solves
         self.stats.qp_time_s += sol.solve_time_s
         return Candidate(d1, d2, schedule, qp, sol)
 
@@ -195,6 +314,17 @@ class BalanceMpcCore:
                         f"{w0:.2f} rad/s, theta reaches {reached:.3f} rad at best "
                         f"(bound {bound:.3f} rad, |theta''| <= {a:.1f} rad/s^2)")
         return ""
+
+    def recheck(self, cand: Candidate) -> Candidate:
+        """The candidate with its OSQP failure checked by Clarabel, if the budget
+        allows (else unchanged)."""
+        if cand.solution.success or cand.qp is None or cand.solution.clarabel_solves \
+                or self.budget_left() < CLARABEL_QP_COST:
+            return cand
+        sol = self.solvers.recheck(cand.qp, cand.schedule.key(), cand.solution)
+        self.stats.clarabel_solves += sol.clarabel_solves
+        self.stats.qp_time_s += sol.solve_time_s - cand.solution.solve_time_s
+        return dataclasses.replace(cand, solution=sol)
 
     # ---- durations --------------------------------------------------------------------
     def duration_bounds(self, gait: GaitState, t: float):
@@ -259,58 +389,23 @@ class BalanceMpcCore:
             guess = (gait.durations_s[0] - elapsed, gait.durations_s[1])
         d1 = float(np.clip(guess[0], lo1, hi1))
         d2 = float(np.clip(guess[1], lo2, hi2))
-        half = _WARM_BRACKET_S
-        starts = [(d1, d2)]
         if cold_scan:
-            # Two lines of a coarse grid: equal durations, and every later step as long
-            # as allowed (a quick first step then slow ones is a basin of its own). The
-            # search runs from the best point of each line; the better result wins.
-            grid = np.linspace(lo2, hi2, 8)
-            lines = [[(float(np.clip(g, lo1, hi1)), float(g)) for g in grid]]
-            if keep_stepping:
-                lines.append([(float(np.clip(g, lo1, hi1)), float(hi2)) for g in grid])
-            starts = [min(line, key=lambda p: value(*p)) for line in lines]
-            half = grid[1] - grid[0]  # the basin is within one grid spacing
-        else:
-            # Warm (real-time iteration): the optimum moves little in one tick, so one
-            # Newton step per duration from a 3-point parabola (about 6 QPs) tracks it;
-            # the bracketed search below is the fallback when the step is too long.
-            stepped = self._newton_durations(value, d1, d2, (lo1, hi1), (lo2, hi2),
-                                             keep_stepping)
-            if stepped is not None:
-                return evaluate(*stepped)
-        # Brent in a bracket around each start (a scan's best point, or the last
-        # tick's optimum), widened to the whole range when the optimum lands on the
-        # bracket's edge; D1, D2 (and D1 again after a scan).
-        sweeps = ((0, 1, 0) if cold_scan else (0, 1)) if keep_stepping else (0,)
-        results = []
-        for d1, d2 in dict.fromkeys(starts):
-            for coordinate in sweeps:
-                lo, hi = (lo1, hi1) if coordinate == 0 else (lo2, hi2)
-                current = d1 if coordinate == 0 else d2
-                f = (lambda x: value(x, d2)) if coordinate == 0 else \
-                    (lambda x: value(d1, x))
-                for width in (half, None):
-                    a_, b_ = (lo, hi) if width is None else (max(lo, current - width),
-                                                           min(hi, current + width))
-                    if b_ - a_ < tol:
-                        break
-                    res = minimize_scalar(f, bounds=(a_, b_), method="bounded",
-                                          options=dict(xatol=tol))
-                    # Brent can miss an optimum on a bound: compare with the start.
-                    x = float(min([(f(res.x), res.x), (f(current), current)])[1])
-                    on_edge = (x - a_ < 2 * tol and a_ > lo) or \
-                        (b_ - x < 2 * tol and b_ < hi)
-                    current = x
-                    if not on_edge:
-                        break
-                if coordinate == 0:
-                    d1 = current
-                else:
-                    d2 = current
-            results.append((value(d1, d2), d1, d2))
-        _, d1, d2 = min(results)
-        return evaluate(d1, d2)
+            # The scan and the bracketed Brent searches (duration_search.cold_search),
+            # driven to the end.
+            return evaluate(*drive(cold_search((lo1, hi1), (lo2, hi2), tol,
+                                               keep_stepping), value))
+        # Warm: the optimum moves little in one tick, so one Newton step per duration
+        # from a 3-point parabola (about 6 QPs) tracks it; the bracketed search below
+        # is the fallback when the step is too long.
+        stepped = self._newton_durations(value, d1, d2, (lo1, hi1), (lo2, hi2),
+                                         keep_stepping)
+        if stepped is not None:
+            return evaluate(*stepped)
+        # Brent in a bracket around the last tick's optimum, widened to the whole range
+        # when the optimum lands on the bracket's edge; D1, then D2.
+        return evaluate(*drive(bracketed_sweeps(
+            [(d1, d2)], (lo1, hi1), (lo2, hi2), tol, _WARM_BRACKET_S,
+            (0, 1) if keep_stepping else (0,)), value))
 
     @staticmethod
     def _newton_durations(value, d1, d2, b1, b2, both: bool, h: float = 0.01,
@@ -353,6 +448,146 @@ class BalanceMpcCore:
                 if fv < best_f:
                     best_f, point[k] = fv, xv
         return tuple(point)
+
+    # ---- durations, real-time iteration ----------------------------------------------
+    def new_search(self, gait: GaitState, t: float, keep_stepping: bool,
+                   center_s: Tuple[float, float], cold: bool = False,
+                   direction: int = 1) -> DurationSearch:
+        """A duration search for the real-time iteration, made at time t: cold (the
+        scan and sweeps of a push) or warm (sweeps around `center_s`, which is also
+        its first incumbent), in terms of the first step's total duration (s)."""
+        (lo1, hi1), b2 = self.duration_bounds(gait, t)
+        elapsed = t - gait.liftoff_time_s if gait.swing_foot != DOUBLE_SUPPORT else 0.0
+        return DurationSearch(keep_stepping, (float(center_s[0]), float(center_s[1])),
+                              ((lo1 + elapsed, hi1 + elapsed), b2), cold=cold,
+                              origin_s=(float(center_s[0]), float(center_s[1])),
+                              direction=direction)
+
+    def _resume(self, search: DurationSearch) -> ResumableSearch:
+        """The live generator of `search`: the cached one if it is that search's, else
+        a new one replayed to the same point."""
+        if self._live is not None and self._live[0] == search:
+            return self._live[1]
+        tol = self.mpc.duration_tolerance_s
+        b1, b2 = search.bounds_s
+        if search.cold:
+            gen = cold_search(b1, b2, tol, search.keep_stepping)
+        else:
+            gen = bracketed_sweeps([search.origin_s], b1, b2, tol, _WARM_BRACKET_S,
+                                   (0, 1) if search.keep_stepping else (0,))
+        return ResumableSearch.replay(gen, search.values)
+
+    def iterate_durations(self, state: MeasuredState, gait: GaitState, t: float,
+                          first_foot: int, search: DurationSearch,
+                          first: Optional[Candidate] = None,
+                          reserve: int = 0) -> Optional[Candidate]:
+        """One tick of the real-time iteration on the durations, within the budget.
+
+        The search's centre (its best point known) is evaluated (or `first`, the
+        caller's evaluation of it, is used); then the search (`DurationSearch`: a cold
+        scan and Brent sweeps, or warm Brent sweeps) goes on from where it stopped,
+        each point it asks for solved at this tick's state, while the budget lasts.
+        When it ends, its answer is the next centre and a warm search around it
+        starts, so that the durations keep following a moving state. A point OSQP
+        does not settle is re-checked by Clarabel as in the converged search; when
+        the budget has no room for that, the point waits for the next tick (or, if it
+        was this tick's first, and so can never fit, counts as infeasible). On a state
+        that holds still the search so asks for the converged search's points and
+        ends at its answer.
+
+        Args:
+            state, gait, t, first_foot: as for `optimize_durations`.
+            search: where the last tick stopped.
+            first: the centre, already solved (saves a QP).
+            reserve: QP solves of the budget to leave to the caller.
+
+        Returns:
+            The best Candidate evaluated this tick (None if the budget allowed none),
+            its `search` the state to carry to the next tick.
+        """
+        (lo1, hi1), (lo2, hi2) = self.duration_bounds(gait, t)
+        in_swing = gait.swing_foot != DOUBLE_SUPPORT
+        elapsed = t - gait.liftoff_time_s if in_swing else 0.0
+        keep = search.keep_stepping
+        cache = {}
+
+        def clip(p):
+            return (float(np.clip(p[0] - elapsed, lo1, hi1)),
+                    float(np.clip(p[1], lo2, hi2)) if keep else float(p[1]))
+
+        def key(d1, d2):
+            return (round(d1, 9), round(d2, 9) if keep else 0.0)
+
+        def affordable(n=1):
+            return self.budget_left() - reserve >= n
+
+        def settled(c: Candidate) -> bool:
+            # Solved, turned away unbuilt, or a failure Clarabel has confirmed.
+            return c.solution.success or c.qp is None or c.solution.clarabel_solves > 0
+
+        def evaluate(d1, d2, verify: bool = False) -> Optional[Candidate]:
+            k = key(d1, d2)
+            if k not in cache:
+                if not affordable():
+                    return None
+                sch = self.schedule_for(gait, t, d1, d2, first_foot, keep,
+                                        direction=search.direction)
+                cache[k] = self.solve_schedule(state, sch, d1, d2, verify_failure=verify)
+            elif verify and not settled(cache[k]):
+                cache[k] = self.recheck(cache[k])
+            return cache[k]
+
+        def value(c: Optional[Candidate]) -> float:
+            if c is None or not c.solution.success:
+                return math.inf
+            # Ties: a swing whose timing does not matter lands sooner.
+            return c.cost + 1e-9 * c.d1
+
+        def search_value(c: Candidate) -> float:
+            # optimize_durations' value: the search needs a number for a failure.
+            cost = c.cost if c.solution.success else _INFEASIBLE_COST
+            return cost + 1e-9 * c.d1
+
+        center = clip(search.center_s)
+        if first is not None:
+            cache[key(first.d1, first.d2)] = first
+            center = (first.d1, first.d2)
+        best = evaluate(*center)
+        if best is None:  # no budget at all: nothing evaluated
+            return None
+        live = self._resume(search)
+        first_point, restarted = True, False
+        while affordable():
+            if live.done:
+                # The search has ended: its answer is the centre, and a warm search
+                # around it follows the state from here (one a tick: on a state that
+                # holds still the next would ask for the same, cached, points).
+                if restarted:
+                    break
+                restarted = True
+                answer = live.answer
+                search = self.new_search(gait, t, keep, answer, direction=search.direction)
+                live = self._resume(search)
+            c = evaluate(*clip(live.pending), verify=True)
+            if c is None:
+                break
+            if not settled(c) and not first_point:
+                break  # no room for Clarabel: the point waits for the next tick
+            first_point = False
+            live.feed(search_value(c))
+            if value(c) < value(best):
+                best = c
+        if not best.solution.success:
+            # Nothing solved by OSQP: Clarabel checks the centre before the tick fails.
+            best = self.recheck(cache[key(*center)])
+        next_center = (best.d1 + elapsed, best.d2)
+        if live.done:
+            next_center = live.answer
+        carried = dataclasses.replace(search, center_s=next_center,
+                                      values=tuple(live.values))
+        self._live = (carried, live)
+        best.search = carried
+        return best
 
     def solve_step(self, state: MeasuredState, gait: GaitState, t: float,
                    first_foot: int, cold: bool, keep_stepping: bool = True,
@@ -427,11 +662,12 @@ class BalanceMpcCore:
                     liftoff_time_s=gait.touchdown_time_s,
                     touchdown_time_s=gait.touchdown_time_s + d2,
                     target_m=gait.next_target_m, durations_s=(d2, d2),
-                    keep_stepping=False, grouping=False)
+                    keep_stepping=False, grouping=False, search=None)
             else:
                 gait = dataclasses.replace(gait, swing_foot=DOUBLE_SUPPORT,
                                            next_swing_foot=1 - gait.swing_foot,
-                                           grouping=False, keep_stepping=False)
+                                           grouping=False, keep_stepping=False,
+                                           search=None)
         return gait
 
     def plan(self, t: float, com, trunk, feet, gait: GaitState,
@@ -450,8 +686,11 @@ class BalanceMpcCore:
             (plan, gait state to keep).
         """
         self.check_inputs(t, com, trunk, feet)
+        with self.tick():
+            return self._plan(t, com, trunk, feet, gait, last_plan)
+
+    def _plan(self, t, com, trunk, feet, gait, last_plan):
         start = time.perf_counter()
-        self.stats = TickStats()
         com = np.asarray(com, float)
         trunk = np.asarray(trunk, float)
         f = np.asarray(feet, float).reshape(2, 4)
@@ -482,20 +721,26 @@ class BalanceMpcCore:
         new_gait = self.commit(gait, t, chosen)
         return plan, new_gait
 
+    def better(self, a: Candidate, b: Candidate) -> bool:
+        """Whether a beats b by more than the fraction `step_cost_margin`."""
+        return a.solution.success and (not b.solution.success or a.cost < b.cost * (
+            1.0 - self.mpc.step_cost_margin))
+
     def decide(self, state: MeasuredState, gait: GaitState, t: float, com: np.ndarray,
                feet_x: np.ndarray) -> Optional[Candidate]:
         """Chooses and solves this tick's schedule.
 
         A step is taken, or stepping goes on after the swing in progress, only if it is
         at least `step_threshold_m` long and lowers the optimal cost by more than the
-        fraction `step_cost_margin` (or if not stepping is infeasible).
+        fraction `step_cost_margin` (or if not stepping is infeasible). With a budget
+        (`MpcParameters.max_qps_per_tick`) this is `decide_within_budget`; without,
+        the durations are searched to convergence every tick.
         """
         m = self.mpc
-        threshold, margin = m.step_threshold_m, m.step_cost_margin
-
-        def better(a: Candidate, b: Candidate) -> bool:
-            return a.solution.success and (not b.solution.success
-                                           or a.cost < b.cost * (1.0 - margin))
+        if m.max_qps_per_tick is not None and m.optimize_durations and m.stepping:
+            return self.decide_within_budget(state, gait, t, com, feet_x)
+        threshold = m.step_threshold_m
+        better = self.better
 
         if gait.swing_foot != DOUBLE_SUPPORT:
             stance_x = feet_x[1 - gait.swing_foot]
@@ -539,17 +784,110 @@ class BalanceMpcCore:
             step = self.solve_step(state, gait, t, foot, cold=True)
         if self.first_length(step, feet_x) >= threshold and better(step, stand):
             return step
-        apart = abs(feet_x[0] - feet_x[1]) >= threshold
-        if apart and abs(com[1]) < 0.1:
-            # The end of a recovery: the foot farther from the CoM joins the other.
+        return self.grouping_or_standing(state, gait, t, com, feet_x, stand, step)
+
+    def may_group(self, com: np.ndarray, feet_x: np.ndarray) -> bool:
+        """Whether a recovery may end here with a grouping step: the feet apart, the
+        CoM still."""
+        return abs(feet_x[0] - feet_x[1]) >= self.mpc.step_threshold_m and abs(com[1]) < 0.1
+
+    def grouping_or_standing(self, state: MeasuredState, gait: GaitState, t: float,
+                             com: np.ndarray, feet_x: np.ndarray, stand: Candidate,
+                             step: Candidate) -> Candidate:
+        """In double support when no step pays: the grouping step that ends a recovery
+        (the foot farther from the CoM joins the other) if the recovery may end here
+        and it solves; else standing, or `step` when standing failed."""
+        if self.may_group(com, feet_x):
             mover = int(np.argmax(np.abs(feet_x - com[0])))
-            d = m.step_duration_s
+            d = self.mpc.step_duration_s
             group = self.solve_schedule(state, self.schedule_for(
                 gait, t, d, d, mover, False, fixed_landing_m=float(feet_x[1 - mover])),
                 d, d)
             if group.solution.success:
                 return group
         return stand if stand.solution.success else step
+
+    def decide_within_budget(self, state: MeasuredState, gait: GaitState, t: float,
+                             com: np.ndarray, feet_x: np.ndarray) -> Optional[Candidate]:
+        """`decide` as a real-time iteration: at most `max_qps_per_tick` QP solves.
+
+        In single support: the searched schedule (stepping on, or stopping after this
+        step) at the search's centre, and the other at the same durations; the
+        better (by `decide`'s rule) gets the rest of the budget in
+        `iterate_durations` (a warm search of it starts if it was the other).
+        In double support: standing, and a step of the nominal durations; if the
+        step may pay, a cold search starts (`iterate_durations`), the step is taken
+        now if the best point evaluated pays, and the search goes on over the
+        following ticks while the step runs.
+        """
+        m = self.mpc
+        threshold = m.step_threshold_m
+        better = self.better
+        if gait.swing_foot != DOUBLE_SUPPORT:
+            foot = gait.swing_foot
+            stance_x = feet_x[1 - foot]
+            if gait.grouping:
+                d1 = max(1e-3, gait.touchdown_time_s - t)  # a grouping step keeps its time
+                return self.solve_schedule(state, self.schedule_for(
+                    gait, t, d1, d1, foot, False, fixed_landing_m=float(stance_x)), d1, d1)
+            search = gait.search or self.new_search(
+                gait, t, True, (gait.durations_s[0], gait.durations_s[1]))
+            (lo1, hi1), (lo2, hi2) = self.duration_bounds(gait, t)
+            elapsed = t - gait.liftoff_time_s
+            d1 = float(np.clip(search.center_s[0] - elapsed, lo1, hi1))
+            d2 = float(np.clip(search.center_s[1], lo2, hi2))
+            # OSQP alone; Clarabel only checks the searched schedule if neither solves.
+            searched = self.solve_schedule(state, self.schedule_for(
+                gait, t, d1, d2, foot, search.keep_stepping, direction=search.direction),
+                d1, d2, clarabel=False)
+            keep = searched if search.keep_stepping else None
+            side = search.direction
+            if keep is None:
+                keep = self.solve_schedule(state, self.schedule_for(
+                    gait, t, d1, d2, foot, True), d1, d2, clarabel=False)
+            if keep.solution.success:
+                side = 1 if keep.solution.x[keep.qp.layout.foot(0)] >= stance_x else -1
+            stop = searched if not search.keep_stepping else self.solve_schedule(
+                state, self.schedule_for(gait, t, d1, d2, foot, False, direction=side),
+                d1, d2, clarabel=False)
+            if not keep.solution.success and not stop.solution.success:
+                if search.keep_stepping:
+                    keep = self.recheck(keep)
+                else:
+                    stop = self.recheck(stop)
+            keep_wins = self.second_length(keep) >= threshold and better(keep, stop)
+            winner = keep if keep_wins else stop
+            if not winner.solution.success:
+                return keep if keep.solution.success else stop
+            if keep_wins != search.keep_stepping:
+                search = self.new_search(gait, t, keep_wins, (d1 + elapsed, d2),
+                                         direction=side)
+            elif not keep_wins:
+                search = dataclasses.replace(search, direction=side)
+            return self.iterate_durations(state, gait, t, foot, search, first=winner)
+        # Standing's OSQP failure is checked by Clarabel, except an infeasibility
+        # (no answer in 200 iterations) when a step would be taken anyway: at a push
+        # standing is infeasible, and no Clarabel solve is spent on confirming it.
+        stand = self.solve_schedule(state, self.schedule_for(gait, t, 1.0, 1.0, None),
+                                    clarabel=False)
+        foot = self.choose_swing_foot(feet_x, com, gait)
+        d = m.step_duration_s
+        probe = self.solve_schedule(state, self.schedule_for(gait, t, d, d, foot), d, d,
+                                    clarabel=False)
+        found_point = not math.isnan(stand.solution.violation)  # OSQP had an answer
+        if not stand.solution.success and (found_point or not (
+                probe.solution.success and self.first_length(probe, feet_x) >= threshold)):
+            stand = self.recheck(stand)
+        step = probe
+        if not (stand.solution.success and (self.first_length(probe, feet_x)
+                                            < 0.5 * threshold or not better(probe, stand))):
+            search = self.new_search(gait, t, True, (d, d), cold=True)
+            reserve = 1 if self.may_group(com, feet_x) else 0  # for the grouping step
+            step = self.iterate_durations(state, gait, t, foot, search, first=probe,
+                                          reserve=reserve) or probe
+        if self.first_length(step, feet_x) >= threshold and better(step, stand):
+            return step
+        return self.grouping_or_standing(state, gait, t, com, feet_x, stand, step)
 
     def commit(self, gait: GaitState, t: float, chosen: Candidate) -> GaitState:
         """The gait to keep after executing `chosen` from time t."""
@@ -569,7 +907,7 @@ class BalanceMpcCore:
             durations_s=(total1, chosen.d2 if keep and chosen.d2 > 0
                          else gait.durations_s[1]),
             keep_stepping=keep, next_target_m=float(x[L.foot(1)]) if keep else 0.0,
-            grouping=first.fixed_landing_m is not None)
+            grouping=first.fixed_landing_m is not None, search=chosen.search)
 
     # ---- plans ------------------------------------------------------------------------
     def assemble_plan(self, t: float, cand: Candidate, state: MeasuredState) -> BalancePlan:

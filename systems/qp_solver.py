@@ -25,6 +25,10 @@ own tolerance is 1e-8) and it meets every constraint to 4e-9 on the scaled rows 
 in physical units); the polished solutions turned away missed a constraint by 2e-6 or
 more and had costs up to 3 % off (tests/systems/test_qp_solver.py checks the
 agreement, to 1e-7 in cost and 1e-6 in the constraints).
+
+Under the planner's budget of QP solves per tick (`MpcParameters.max_qps_per_tick`)
+Clarabel may be left out (`solve(..., allow_clarabel=False)`, checked later by
+`recheck`): an answer OSQP does not accept is then a failure, never a solution.
 """
 
 from __future__ import annotations
@@ -39,6 +43,8 @@ import numpy as np
 import osqp
 from pydrake.solvers import (ClarabelSolver, IpoptSolver, MathematicalProgram,
                              OsqpSolver, SolutionResult, SolverOptions)
+
+from balance_mpc.models.parameters import CLARABEL_QP_COST
 
 _log = logging.getLogger("balance_mpc.planner")
 
@@ -76,6 +82,13 @@ optimum. Measured on the accepted solutions of the Fig 5 run and a 0.9 m/s push:
 stationarity below 2e-12, gap below 2e-15. (About 1 polished solution in 100 is
 optimal but comes with inexact multipliers, stationarity ~1e-3: it goes to Clarabel.)"""
 
+REFINE_SETTINGS = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=400)
+"""A second OSQP pass for an answer turned away after polishing (`refine_osqp`): ADMM
+goes on from its last iterate to these tolerances and polishes again, so that the
+active set it guesses is the right one more often. Measured on the Fig 5 run: of the
+23 polished answers turned away, 19 pass on the second pass (at Clarabel's cost to
+8e-10), in a median of 105 more iterations; the others go to Clarabel as before."""
+
 CLARABEL_OPTIONS = {"iterative_refinement_enable": 0}
 """Clarabel without iterative refinement of its Newton steps: 35 % faster on these QPs
 (3.4 ms instead of 5.4, median), with the same verdicts and costs to 4e-9 (relative) on
@@ -103,6 +116,10 @@ class QpSolution:
         polished: OSQP's polishing succeeded; always True for the interior-point
             solvers.
         violation: OSQP's worst violation on its scaled rows (nan for other solvers).
+        refine_solves: 1 when an answer turned away got a second OSQP pass
+            (`QpWorkspace.refine_osqp`), else 0.
+        clarabel_solves: how many Clarabel solves it took (0, or 1 for a solve that
+            went to Clarabel; a re-solve at Clarabel's defaults counts as part of it).
     """
 
     success: bool
@@ -114,6 +131,8 @@ class QpSolution:
     solve_time_s: float
     polished: bool = True
     violation: float = float("nan")
+    clarabel_solves: int = 0
+    refine_solves: int = 0
 
 
 class QpWorkspace:
@@ -133,6 +152,7 @@ class QpWorkspace:
         self._last_y: Optional[np.ndarray] = None
         self._qp = None
         self._program_current = False
+        self._osqp_current = False
         self.prog: Optional[MathematicalProgram] = None
 
     def set_qp(self, qp) -> None:
@@ -152,6 +172,7 @@ class QpWorkspace:
         self._ls = np.clip(qp.l / rn, -_INF, _INF)
         self._us = np.clip(qp.u / rn, -_INF, _INF)
         self._program_current = False
+        self._osqp_current = False
 
     def scaled_violation(self, x: np.ndarray) -> float:
         """The worst violation of the current QP's constraints at x, on the rows OSQP
@@ -202,6 +223,18 @@ class QpWorkspace:
             self._program_current = True
         return self.prog
 
+    def setup(self) -> None:
+        """Sets OSQP's workspace and the MathematicalProgram up with the current QP,
+        without solving it (so that the first tick does not pay for it)."""
+        if self._osqp is None:
+            self.setups += 1
+            self._osqp = osqp.OSQP()
+            self._osqp.setup(self.pattern.csc_p(self._Ps), self._qs,
+                             self.pattern.csc_a(self._As), self._ls, self._us,
+                             **OSQP_SETTINGS)
+            self._osqp_current = True
+        self.sync_program()
+
     def solve_osqp(self, warm_start: Optional[np.ndarray] = None) -> QpSolution:
         """The fast path: update the persistent OSQP workspace and solve, warm-started.
 
@@ -215,6 +248,8 @@ class QpWorkspace:
             self._osqp.setup(self.pattern.csc_p(self._Ps), self._qs,
                              self.pattern.csc_a(self._As), self._ls, self._us,
                              **OSQP_SETTINGS)
+        elif self._osqp_current:
+            self._osqp_current = False  # set up with this very QP by `setup`
         else:
             self._osqp.update(Px=self._Ps, q=self._qs, Ax=self._As, l=self._ls,
                               u=self._us)
@@ -225,6 +260,34 @@ class QpWorkspace:
             else:
                 self._osqp.warm_start(x=x0 / self._s)
         res = self._osqp.solve(raise_error=False)
+        ok, x, cost, status, polished, viol = self._judge(res)
+        iterations = int(res.info.iter)
+        return QpSolution(ok, x if ok else None, cost, "osqp", status,
+                          iterations, time.perf_counter() - start,
+                          polished=polished, violation=viol)
+
+    def refine_osqp(self, first: QpSolution) -> QpSolution:
+        """A second OSQP pass on the current QP after an answer `first` that was turned
+        away after polishing (not polished, a violated row, or the KKT check): ADMM
+        goes on from where it stopped, to `REFINE_SETTINGS`' tighter tolerances, and
+        polishes again. The result is judged on the same terms as any other."""
+        start = time.perf_counter()
+        self._osqp.update_settings(**REFINE_SETTINGS)
+        try:
+            res = self._osqp.solve(raise_error=False)
+        finally:
+            self._osqp.update_settings(**{k: OSQP_SETTINGS[k] for k in REFINE_SETTINGS})
+        ok, x, cost, status, polished, viol = self._judge(res)
+        return QpSolution(ok, x if ok else None, cost,
+                          "osqp (refined)", status if ok else
+                          f"{first.status}; refined: {status}",
+                          first.iterations + int(res.info.iter),
+                          first.solve_time_s + time.perf_counter() - start,
+                          polished=polished, violation=viol, refine_solves=1)
+
+    def _judge(self, res):
+        """(ok, x, cost, status, polished, violation) of an OSQP result, by the rules
+        of `solve_osqp`."""
         status = res.info.status
         ok = res.info.status_val in (1, 2) and res.x is not None \
             and np.all(np.isfinite(res.x))  # solved, solved inaccurate
@@ -244,9 +307,7 @@ class QpWorkspace:
             if stationarity > KKT_TOL or not gap <= KKT_TOL * max(1.0, abs(cost)):
                 ok, cost = False, np.inf
                 status = f"{status} (KKT: stationarity {stationarity:.1e}, gap {gap:.1e})"
-        return QpSolution(ok, x if ok else None, cost, "osqp", status,
-                          int(res.info.iter), time.perf_counter() - start,
-                          polished=polished, violation=viol)
+        return ok, x, cost, status, polished, viol
 
     def solve_drake(self, solver_name: str = "clarabel") -> QpSolution:
         """A solve through Drake's MathematicalProgram with another solver.
@@ -297,8 +358,17 @@ class QpSolverCache:
             ws = self._workspaces[full] = QpWorkspace(pattern)
         return ws
 
+    def prepare(self, qp, key: tuple) -> None:
+        """Sets up the workspace of `qp`'s kind (OSQP and Clarabel's program) ahead
+        of its first solve."""
+        ws = self.workspace(key, qp.pattern)
+        ws.set_qp(qp)
+        ws.setup()
+
     def solve(self, qp, key: tuple, *, verify_failure: bool = True,
-              warm_start: Optional[np.ndarray] = None) -> QpSolution:
+              warm_start: Optional[np.ndarray] = None,
+              allow_clarabel: bool = True, budget: float = math.inf,
+              refine: bool = False) -> QpSolution:
         """Solves a `Qp` (from MpcProblem.build) with OSQP, else with Clarabel.
 
         Args:
@@ -309,6 +379,19 @@ class QpSolverCache:
                 that is not accepted, unpolished or violating a constraint, is always
                 redone by Clarabel.)
             warm_start: a primal guess (defaults to this workspace's last solution).
+            allow_clarabel: whether Clarabel may be called at all. When not (the
+                planner's budget of QP solves has no room for one), an OSQP answer
+                that is not accepted is returned as a failure: never believed as a
+                solution, only not re-checked.
+            budget: what this solve may cost, in QP solves: the OSQP solve counts 1,
+                a second OSQP pass for an answer turned away after polishing
+                (`QpWorkspace.refine_osqp`, tried before Clarabel) 1, and a Clarabel
+                solve `CLARABEL_QP_COST`; a step the budget has no room for is left
+                out (Clarabel then as if `allow_clarabel` were False).
+            refine: try that second OSQP pass before Clarabel (the real-time
+                iteration does, to spend less of its budget; the converged search
+                goes to Clarabel at once, as it did before the budget existed, so
+                that its answers do not change with this option).
         """
         ws = self.workspace(key, qp.pattern)
         ws.set_qp(qp)
@@ -316,18 +399,37 @@ class QpSolverCache:
         if sol.success:
             return sol
         found_point = not math.isnan(sol.violation)  # polished or not
+        budget -= 1
+        if refine and found_point and budget >= 1:
+            sol = ws.refine_osqp(sol)
+            budget -= 1
+            if sol.success:
+                return sol
+        if not allow_clarabel or budget < CLARABEL_QP_COST:
+            sol.status = f"{sol.status} (not re-checked: no Clarabel in the budget)"
+            return sol
         if found_point or verify_failure:
             return self._clarabel(ws, qp, sol)
         return sol
+
+    def recheck(self, qp, key: tuple, sol: QpSolution) -> QpSolution:
+        """Clarabel on a QP that OSQP (`sol`, from `solve(..., allow_clarabel=False)`)
+        did not settle: the check `solve` would have made, made later."""
+        if sol.success or sol.clarabel_solves:
+            return sol
+        ws = self.workspace(key, qp.pattern)
+        ws.set_qp(qp)
+        return self._clarabel(ws, qp, sol)
 
     @staticmethod
     def _clarabel(ws: QpWorkspace, qp, sol: QpSolution) -> QpSolution:
         """Clarabel on the workspace's QP, after OSQP's `sol`."""
         second = ws.solve_drake("clarabel")
         second.solve_time_s += sol.solve_time_s
+        second.clarabel_solves = 1
         if second.success and qp.max_violation(second.x) < CLARABEL_FEASIBILITY_TOL:
             _log.debug("OSQP: %s; Clarabel solved it", sol.status)
             return second
         return QpSolution(False, None, np.inf, "osqp+clarabel",
                           f"osqp: {sol.status}; clarabel: {second.status}",
-                          sol.iterations, second.solve_time_s)
+                          sol.iterations, second.solve_time_s, clarabel_solves=1)

@@ -150,3 +150,34 @@ def test_references_are_the_plans_values_bit_for_bit():
             assert p.get_cop_reference_output_port().Eval(ctx)[0] == \
                 c[0] - kc * c[2] - kt * th[2]
             assert p.get_trunk_torque_reference_output_port().Eval(ctx)[0] == j * th[2]
+
+
+RTI_BUDGET = 4
+
+
+def test_real_time_iteration_respects_its_budget_on_fig5():
+    """With `max_qps_per_tick`, every tick of the Fig 5 recovery (reduced model, 1.5 m g
+    for 0.05 s) solves at most that many QPs, a Clarabel solve counting as
+    CLARABEL_QP_COST (counts from TickStats, no timing); the push is recovered."""
+    from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation
+    from balance_mpc.diagrams.scenario import Scenario
+    from balance_mpc.models.parameters import CLARABEL_QP_COST
+    sc = Scenario(mpc=MpcParameters(max_qps_per_tick=RTI_BUDGET))
+    sim = MakeReducedModelSimulation(sc)
+    core = sim.planner.core
+    used, plans = [], []
+    plan = core.plan
+
+    def counting(*args, **kwargs):
+        out = plan(*args, **kwargs)
+        used.append(core.stats.qp_solves + CLARABEL_QP_COST * core.stats.clarabel_solves)
+        plans.append(out[0])
+        return out
+
+    core.plan = counting
+    simulator = Simulator(sim.diagram)
+    simulator.AdvanceTo(sc.duration_s)
+    assert len(used) >= 60
+    assert max(used) <= RTI_BUDGET, used
+    assert any(p.steps for p in plans)       # it stepped
+    assert plans[-1].status == STATUS_OK and abs(plans[-1].com[0, 1]) < 0.05

@@ -186,12 +186,18 @@ def test_schedules_beyond_the_padded_shape():
 
 def test_one_factorisation_per_gait():
     """Every QP of one gait has the same padded shape and fits the structural pattern:
-    a whole duration scan sets OSQP up once."""
-    c = core()
-    for d in np.linspace(0.16, 0.55, 25):
-        c.solve_schedule(standing_state(0.9), c.schedule_for(GaitState(), 0.0, d, d, RIGHT))
-    assert len(c.solvers) == 1
-    assert sum(ws.setups for ws in c.solvers._workspaces.values()) == 1
+    a whole duration scan sets OSQP up once. With the real-time iteration's budget the
+    core sets OSQP up once per gait when it is made (standing, stepping on, stopping,
+    grouping), and the scan sets nothing up again."""
+    for budget, kinds in ((None, 0), (6, 4)):
+        c = core(max_qps_per_tick=budget)
+        assert len(c.solvers) == kinds
+        assert [ws.setups for ws in c.solvers._workspaces.values()] == [1] * kinds
+        for d in np.linspace(0.16, 0.55, 25):
+            c.solve_schedule(standing_state(0.9),
+                             c.schedule_for(GaitState(), 0.0, d, d, RIGHT))
+        assert len(c.solvers) == max(kinds, 1)
+        assert sum(ws.setups for ws in c.solvers._workspaces.values()) == max(kinds, 1)
 
 
 def test_sparse_qp_is_its_residual_form():
@@ -279,3 +285,23 @@ def test_trunk_precheck_is_off_without_the_hip_strategy():
     """With the hip strategy off the trunk is locked: nothing to precheck."""
     c = core(hip_strategy=False)
     assert c.trunk_bound_unreachable(np.array([1.5, 5.0, 0.0]), np.full(20, 0.05)) == ""
+
+
+def test_unsolvable_tick_within_the_budget(caplog):
+    """The real-time iteration (`max_qps_per_tick`, stepping allowed) on a state no plan
+    can save (the CoM 1 m ahead of the feet, at 3 m/s) stays within its budget of QP
+    solves (Clarabel counted), keeps the last good plan and logs it; with no plan to
+    keep it reports the state unrecoverable (checked by Clarabel)."""
+    from balance_mpc.models.parameters import CLARABEL_QP_COST
+    budget = 4
+    c = core(max_qps_per_tick=budget)
+    good, gait = c.plan(0.0, [X0, 0.1, 0.0], np.zeros(3), FEET, GaitState())
+    assert good.status == STATUS_OK
+    with caplog.at_level(logging.WARNING, logger="balance_mpc.planner"):
+        kept, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, good)
+    assert c.stats.qp_solves + CLARABEL_QP_COST * c.stats.clarabel_solves <= budget
+    assert kept.status == STATUS_KEPT_LAST_PLAN and kept.start_time_s == 0.0
+    assert "keeping the last good plan" in caplog.text
+    lost, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, None)
+    assert c.stats.budget_used <= budget and c.stats.clarabel_solves >= 1
+    assert lost.status == STATUS_UNRECOVERABLE

@@ -48,8 +48,9 @@ def test_accepted_osqp_solutions_are_optimal():
     two warm duration searches) has Clarabel's optimal cost to 1e-7 (relative, with
     Clarabel at its default 1e-8 tolerances), meets every constraint to 1e-6 in
     physical units (m, m/s, m/s^2, N m), and is at Clarabel's minimiser to 1e-4 m in
-    the step positions."""
-    core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters())
+    the step positions. (The converged search, no budget of QPs per tick: it solves
+    more QPs of the same kinds than the real-time iteration.)"""
+    core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters(max_qps_per_tick=None))
     solved = planner_qps(core)
     accepted = [(qp, s) for qp, s in solved if s.success and s.solver == "osqp"]
     assert len(accepted) >= 10
@@ -102,3 +103,44 @@ def test_failures_and_rejections_go_to_clarabel():
     bad = core.problem.build(far, standing)
     fail = cache.solve(bad, standing.key())
     assert not fail.success and "clarabel" in fail.status
+
+
+def test_a_turned_away_answer_is_refined_before_clarabel():
+    """An OSQP answer turned away after polishing (here: ADMM stopped at a loose 0.1
+    tolerance, so the polishing guessed a wrong active set) gets a second OSQP pass
+    (`refine_osqp`: ADMM on from its iterate, to 1e-5, and polished again), which is
+    judged on the same terms and here accepted, at Clarabel's optimum; the cache's
+    `solve(..., refine=True)` does the same without a Clarabel solve, and without
+    `refine` goes to Clarabel."""
+    core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters())
+    sch = core.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT)
+    state = MeasuredState(com=np.array([X0, 0.6, 0.0]), trunk=np.zeros(3),
+                          feet=np.zeros((2, 3)))
+    qp = core.problem.build(state, sch)
+    reference = clarabel_reference(qp)[0]
+    cache = QpSolverCache()
+    ws = cache.workspace(sch.key(), qp.pattern)
+    ws.set_qp(qp)
+    ws.solve_osqp()
+    ws._osqp.update_settings(eps_abs=0.1, eps_rel=0.1)
+    first = ws.solve_osqp(warm_start=np.zeros(qp.num_variables))
+    assert not first.success and "not polished" in first.status
+    refined = ws.refine_osqp(first)
+    assert refined.success and refined.solver == "osqp (refined)"
+    assert refined.iterations > first.iterations
+    assert refined.cost == pytest.approx(reference, rel=1e-7)
+    assert qp.max_violation(refined.x) <= 1e-6
+    ws._osqp.update_settings(eps_abs=0.1, eps_rel=0.1)  # refine_osqp restored 1e-3
+    sol = cache.solve(qp, sch.key(), warm_start=np.zeros(qp.num_variables), refine=True)
+    assert sol.success and sol.solver == "osqp (refined)"
+    assert sol.cost == pytest.approx(reference, rel=1e-7)
+    # Without `refine` (the converged search) the same answer goes to Clarabel at once
+    # (a new cache, brought to the same point as the first).
+    cache = QpSolverCache()
+    ws = cache.workspace(sch.key(), qp.pattern)
+    ws.set_qp(qp)
+    ws.solve_osqp()
+    ws._osqp.update_settings(eps_abs=0.1, eps_rel=0.1)
+    sol = cache.solve(qp, sch.key(), warm_start=np.zeros(qp.num_variables))
+    assert sol.success and sol.clarabel_solves == 1 and sol.refine_solves == 0
+    assert sol.cost == pytest.approx(reference, rel=1e-7)

@@ -18,7 +18,8 @@ from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoD
 
 from balance_mpc.models import quintic
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_core import BalanceMpcCore, Candidate, GaitState
+from balance_mpc.systems.mpc_core import (DOUBLE_SUPPORT, BalanceMpcCore, Candidate,
+                                          GaitState)
 from balance_mpc.systems.mpc_problem import MeasuredState
 from balance_mpc.systems.plan import RIGHT
 from balance_mpc.systems.step_timing_reference import (IpoptReference, _Problem, exact_qp_cost,
@@ -238,3 +239,61 @@ def test_reference_without_stepping_on():
     best_cost, best_d1 = min(scan)
     assert ref.cost <= best_cost * (1 + 1e-4)
     assert abs(ref.d1 - best_d1) <= 0.005 + 1e-9
+
+
+RTI_BUDGET = 6
+RTI_TICKS = 60
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_real_time_iteration_converges_on_a_frozen_state(name):
+    """The real-time iteration (`iterate_durations`, at most RTI_BUDGET QP solves a
+    tick, Clarabel counted), repeated on a frozen state from what the planner's ticks
+    start (a cold search from double support, a warm one around the step's durations
+    in a swing), reaches the Ipopt reference's durations to 0.01 s and its cost to
+    1e-3 relative within RTI_TICKS ticks, and stays there (the last 5 ticks); every
+    tick is within its budget; and the search it carries, remade from its data alone
+    (no cached generator), is the cached one."""
+    ref = Solve(name).reference
+    alpha3, state, gait, t = CASES[name]
+    core = BalanceMpcCore(BODY, CostWeights(alpha3=alpha3),
+                          MpcParameters(max_qps_per_tick=RTI_BUDGET))
+    d = core.mpc.step_duration_s
+    in_swing = gait.swing_foot != DOUBLE_SUPPORT
+    search = core.new_search(gait, t, True, gait.durations_s if in_swing else (d, d),
+                             cold=not in_swing)
+    close, ends = [], []
+    for k in range(RTI_TICKS):
+        with core.tick() as stats:
+            c = core.iterate_durations(state, gait, t, RIGHT, search)
+        assert stats.budget_used <= RTI_BUDGET
+        search = c.search
+        ends.append(search.cold)
+        close.append(abs(c.d1 - ref.d1) <= DURATION_TOLERANCE_S
+                     and abs(c.d2 - ref.d2) <= DURATION_TOLERANCE_S
+                     and abs(c.cost - ref.cost) <= COST_TOLERANCE * ref.cost)
+    assert not ends[-1], "the cold search has not ended"  # (a warm one follows it)
+    assert close[-5:] == [True] * 5, (c.d1, c.d2, c.cost, ref.d1, ref.d2, ref.cost, close)
+    cached = core._resume(search)
+    core._live = None
+    replayed = core._resume(search)
+    assert replayed is not cached and replayed.values == cached.values
+    assert replayed.pending == cached.pending and replayed.done == cached.done
+
+
+def test_real_time_iteration_with_a_large_budget_ends_each_tick():
+    """With a budget larger than a whole search, a tick on a frozen state still ends
+    (one warm search after the one that finished, not a loop over cached points) and
+    stays at the Ipopt reference."""
+    ref = Solve("rest_0.8").reference
+    alpha3, state, gait, t = CASES["rest_0.8"]
+    core = BalanceMpcCore(BODY, CostWeights(alpha3=alpha3),
+                          MpcParameters(max_qps_per_tick=400))
+    search = core.new_search(gait, t, True, (0.3, 0.3), cold=True)
+    for _ in range(3):
+        with core.tick() as stats:
+            c = core.iterate_durations(state, gait, t, RIGHT, search)
+        search = c.search
+        assert not search.cold and stats.budget_used < 400
+        assert abs(c.d1 - ref.d1) <= DURATION_TOLERANCE_S
+        assert abs(c.cost - ref.cost) <= COST_TOLERANCE * ref.cost
