@@ -29,8 +29,8 @@
    when no schedule is feasible (checked with a second solver) the state is reported as
    unrecoverable.
 
-Every kind of schedule's QP workspace is set up when the core is made, so that no
-tick pays for a solver's setup.
+With a budget every kind of schedule's QP workspace is set up when the core is made,
+so that no tick pays for a solver's setup.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import List, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -199,8 +199,10 @@ class BalanceMpcCore:
 
     def _prepare_workspaces(self) -> None:
         """Sets up the QP workspace of every kind of schedule (standing, stepping on,
-        stopping, grouping) once, on a body at rest, so that no tick pays for a
-        solver's setup."""
+        stopping, grouping) once, on a body at rest, so that no tick of the real-time
+        iteration pays for a solver's setup. (Not without a budget: OSQP's scaling is
+        fixed at its setup, and the converged search keeps the answers it has always
+        given, its workspaces set up on the first QP of each kind.)"""
         at_rest = MeasuredState(com=np.array([self.body.standing_com_from_ankle_m, 0, 0]),
                                 trunk=np.zeros(3), feet=np.zeros((2, 3)))
         gait, d = GaitState(), self.mpc.step_duration_s
