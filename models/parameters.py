@@ -18,10 +18,12 @@ GRAVITY = 9.81
 """Norm of gravity (m/s^2): the value the paper's numbers are consistent with."""
 
 
-CLARABEL_QP_COST = 2
-"""What one Clarabel solve counts for in `MpcParameters.max_qps_per_tick`, in QP solves:
-on the Fig 5 run (benchmarks/planner_tick.py) a QP costs ~0.6 ms to build and ~1 ms
-in warm-started OSQP, a Clarabel solve ~3 ms (medians)."""
+CLARABEL_QP_COST = 1
+"""What one Clarabel solve counts for in `MpcParameters.max_qps_per_tick`, in QP solves.
+Under a budget Clarabel is called directly (`QpWorkspace.solve_clarabel`), and on the
+QPs of the Fig 5 run it takes 1.1x the median warm-started OSQP solve, which itself is
+stopped at `REAL_TIME_OSQP_MAX_ITER` iterations (medians measured in one run; Drake's
+ClarabelSolver, used without a budget, takes 3.4x the direct call)."""
 
 
 def _finite(x) -> bool:
@@ -182,8 +184,10 @@ class MpcParameters:
             convergence (`BalanceMpcCore.optimize_durations`). An integer: the
             real-time iteration (`BalanceMpcCore.decide_within_budget`), at most this
             many QP solves per tick, a Clarabel solve counting as `CLARABEL_QP_COST`
-            of them (a count, not a wall-clock deadline, so that a run does not
-            depend on the machine's load); the search goes on over the following
+            of them, each solve bounded (OSQP stopped at
+            `qp_solver.REAL_TIME_OSQP_MAX_ITER` iterations, Clarabel called
+            directly): a count, not a wall-clock deadline, so that a run does not
+            depend on the machine's load. The search goes on over the following
             ticks from where it stopped (on a state that holds still it ends at
             the converged search's answer). At least 1 + CLARABEL_QP_COST. Not the
             default yet: see the README (the whole-body closed loop has not been

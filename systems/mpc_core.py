@@ -151,14 +151,12 @@ class TickStats:
 
     Attributes:
         qp_solves: QPs built and solved (OSQP, then Clarabel when needed).
-        refine_solves: second OSQP passes (`QpWorkspace.refine_osqp`).
         clarabel_solves: how many of them went to Clarabel.
         qp_time_s: solvers' wall time (s).
         build_time_s: QP building wall time (s).
     """
 
     qp_solves: int = 0
-    refine_solves: int = 0
     clarabel_solves: int = 0
     qp_time_s: float = 0.0
     build_time_s: float = 0.0
@@ -167,7 +165,7 @@ class TickStats:
     @property
     def budget_used(self) -> int:
         """The tick's count against `MpcParameters.max_qps_per_tick`."""
-        return self.qp_solves + self.refine_solves + CLARABEL_QP_COST * self.clarabel_solves
+        return self.qp_solves + CLARABEL_QP_COST * self.clarabel_solves
 
 
 class BalanceMpcCore:
@@ -276,9 +274,8 @@ class BalanceMpcCore:
         self.stats.build_time_s += time.perf_counter() - start
         sol = self.solvers.solve(qp, schedule.key(), verify_failure=verify_failure,
                                  allow_clarabel=clarabel, budget=self.budget_left(),
-                                 refine=self._budget is not None)
+                                 real_time=self._budget is not None)
         self.stats.qp_solves += 1
-        self.stats.refine_solves += sol.refine_solves
         self.stats.clarabel_solves += sol.clarabel_solves
         self.stats.qp_time_s += sol.solve_time_s
         return Candidate(d1, d2, schedule, qp, sol)
@@ -323,7 +320,8 @@ class BalanceMpcCore:
         if cand.solution.success or cand.qp is None or cand.solution.clarabel_solves \
                 or self.budget_left() < CLARABEL_QP_COST:
             return cand
-        sol = self.solvers.recheck(cand.qp, cand.schedule.key(), cand.solution)
+        sol = self.solvers.recheck(cand.qp, cand.schedule.key(), cand.solution,
+                                   real_time=self._budget is not None)
         self.stats.clarabel_solves += sol.clarabel_solves
         self.stats.qp_time_s += sol.solve_time_s - cand.solution.solve_time_s
         return dataclasses.replace(cand, solution=sol)
@@ -554,7 +552,10 @@ class BalanceMpcCore:
         if first is not None:
             cache[key(first.d1, first.d2)] = first
             center = (first.d1, first.d2)
-        best = evaluate(*center)
+        # The centre is what the tick will most likely execute: a failure OSQP did not
+        # settle in its bounded iterations is checked by Clarabel, so that a poorer
+        # point of the search does not win by default.
+        best = evaluate(*center, verify=True)
         if best is None:  # no budget at all: nothing evaluated
             return None
         live = self._resume(search)
@@ -877,8 +878,15 @@ class BalanceMpcCore:
         probe = self.solve_schedule(state, self.schedule_for(gait, t, d, d, foot), d, d,
                                     clarabel=False)
         found_point = not math.isnan(stand.solution.violation)  # OSQP had an answer
-        if not stand.solution.success and (found_point or not (
-                probe.solution.success and self.first_length(probe, feet_x) >= threshold)):
+
+        def step_pays(c: Candidate) -> bool:
+            return c.solution.success and self.first_length(c, feet_x) >= threshold
+
+        if not stand.solution.success and not found_point and not probe.solution.success:
+            # Neither settled in OSQP's iterations, standing without even an answer:
+            # at a push the step is the likely way out, so Clarabel checks it first.
+            probe = self.recheck(probe)
+        if not stand.solution.success and (found_point or not step_pays(probe)):
             stand = self.recheck(stand)
         step = probe
         if not (stand.solution.success and (self.first_length(probe, feet_x)

@@ -26,9 +26,15 @@ in physical units); the polished solutions turned away missed a constraint by 2e
 more and had costs up to 3 % off (tests/systems/test_qp_solver.py checks the
 agreement, to 1e-7 in cost and 1e-6 in the constraints).
 
-Under the planner's budget of QP solves per tick (`MpcParameters.max_qps_per_tick`)
-Clarabel may be left out (`solve(..., allow_clarabel=False)`, checked later by
-`recheck`): an answer OSQP does not accept is then a failure, never a solution.
+Under the planner's budget of QP solves per tick (`MpcParameters.max_qps_per_tick`) a
+solve is bounded (`solve(..., real_time=True)`): OSQP gets at most
+`REAL_TIME_OSQP_MAX_ITER` iterations, and an answer it does not settle goes to Clarabel
+called directly (the `clarabel` package, `QpWorkspace.solve_clarabel`, on the same
+scaled rows), whose interior point takes 8-16 iterations whatever the active set. That
+keeps a QP's cost within about twice a warm OSQP solve, where the ADMM iterations of a
+QP just after a push run to hundreds. Clarabel may also be left out
+(`solve(..., allow_clarabel=False)`, checked later by `recheck`): an answer OSQP does
+not accept is then a failure, never a solution.
 """
 
 from __future__ import annotations
@@ -39,8 +45,10 @@ import time
 from dataclasses import dataclass
 from typing import Dict, Optional
 
+import clarabel
 import numpy as np
 import osqp
+import scipy.sparse as sp
 from pydrake.solvers import (ClarabelSolver, IpoptSolver, MathematicalProgram,
                              OsqpSolver, SolutionResult, SolverOptions)
 
@@ -82,18 +90,30 @@ optimum. Measured on the accepted solutions of the Fig 5 run and a 0.9 m/s push:
 stationarity below 2e-12, gap below 2e-15. (About 1 polished solution in 100 is
 optimal but comes with inexact multipliers, stationarity ~1e-3: it goes to Clarabel.)"""
 
-REFINE_SETTINGS = dict(eps_abs=1e-5, eps_rel=1e-5, max_iter=400)
-"""A second OSQP pass for an answer turned away after polishing (`refine_osqp`): ADMM
-goes on from its last iterate to these tolerances and polishes again, so that the
-active set it guesses is the right one more often. Measured on the Fig 5 run: of the
-23 polished answers turned away, 19 pass on the second pass (at Clarabel's cost to
-8e-10), in a median of 105 more iterations; the others go to Clarabel as before."""
+REAL_TIME_OSQP_MAX_ITER = 60
+"""OSQP's iterations per solve under a budget of QP solves (`solve(..., real_time=True)`).
+Measured on the real-time iteration's Fig 5 run: outside the push the warm-started QPs
+settle in a median of 25 iterations; on the ticks just after the push they need
+55-480 (1-10 ms), where Clarabel called directly takes ~1.3 ms. Past 60 iterations
+Clarabel is the cheaper way to the answer."""
 
 CLARABEL_OPTIONS = {"iterative_refinement_enable": 0}
 """Clarabel without iterative refinement of its Newton steps: 35 % faster on these QPs
 (3.4 ms instead of 5.4, median), with the same verdicts and costs to 4e-9 (relative) on
 every QP of the Fig 5 run. A solve that does not end in a solution or an infeasibility
-certificate is redone with Clarabel's defaults."""
+certificate is redone with Clarabel's defaults. The same holds for the direct calls
+(`QpWorkspace.solve_clarabel`)."""
+
+
+def _clarabel_settings(refinement: bool):
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.iterative_refinement_enable = refinement
+    return settings
+
+
+_CLARABEL_FAST = _clarabel_settings(False)
+_CLARABEL_DEFAULT = _clarabel_settings(True)
 
 CLARABEL_FEASIBILITY_TOL = 1e-5
 """Largest violation (physical units) of a Clarabel solution taken as a solution."""
@@ -116,8 +136,6 @@ class QpSolution:
         polished: OSQP's polishing succeeded; always True for the interior-point
             solvers.
         violation: OSQP's worst violation on its scaled rows (nan for other solvers).
-        refine_solves: 1 when an answer turned away got a second OSQP pass
-            (`QpWorkspace.refine_osqp`), else 0.
         clarabel_solves: how many Clarabel solves it took (0, or 1 for a solve that
             went to Clarabel; a re-solve at Clarabel's defaults counts as part of it).
     """
@@ -132,7 +150,6 @@ class QpSolution:
     polished: bool = True
     violation: float = float("nan")
     clarabel_solves: int = 0
-    refine_solves: int = 0
 
 
 class QpWorkspace:
@@ -148,6 +165,8 @@ class QpWorkspace:
         self.nx, self.nc = pattern.nx, pattern.nc
         self.setups = 0
         self._osqp: Optional[osqp.OSQP] = None
+        self._max_iter = OSQP_SETTINGS["max_iter"]
+        self._clarabel_structures: Dict[bytes, tuple] = {}
         self._last_x: Optional[np.ndarray] = None
         self._last_y: Optional[np.ndarray] = None
         self._qp = None
@@ -235,11 +254,16 @@ class QpWorkspace:
             self._osqp_current = True
         self.sync_program()
 
-    def solve_osqp(self, warm_start: Optional[np.ndarray] = None) -> QpSolution:
+    def solve_osqp(self, warm_start: Optional[np.ndarray] = None,
+                   max_iter: int = OSQP_SETTINGS["max_iter"]) -> QpSolution:
         """The fast path: update the persistent OSQP workspace and solve, warm-started.
 
         Successful only when the solution is polished and within `FEASIBILITY_TOL` of
         every (scaled) constraint.
+
+        Args:
+            warm_start: a primal guess (defaults to this workspace's last solution).
+            max_iter: OSQP's iteration limit for this solve.
         """
         start = time.perf_counter()
         if self._osqp is None:
@@ -253,6 +277,9 @@ class QpWorkspace:
         else:
             self._osqp.update(Px=self._Ps, q=self._qs, Ax=self._As, l=self._ls,
                               u=self._us)
+        if max_iter != self._max_iter:
+            self._osqp.update_settings(max_iter=max_iter)
+            self._max_iter = max_iter
         x0 = warm_start if warm_start is not None else self._last_x
         if x0 is not None and x0.shape == (self.nx,):
             if self._last_y is not None:
@@ -266,24 +293,83 @@ class QpWorkspace:
                           iterations, time.perf_counter() - start,
                           polished=polished, violation=viol)
 
-    def refine_osqp(self, first: QpSolution) -> QpSolution:
-        """A second OSQP pass on the current QP after an answer `first` that was turned
-        away after polishing (not polished, a violated row, or the KKT check): ADMM
-        goes on from where it stopped, to `REFINE_SETTINGS`' tighter tolerances, and
-        polishes again. The result is judged on the same terms as any other."""
+    def solve_clarabel(self) -> QpSolution:
+        """Clarabel, called directly (the `clarabel` package), on the current QP: the
+        scaled rows OSQP sees, split into equalities (l = u) and one-sided
+        inequalities, infinite bounds left out. About twice as fast as Drake's
+        ClarabelSolver, which builds its problem anew on every Solve (the same QPs
+        and verdicts, costs to 1e-8: tests/systems/test_qp_solver.py). Successful when
+        Clarabel solves it and the solution meets every constraint to
+        `CLARABEL_FEASIBILITY_TOL` (physical units)."""
         start = time.perf_counter()
-        self._osqp.update_settings(**REFINE_SETTINGS)
-        try:
-            res = self._osqp.solve(raise_error=False)
-        finally:
-            self._osqp.update_settings(**{k: OSQP_SETTINGS[k] for k in REFINE_SETTINGS})
-        ok, x, cost, status, polished, viol = self._judge(res)
-        return QpSolution(ok, x if ok else None, cost,
-                          "osqp (refined)", status if ok else
-                          f"{first.status}; refined: {status}",
-                          first.iterations + int(res.info.iter),
-                          first.solve_time_s + time.perf_counter() - start,
-                          polished=polished, violation=viol, refine_solves=1)
+        P, q, A, b, cones = self._clarabel_data()
+        sol = clarabel.DefaultSolver(P, q, A, b, cones, _CLARABEL_FAST).solve()
+        status = str(sol.status)
+        if status not in ("Solved", "PrimalInfeasible"):
+            sol = clarabel.DefaultSolver(P, q, A, b, cones, _CLARABEL_DEFAULT).solve()
+            status = str(sol.status)
+        x = self._s * np.asarray(sol.x, float)
+        ok = status in ("Solved", "AlmostSolved") and bool(np.all(np.isfinite(x))) \
+            and self._qp.max_violation(x) < CLARABEL_FEASIBILITY_TOL
+        return QpSolution(ok, x if ok else None, self._qp.cost(x) if ok else np.inf,
+                          "clarabel (direct)", status, int(sol.iterations),
+                          time.perf_counter() - start)
+
+    def _clarabel_data(self):
+        """(P, q, A, b, cones) of the current scaled QP in Clarabel's form: A x + s = b,
+        s in the zero cone (rows with l = u) then the nonnegative cone (A x <= u, then
+        -A x <= -l, for the finite bounds). The pattern's entries that are zero in this
+        QP are left out: the pattern is the union over a layout's schedules, about
+        five times the entries of one QP, and Clarabel factorises what it is given.
+        Which rows and entries those are depends on the schedule: their CSC structure
+        is computed once per kind and kept (`_clarabel_structure`)."""
+        l, u = self._ls, self._us
+        finite_l, finite_u = l > -_INF, u < _INF
+        eq = finite_l & finite_u & (u == l)
+        a_nz, p_nz = self._As != 0.0, self._Ps != 0.0
+        signature = np.packbits(np.concatenate([eq, finite_l, finite_u, a_nz, p_nz])
+                                ).tobytes()
+        st = self._clarabel_structures.get(signature)
+        if st is None:
+            st = self._clarabel_structures[signature] = self._clarabel_structure(
+                eq, finite_l, finite_u, a_nz, p_nz)
+        a_take, a_sign, a_indices, a_indptr, n_rows, b_take, b_sign, p_take, \
+            p_indices, p_indptr, n_eq = st
+        A = sp.csc_matrix((a_sign * self._As[a_take], a_indices, a_indptr),
+                          shape=(n_rows, self.nx))
+        P = sp.csc_matrix((self._Ps[p_take], p_indices, p_indptr), shape=(self.nx, self.nx))
+        bounds = np.concatenate([u, l])
+        cones = [clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(n_rows - n_eq)]
+        return P, self._qs, A, b_sign * bounds[b_take], cones
+
+    def _clarabel_structure(self, eq, finite_l, finite_u, a_nz, p_nz):
+        """Where `_clarabel_data` takes its entries from, for one set of bound and
+        nonzero masks: (entries of A's data in CSC order, their signs, CSC indices and
+        indptr, number of rows, entries of [u, l] for b and their signs, the same for
+        P's upper triangle, number of equality rows)."""
+        pat, nc = self.pattern, self.nc
+        blocks = ((eq, 1.0, 0), (finite_u & ~eq, 1.0, 0), (finite_l & ~eq, -1.0, nc))
+        take, sign, rows, b_take, b_sign = [], [], [], [], []
+        offset = 0
+        for mask, s, shift in blocks:
+            new_row = np.cumsum(mask) - 1 + offset
+            keep = np.flatnonzero(a_nz & mask[pat.a_rows])
+            take.append(keep)
+            sign.append(np.full(keep.size, s))
+            rows.append(new_row[pat.a_rows[keep]])
+            b_take.append(np.flatnonzero(mask) + shift)
+            b_sign.append(np.full(int(mask.sum()), s))
+            offset += int(mask.sum())
+        take, sign, rows = map(np.concatenate, (take, sign, rows))
+        # CSC order: by column (the pattern's order), then row.
+        order = np.lexsort((rows, pat.a_cols[take]))
+        take, sign, rows = take[order], sign[order], rows[order]
+        indptr = np.searchsorted(pat.a_cols[take], np.arange(self.nx + 1))
+        p_take = np.flatnonzero(p_nz)  # already in CSC order
+        p_indptr = np.searchsorted(pat.p_cols[p_take], np.arange(self.nx + 1))
+        return (take, sign, rows, indptr, offset, np.concatenate(b_take),
+                np.concatenate(b_sign), p_take, pat.p_rows[p_take], p_indptr,
+                int(eq.sum()))
 
     def _judge(self, res):
         """(ok, x, cost, status, polished, violation) of an OSQP result, by the rules
@@ -368,7 +454,7 @@ class QpSolverCache:
     def solve(self, qp, key: tuple, *, verify_failure: bool = True,
               warm_start: Optional[np.ndarray] = None,
               allow_clarabel: bool = True, budget: float = math.inf,
-              refine: bool = False) -> QpSolution:
+              real_time: bool = False) -> QpSolution:
         """Solves a `Qp` (from MpcProblem.build) with OSQP, else with Clarabel.
 
         Args:
@@ -383,48 +469,47 @@ class QpSolverCache:
                 planner's budget of QP solves has no room for one), an OSQP answer
                 that is not accepted is returned as a failure: never believed as a
                 solution, only not re-checked.
-            budget: what this solve may cost, in QP solves: the OSQP solve counts 1,
-                a second OSQP pass for an answer turned away after polishing
-                (`QpWorkspace.refine_osqp`, tried before Clarabel) 1, and a Clarabel
-                solve `CLARABEL_QP_COST`; a step the budget has no room for is left
-                out (Clarabel then as if `allow_clarabel` were False).
-            refine: try that second OSQP pass before Clarabel (the real-time
-                iteration does, to spend less of its budget; the converged search
-                goes to Clarabel at once, as it did before the budget existed, so
-                that its answers do not change with this option).
+            budget: what this solve may cost, in QP solves: the OSQP solve counts 1
+                and a Clarabel solve `CLARABEL_QP_COST`; a Clarabel solve the budget
+                has no room for is left out (as if `allow_clarabel` were False).
+            real_time: a bounded solve, for the real-time iteration: OSQP stops at
+                `REAL_TIME_OSQP_MAX_ITER` iterations and Clarabel is called directly
+                (`QpWorkspace.solve_clarabel`). Without it (the converged search)
+                OSQP has `OSQP_SETTINGS`' 200 iterations and Clarabel goes through
+                Drake's MathematicalProgram, as before the budget existed, so that the
+                default path's answers do not change with this option.
         """
         ws = self.workspace(key, qp.pattern)
         ws.set_qp(qp)
-        sol = ws.solve_osqp(warm_start)
+        if real_time:
+            sol = ws.solve_osqp(warm_start, max_iter=REAL_TIME_OSQP_MAX_ITER)
+        else:
+            sol = ws.solve_osqp(warm_start)
         if sol.success:
             return sol
         found_point = not math.isnan(sol.violation)  # polished or not
-        budget -= 1
-        if refine and found_point and budget >= 1:
-            sol = ws.refine_osqp(sol)
-            budget -= 1
-            if sol.success:
-                return sol
-        if not allow_clarabel or budget < CLARABEL_QP_COST:
+        if not allow_clarabel or budget - 1 < CLARABEL_QP_COST:
             sol.status = f"{sol.status} (not re-checked: no Clarabel in the budget)"
             return sol
         if found_point or verify_failure:
-            return self._clarabel(ws, qp, sol)
+            return self._clarabel(ws, qp, sol, direct=real_time)
         return sol
 
-    def recheck(self, qp, key: tuple, sol: QpSolution) -> QpSolution:
+    def recheck(self, qp, key: tuple, sol: QpSolution, real_time: bool = False
+                ) -> QpSolution:
         """Clarabel on a QP that OSQP (`sol`, from `solve(..., allow_clarabel=False)`)
         did not settle: the check `solve` would have made, made later."""
         if sol.success or sol.clarabel_solves:
             return sol
         ws = self.workspace(key, qp.pattern)
         ws.set_qp(qp)
-        return self._clarabel(ws, qp, sol)
+        return self._clarabel(ws, qp, sol, direct=real_time)
 
     @staticmethod
-    def _clarabel(ws: QpWorkspace, qp, sol: QpSolution) -> QpSolution:
-        """Clarabel on the workspace's QP, after OSQP's `sol`."""
-        second = ws.solve_drake("clarabel")
+    def _clarabel(ws: QpWorkspace, qp, sol: QpSolution, direct: bool) -> QpSolution:
+        """Clarabel on the workspace's QP, after OSQP's `sol`: called directly
+        (`QpWorkspace.solve_clarabel`) or through Drake (`solve_drake`)."""
+        second = ws.solve_clarabel() if direct else ws.solve_drake("clarabel")
         second.solve_time_s += sol.solve_time_s
         second.clarabel_solves = 1
         if second.success and qp.max_violation(second.x) < CLARABEL_FEASIBILITY_TOL:

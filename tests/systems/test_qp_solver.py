@@ -7,7 +7,7 @@ from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParame
 from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
 from balance_mpc.systems.mpc_problem import MeasuredState
 from balance_mpc.systems.plan import RIGHT
-from balance_mpc.systems.qp_solver import QpSolverCache
+from balance_mpc.systems.qp_solver import REAL_TIME_OSQP_MAX_ITER, QpSolverCache
 from balance_mpc.systems.step_timing_reference import exact_qp_solution
 
 B = BodyParameters()
@@ -105,42 +105,58 @@ def test_failures_and_rejections_go_to_clarabel():
     assert not fail.success and "clarabel" in fail.status
 
 
-def test_a_turned_away_answer_is_refined_before_clarabel():
-    """An OSQP answer turned away after polishing (here: ADMM stopped at a loose 0.1
-    tolerance, so the polishing guessed a wrong active set) gets a second OSQP pass
-    (`refine_osqp`: ADMM on from its iterate, to 1e-5, and polished again), which is
-    judged on the same terms and here accepted, at Clarabel's optimum; the cache's
-    `solve(..., refine=True)` does the same without a Clarabel solve, and without
-    `refine` goes to Clarabel."""
+def test_direct_clarabel_agrees_with_drakes():
+    """Clarabel called directly (`solve_clarabel`, the real-time iteration's second
+    solver) gives the verdicts and optima of Clarabel through Drake (the converged
+    search's) on the planner's QPs of a push recovery, and on an infeasible QP."""
+    core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters(max_qps_per_tick=None))
+    qps = [qp for qp, _ in planner_qps(core)]
+    far = MeasuredState(com=np.array([1.0, 3.0, 0.0]), trunk=np.zeros(3),
+                        feet=np.zeros((2, 3)))
+    standing = core.schedule_for(GaitState(), 0.0, 1.0, 1.0, None)
+    qps.append(core.problem.build(far, standing))
+    assert len(qps) >= 20
+    cache = QpSolverCache()
+    verdicts = []
+    for qp in qps:
+        ws = cache.workspace(("any",), qp.pattern)
+        ws.set_qp(qp)
+        direct, drake = ws.solve_clarabel(), ws.solve_drake("clarabel")
+        verdicts.append(direct.success)
+        assert direct.success == drake.success, (direct.status, drake.status)
+        assert direct.solver == "clarabel (direct)"
+        if direct.success:
+            assert direct.cost == pytest.approx(drake.cost, rel=1e-7, abs=1e-9)
+            assert qp.max_violation(direct.x) <= 1e-6
+        else:
+            assert direct.status == "PrimalInfeasible" and direct.x is None
+    assert not verdicts[-1] and sum(verdicts) >= 15
+
+
+def test_real_time_solves_are_bounded():
+    """`solve(..., real_time=True)` (the real-time iteration's) stops OSQP at
+    `REAL_TIME_OSQP_MAX_ITER` iterations and hands the QP to Clarabel called directly,
+    at the same optimum; the next solve without it has OSQP's 200 iterations again."""
     core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters())
     sch = core.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT)
-    state = MeasuredState(com=np.array([X0, 0.6, 0.0]), trunk=np.zeros(3),
+    state = MeasuredState(com=np.array([X0, 0.9, 0.0]), trunk=np.zeros(3),
                           feet=np.zeros((2, 3)))
     qp = core.problem.build(state, sch)
     reference = clarabel_reference(qp)[0]
+    cold = np.zeros(qp.num_variables)
     cache = QpSolverCache()
-    ws = cache.workspace(sch.key(), qp.pattern)
-    ws.set_qp(qp)
-    ws.solve_osqp()
-    ws._osqp.update_settings(eps_abs=0.1, eps_rel=0.1)
-    first = ws.solve_osqp(warm_start=np.zeros(qp.num_variables))
-    assert not first.success and "not polished" in first.status
-    refined = ws.refine_osqp(first)
-    assert refined.success and refined.solver == "osqp (refined)"
-    assert refined.iterations > first.iterations
-    assert refined.cost == pytest.approx(reference, rel=1e-7)
-    assert qp.max_violation(refined.x) <= 1e-6
-    ws._osqp.update_settings(eps_abs=0.1, eps_rel=0.1)  # refine_osqp restored 1e-3
-    sol = cache.solve(qp, sch.key(), warm_start=np.zeros(qp.num_variables), refine=True)
-    assert sol.success and sol.solver == "osqp (refined)"
-    assert sol.cost == pytest.approx(reference, rel=1e-7)
-    # Without `refine` (the converged search) the same answer goes to Clarabel at once
-    # (a new cache, brought to the same point as the first).
-    cache = QpSolverCache()
-    ws = cache.workspace(sch.key(), qp.pattern)
-    ws.set_qp(qp)
-    ws.solve_osqp()
-    ws._osqp.update_settings(eps_abs=0.1, eps_rel=0.1)
-    sol = cache.solve(qp, sch.key(), warm_start=np.zeros(qp.num_variables))
-    assert sol.success and sol.clarabel_solves == 1 and sol.refine_solves == 0
-    assert sol.cost == pytest.approx(reference, rel=1e-7)
+    full = cache.solve(qp, sch.key(), warm_start=cold)
+    # The test means something only if OSQP needs more than the real-time limit here.
+    assert full.solver == "osqp" and full.iterations > REAL_TIME_OSQP_MAX_ITER
+    bounded = cache.solve(qp, sch.key(), warm_start=cold, real_time=True)
+    assert bounded.success and bounded.solver == "clarabel (direct)"
+    assert bounded.clarabel_solves == 1
+    assert bounded.cost == pytest.approx(reference, rel=1e-7)
+    stopped = cache.workspace(sch.key(), qp.pattern).solve_osqp(
+        cold, max_iter=REAL_TIME_OSQP_MAX_ITER)
+    assert not stopped.success and stopped.iterations == REAL_TIME_OSQP_MAX_ITER
+    again = cache.solve(qp, sch.key(), warm_start=cold)
+    assert again.solver == "osqp" and again.iterations > REAL_TIME_OSQP_MAX_ITER
+    # Without room for Clarabel in the budget the bounded solve is a failure.
+    short = cache.solve(qp, sch.key(), warm_start=cold, real_time=True, budget=1)
+    assert not short.success and "no Clarabel in the budget" in short.status
