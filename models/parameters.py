@@ -21,9 +21,9 @@ GRAVITY = 9.81
 CLARABEL_QP_COST = 1
 """What one Clarabel solve counts for in `MpcParameters.max_qps_per_tick`, in QP solves.
 Under a budget Clarabel is called directly (`QpWorkspace.solve_clarabel`), and on the
-QPs of the Fig 5 run it takes 1.1x the median warm-started OSQP solve, which itself is
-stopped at `REAL_TIME_OSQP_MAX_ITER` iterations (medians measured in one run; Drake's
-ClarabelSolver, used without a budget, takes 3.4x the direct call)."""
+QPs of the Fig 5 run it takes 1.1x the median warm-started OSQP solve (medians measured
+in one run; Drake's ClarabelSolver, used without a budget, takes 3.4x the direct
+call)."""
 
 
 def _finite(x) -> bool:
@@ -184,10 +184,9 @@ class MpcParameters:
             convergence (`BalanceMpcCore.optimize_durations`). An integer: the
             real-time iteration (`BalanceMpcCore.decide_within_budget`), at most this
             many QP solves per tick, a Clarabel solve counting as `CLARABEL_QP_COST`
-            of them, each solve bounded (OSQP stopped at
-            `qp_solver.REAL_TIME_OSQP_MAX_ITER` iterations, Clarabel called
-            directly): a count, not a wall-clock deadline, so that a run does not
-            depend on the machine's load. The search goes on over the following
+            of them (called directly, `qp_solver.QpWorkspace.solve_clarabel`): a
+            count, not a wall-clock deadline, so that a run does not depend on the
+            machine's load. The search goes on over the following
             ticks from where it stopped (on a state that holds still it ends at
             the converged search's answer). At least 1 + CLARABEL_QP_COST. Not the
             default yet: see the README (the whole-body closed loop has not been

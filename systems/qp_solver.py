@@ -27,14 +27,12 @@ more and had costs up to 3 % off (tests/systems/test_qp_solver.py checks the
 agreement, to 1e-7 in cost and 1e-6 in the constraints).
 
 Under the planner's budget of QP solves per tick (`MpcParameters.max_qps_per_tick`) a
-solve is bounded (`solve(..., real_time=True)`): OSQP gets at most
-`REAL_TIME_OSQP_MAX_ITER` iterations, and an answer it does not settle goes to Clarabel
-called directly (the `clarabel` package, `QpWorkspace.solve_clarabel`, on the same
-scaled rows), whose interior point takes 8-16 iterations whatever the active set. That
-keeps a QP's cost within about twice a warm OSQP solve, where the ADMM iterations of a
-QP just after a push run to hundreds. Clarabel may also be left out
-(`solve(..., allow_clarabel=False)`, checked later by `recheck`): an answer OSQP does
-not accept is then a failure, never a solution.
+QP OSQP does not settle goes to Clarabel called directly (`solve(..., real_time=True)`:
+the `clarabel` package, `QpWorkspace.solve_clarabel`, on the same scaled rows), 3.4x
+faster than through Drake, whose ClarabelSolver builds its problem anew on every
+Solve; its interior point takes 8-16 iterations whatever the active set. Clarabel may
+also be left out (`solve(..., allow_clarabel=False)`, checked later by `recheck`): an
+answer OSQP does not accept is then a failure, never a solution.
 """
 
 from __future__ import annotations
@@ -89,13 +87,6 @@ stationarity |P x + q + A'y|_inf <= KKT_TOL (scaled problem) and a complementari
 optimum. Measured on the accepted solutions of the Fig 5 run and a 0.9 m/s push:
 stationarity below 2e-12, gap below 2e-15. (About 1 polished solution in 100 is
 optimal but comes with inexact multipliers, stationarity ~1e-3: it goes to Clarabel.)"""
-
-REAL_TIME_OSQP_MAX_ITER = 60
-"""OSQP's iterations per solve under a budget of QP solves (`solve(..., real_time=True)`).
-Measured on the real-time iteration's Fig 5 run: outside the push the warm-started QPs
-settle in a median of 25 iterations; on the ticks just after the push they need
-55-480 (1-10 ms), where Clarabel called directly takes ~1.3 ms. Past 60 iterations
-Clarabel is the cheaper way to the answer."""
 
 CLARABEL_OPTIONS = {"iterative_refinement_enable": 0}
 """Clarabel without iterative refinement of its Newton steps: 35 % faster on these QPs
@@ -165,7 +156,6 @@ class QpWorkspace:
         self.nx, self.nc = pattern.nx, pattern.nc
         self.setups = 0
         self._osqp: Optional[osqp.OSQP] = None
-        self._max_iter = OSQP_SETTINGS["max_iter"]
         self._clarabel_structures: Dict[bytes, tuple] = {}
         self._last_x: Optional[np.ndarray] = None
         self._last_y: Optional[np.ndarray] = None
@@ -254,8 +244,7 @@ class QpWorkspace:
             self._osqp_current = True
         self.sync_program()
 
-    def solve_osqp(self, warm_start: Optional[np.ndarray] = None,
-                   max_iter: int = OSQP_SETTINGS["max_iter"]) -> QpSolution:
+    def solve_osqp(self, warm_start: Optional[np.ndarray] = None) -> QpSolution:
         """The fast path: update the persistent OSQP workspace and solve, warm-started.
 
         Successful only when the solution is polished and within `FEASIBILITY_TOL` of
@@ -263,7 +252,6 @@ class QpWorkspace:
 
         Args:
             warm_start: a primal guess (defaults to this workspace's last solution).
-            max_iter: OSQP's iteration limit for this solve.
         """
         start = time.perf_counter()
         if self._osqp is None:
@@ -277,9 +265,6 @@ class QpWorkspace:
         else:
             self._osqp.update(Px=self._Ps, q=self._qs, Ax=self._As, l=self._ls,
                               u=self._us)
-        if max_iter != self._max_iter:
-            self._osqp.update_settings(max_iter=max_iter)
-            self._max_iter = max_iter
         x0 = warm_start if warm_start is not None else self._last_x
         if x0 is not None and x0.shape == (self.nx,):
             if self._last_y is not None:
@@ -472,19 +457,15 @@ class QpSolverCache:
             budget: what this solve may cost, in QP solves: the OSQP solve counts 1
                 and a Clarabel solve `CLARABEL_QP_COST`; a Clarabel solve the budget
                 has no room for is left out (as if `allow_clarabel` were False).
-            real_time: a bounded solve, for the real-time iteration: OSQP stops at
-                `REAL_TIME_OSQP_MAX_ITER` iterations and Clarabel is called directly
+            real_time: the real-time iteration's solve: Clarabel is called directly
                 (`QpWorkspace.solve_clarabel`). Without it (the converged search)
-                OSQP has `OSQP_SETTINGS`' 200 iterations and Clarabel goes through
-                Drake's MathematicalProgram, as before the budget existed, so that the
-                default path's answers do not change with this option.
+                Clarabel goes through Drake's MathematicalProgram, as before the
+                budget existed, so that the default path's answers do not change
+                with this option.
         """
         ws = self.workspace(key, qp.pattern)
         ws.set_qp(qp)
-        if real_time:
-            sol = ws.solve_osqp(warm_start, max_iter=REAL_TIME_OSQP_MAX_ITER)
-        else:
-            sol = ws.solve_osqp(warm_start)
+        sol = ws.solve_osqp(warm_start)
         if sol.success:
             return sol
         found_point = not math.isnan(sol.violation)  # polished or not

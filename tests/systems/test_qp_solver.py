@@ -7,7 +7,7 @@ from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParame
 from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
 from balance_mpc.systems.mpc_problem import MeasuredState
 from balance_mpc.systems.plan import RIGHT
-from balance_mpc.systems.qp_solver import REAL_TIME_OSQP_MAX_ITER, QpSolverCache
+from balance_mpc.systems.qp_solver import QpSolverCache
 from balance_mpc.systems.step_timing_reference import exact_qp_solution
 
 B = BodyParameters()
@@ -133,10 +133,11 @@ def test_direct_clarabel_agrees_with_drakes():
     assert not verdicts[-1] and sum(verdicts) >= 15
 
 
-def test_real_time_solves_are_bounded():
-    """`solve(..., real_time=True)` (the real-time iteration's) stops OSQP at
-    `REAL_TIME_OSQP_MAX_ITER` iterations and hands the QP to Clarabel called directly,
-    at the same optimum; the next solve without it has OSQP's 200 iterations again."""
+def test_real_time_solves_go_to_clarabel_directly():
+    """`solve(..., real_time=True)` (the real-time iteration's) hands a QP OSQP does not
+    settle (here: 3 iterations allowed) to Clarabel called directly, at the same
+    optimum; without it, to Clarabel through Drake; and with no room for Clarabel in
+    the budget the answer is a failure."""
     core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters())
     sch = core.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT)
     state = MeasuredState(com=np.array([X0, 0.9, 0.0]), trunk=np.zeros(3),
@@ -145,18 +146,16 @@ def test_real_time_solves_are_bounded():
     reference = clarabel_reference(qp)[0]
     cold = np.zeros(qp.num_variables)
     cache = QpSolverCache()
-    full = cache.solve(qp, sch.key(), warm_start=cold)
-    # The test means something only if OSQP needs more than the real-time limit here.
-    assert full.solver == "osqp" and full.iterations > REAL_TIME_OSQP_MAX_ITER
-    bounded = cache.solve(qp, sch.key(), warm_start=cold, real_time=True)
-    assert bounded.success and bounded.solver == "clarabel (direct)"
-    assert bounded.clarabel_solves == 1
-    assert bounded.cost == pytest.approx(reference, rel=1e-7)
-    stopped = cache.workspace(sch.key(), qp.pattern).solve_osqp(
-        cold, max_iter=REAL_TIME_OSQP_MAX_ITER)
-    assert not stopped.success and stopped.iterations == REAL_TIME_OSQP_MAX_ITER
-    again = cache.solve(qp, sch.key(), warm_start=cold)
-    assert again.solver == "osqp" and again.iterations > REAL_TIME_OSQP_MAX_ITER
-    # Without room for Clarabel in the budget the bounded solve is a failure.
+    ws = cache.workspace(sch.key(), qp.pattern)
+    ws.set_qp(qp)
+    ws.solve_osqp()
+    ws._osqp.update_settings(max_iter=3)
+    direct = cache.solve(qp, sch.key(), warm_start=cold, real_time=True)
+    assert direct.success and direct.solver == "clarabel (direct)"
+    assert direct.clarabel_solves == 1
+    assert direct.cost == pytest.approx(reference, rel=1e-7)
+    drake = cache.solve(qp, sch.key(), warm_start=cold)
+    assert drake.success and drake.solver == "clarabel"
+    assert drake.cost == pytest.approx(reference, rel=1e-7)
     short = cache.solve(qp, sch.key(), warm_start=cold, real_time=True, budget=1)
     assert not short.success and "no Clarabel in the budget" in short.status
