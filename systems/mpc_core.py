@@ -553,8 +553,8 @@ class BalanceMpcCore:
             cache[key(first.d1, first.d2)] = first
             center = (first.d1, first.d2)
         # The centre is what the tick will most likely execute: a failure OSQP did not
-        # settle in its bounded iterations is checked by Clarabel, so that a poorer
-        # point of the search does not win by default.
+        # settle is checked by Clarabel, so that a poorer point of the search does not
+        # win by default.
         best = evaluate(*center, verify=True)
         if best is None:  # no budget at all: nothing evaluated
             return None

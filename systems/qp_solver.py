@@ -92,8 +92,9 @@ CLARABEL_OPTIONS = {"iterative_refinement_enable": 0}
 """Clarabel without iterative refinement of its Newton steps: 35 % faster on these QPs
 (3.4 ms instead of 5.4, median), with the same verdicts and costs to 4e-9 (relative) on
 every QP of the Fig 5 run. A solve that does not end in a solution or an infeasibility
-certificate is redone with Clarabel's defaults. The same holds for the direct calls
-(`QpWorkspace.solve_clarabel`)."""
+certificate is redone with Clarabel's defaults. The direct calls
+(`QpWorkspace.solve_clarabel`) use the same setting and fallback: on the Fig 5 run's
+233 QPs they give Drake's verdicts, and its costs to 8e-9 (relative)."""
 
 
 def _clarabel_settings(refinement: bool):
@@ -281,7 +282,7 @@ class QpWorkspace:
     def solve_clarabel(self) -> QpSolution:
         """Clarabel, called directly (the `clarabel` package), on the current QP: the
         scaled rows OSQP sees, split into equalities (l = u) and one-sided
-        inequalities, infinite bounds left out. About twice as fast as Drake's
+        inequalities, infinite bounds left out. 3.4x as fast as Drake's
         ClarabelSolver, which builds its problem anew on every Solve (the same QPs
         and verdicts, costs to 1e-8: tests/systems/test_qp_solver.py). Successful when
         Clarabel solves it and the solution meets every constraint to
@@ -305,7 +306,7 @@ class QpWorkspace:
         s in the zero cone (rows with l = u) then the nonnegative cone (A x <= u, then
         -A x <= -l, for the finite bounds). The pattern's entries that are zero in this
         QP are left out: the pattern is the union over a layout's schedules, about
-        five times the entries of one QP, and Clarabel factorises what it is given.
+        six times the entries of one QP, and Clarabel factorises what it is given.
         Which rows and entries those are depends on the schedule: their CSC structure
         is computed once per kind and kept (`_clarabel_structure`)."""
         l, u = self._ls, self._us
@@ -493,7 +494,9 @@ class QpSolverCache:
         second = ws.solve_clarabel() if direct else ws.solve_drake("clarabel")
         second.solve_time_s += sol.solve_time_s
         second.clarabel_solves = 1
-        if second.success and qp.max_violation(second.x) < CLARABEL_FEASIBILITY_TOL:
+        # (solve_clarabel has checked the violation already; solve_drake has not.)
+        if second.success and (direct or qp.max_violation(second.x)
+                               < CLARABEL_FEASIBILITY_TOL):
             _log.debug("OSQP: %s; Clarabel solved it", sol.status)
             return second
         return QpSolution(False, None, np.inf, "osqp+clarabel",
