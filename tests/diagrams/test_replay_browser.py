@@ -24,11 +24,14 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 def screenshot(html_path, png_path, tmp_path, attempts=3, timeout_s=90.0):
     """Headless Chromium's screenshot of a local HTML file (no network).
 
-    Chromium usually takes 3-8 s here, but now and then (one CI run in several) it
-    writes nothing and never exits. So each attempt runs in its own process group with a
-    fresh profile, is over when the PNG is written and has stopped growing (or Chromium
-    exits), and is killed, group and all, after `timeout_s`; then it is tried again, up
-    to `attempts` times. The image is checked by the caller, never here."""
+    The screenshot is taken `--timeout` (8 s) after the page starts loading, or once
+    it has loaded. (With `--virtual-time-budget` instead, Chromium 156 hung without a
+    screenshot on 4 of 6 tries of the whole-body replay, whose animation keeps the page
+    busy; with `--timeout` it wrote one on 5 of 5, in ~3 s.) Should it hang all the
+    same, each attempt runs in its own process group with a fresh profile, is over when
+    the PNG is written and has stopped growing (or Chromium exits), and is killed, group
+    and all, after `timeout_s`; then it is tried again, up to `attempts` times. The
+    image is checked by the caller, never here."""
     assert CHROMIUM, "chromium is needed: apt-get install chromium (CI installs it)"
     log = []
     for attempt in range(attempts):
@@ -37,7 +40,7 @@ def screenshot(html_path, png_path, tmp_path, attempts=3, timeout_s=90.0):
                "--no-first-run", "--disable-background-networking",
                "--disable-component-update", "--disable-sync",
                f"--user-data-dir={tmp_path / f'chrome{attempt}'}", "--window-size=1000,700",
-               "--virtual-time-budget=10000", f"--screenshot={png_path}",
+               "--timeout=8000", f"--screenshot={png_path}",
                f"file://{html_path}"]
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
