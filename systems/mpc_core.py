@@ -242,6 +242,12 @@ class BalanceMpcCore:
         finally:
             self._budget = None
 
+    @property
+    def in_budgeted_tick(self) -> bool:
+        """Inside a tick of the real-time iteration (`tick()` with a budget): its QPs
+        go to Clarabel called directly (`QpSolverCache.solve(..., real_time=True)`)."""
+        return self._budget is not None
+
     def budget_left(self) -> float:
         """QP solves left in this tick's budget (inf without a budget)."""
         cap = self._budget
@@ -274,7 +280,7 @@ class BalanceMpcCore:
         self.stats.build_time_s += time.perf_counter() - start
         sol = self.solvers.solve(qp, schedule.key(), verify_failure=verify_failure,
                                  allow_clarabel=clarabel, budget=self.budget_left(),
-                                 real_time=self._budget is not None)
+                                 real_time=self.in_budgeted_tick)
         self.stats.qp_solves += 1
         self.stats.clarabel_solves += sol.clarabel_solves
         self.stats.qp_time_s += sol.solve_time_s
@@ -321,7 +327,7 @@ class BalanceMpcCore:
                 or self.budget_left() < CLARABEL_QP_COST:
             return cand
         sol = self.solvers.recheck(cand.qp, cand.schedule.key(), cand.solution,
-                                   real_time=self._budget is not None)
+                                   real_time=self.in_budgeted_tick)
         self.stats.clarabel_solves += sol.clarabel_solves
         self.stats.qp_time_s += sol.solve_time_s - cand.solution.solve_time_s
         return dataclasses.replace(cand, solution=sol)

@@ -97,15 +97,17 @@ certificate is redone with Clarabel's defaults. The direct calls
 233 QPs they give Drake's verdicts, and its costs to 8e-9 (relative)."""
 
 
-def _clarabel_settings(refinement: bool):
+def _clarabel_settings(options: dict):
+    """The `clarabel` package's settings: its defaults, quiet, with `options`."""
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    settings.iterative_refinement_enable = refinement
+    for name, value in options.items():
+        setattr(settings, name, type(getattr(settings, name))(value))
     return settings
 
 
-_CLARABEL_FAST = _clarabel_settings(False)
-_CLARABEL_DEFAULT = _clarabel_settings(True)
+_CLARABEL_FAST = _clarabel_settings(CLARABEL_OPTIONS)
+_CLARABEL_DEFAULT = _clarabel_settings({})
 
 CLARABEL_FEASIBILITY_TOL = 1e-5
 """Largest violation (physical units) of a Clarabel solution taken as a solution."""
