@@ -824,10 +824,10 @@ class BalanceMpcCore:
         step) at the search's centre, and the other at the same durations; the
         better (by `decide`'s rule) gets the rest of the budget in
         `iterate_durations` (a warm search of it starts if it was the other).
-        In double support: standing, and a step of the nominal durations; if the
-        step may pay, a cold search starts (`iterate_durations`), the step is taken
-        now if the best point evaluated pays, and the search goes on over the
-        following ticks while the step runs.
+        In double support: standing, and a step of the nominal duration followed by
+        the longest allowed; if the step may pay, a cold search starts
+        (`iterate_durations`), the step is taken now if the best point evaluated
+        pays, and the search goes on over the following ticks while the step runs.
         """
         m = self.mpc
         threshold = m.step_threshold_m
@@ -860,10 +860,17 @@ class BalanceMpcCore:
                 state, self.schedule_for(gait, t, d1, d2, foot, False, direction=side),
                 d1, d2, clarabel=False)
             if not keep.solution.success and not stop.solution.success:
+                # Clarabel checks the searched schedule first, and the other too if
+                # that fails: the tick fails only if both are infeasible (or the
+                # budget has no room left to know).
                 if search.keep_stepping:
                     keep = self.recheck(keep)
+                    if not keep.solution.success:
+                        stop = self.recheck(stop)
                 else:
                     stop = self.recheck(stop)
+                    if not stop.solution.success:
+                        keep = self.recheck(keep)
             keep_wins = self.second_length(keep) >= threshold and better(keep, stop)
             winner = keep if keep_wins else stop
             if not winner.solution.success:
@@ -880,8 +887,14 @@ class BalanceMpcCore:
         stand = self.solve_schedule(state, self.schedule_for(gait, t, 1.0, 1.0, None),
                                     clarabel=False)
         foot = self.choose_swing_foot(feet_x, com, gait)
-        d = m.step_duration_s
-        probe = self.solve_schedule(state, self.schedule_for(gait, t, d, d, foot), d, d,
+        # The probe: a first step of the nominal duration, every later one as long as
+        # allowed (a point of the cold scan's second line). A plan whose second step
+        # is as quick as the first commits the swing to a quick second step that a
+        # few search points a tick do not undo in time; the long one leaves stopping
+        # after this step open (the converged search's answer on the Fig 4 push is
+        # D2 = 0.59 s).
+        d, d2 = m.step_duration_s, m.max_step_duration_s
+        probe = self.solve_schedule(state, self.schedule_for(gait, t, d, d2, foot), d, d2,
                                     clarabel=False)
         found_point = not math.isnan(stand.solution.violation)  # OSQP had an answer
 
@@ -897,7 +910,7 @@ class BalanceMpcCore:
         step = probe
         if not (stand.solution.success and (self.first_length(probe, feet_x)
                                             < 0.5 * threshold or not better(probe, stand))):
-            search = self.new_search(gait, t, True, (d, d), cold=True)
+            search = self.new_search(gait, t, True, (d, d2), cold=True)
             reserve = 1 if self.may_group(com, feet_x) else 0  # for the grouping step
             step = self.iterate_durations(state, gait, t, foot, search, first=probe,
                                           reserve=reserve) or probe

@@ -40,7 +40,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Dict, Optional
 
 import clarabel
@@ -113,6 +113,9 @@ CLARABEL_FEASIBILITY_TOL = 1e-5
 """Largest violation (physical units) of a Clarabel solution taken as a solution."""
 
 _INF = 1e20
+# What an OSQP failure's status says while Clarabel has not checked it (`recheck` takes
+# it off when it does).
+_NOT_RECHECKED = " (not re-checked: no Clarabel in the budget)"
 
 
 @dataclass
@@ -473,7 +476,7 @@ class QpSolverCache:
             return sol
         found_point = not math.isnan(sol.violation)  # polished or not
         if not allow_clarabel or budget - 1 < CLARABEL_QP_COST:
-            sol.status = f"{sol.status} (not re-checked: no Clarabel in the budget)"
+            sol.status = f"{sol.status}{_NOT_RECHECKED}"
             return sol
         if found_point or verify_failure:
             return self._clarabel(ws, qp, sol, direct=real_time)
@@ -487,7 +490,9 @@ class QpSolverCache:
             return sol
         ws = self.workspace(key, qp.pattern)
         ws.set_qp(qp)
-        return self._clarabel(ws, qp, sol, direct=real_time)
+        osqp_status = sol.status.replace(_NOT_RECHECKED, "")  # it is re-checked now
+        return self._clarabel(ws, qp, replace(sol, status=osqp_status),
+                              direct=real_time)
 
     @staticmethod
     def _clarabel(ws: QpWorkspace, qp, sol: QpSolution, direct: bool) -> QpSolution:

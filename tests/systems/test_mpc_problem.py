@@ -305,3 +305,98 @@ def test_unsolvable_tick_within_the_budget(caplog):
     lost, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, None)
     assert c.stats.budget_used <= budget and c.stats.clarabel_solves >= 1
     assert lost.status == STATUS_UNRECOVERABLE
+
+
+def _swinging_core_within_budget(budget=4):
+    """A core with a budget, and the gait after a push tick from double support (a
+    swing in progress), with the push tick's plan."""
+    c = core(max_qps_per_tick=budget)
+    plan, gait = c.plan(0.0, [X0, 0.8, 0.0], np.zeros(3), FEET, GaitState())
+    assert plan.status == STATUS_OK and gait.swing_foot != DOUBLE_SUPPORT
+    return c, plan, gait
+
+
+def test_push_tick_probe_within_the_budget_has_the_longest_later_steps():
+    """In double support, the real-time iteration's first look at a step is a first
+    step of the nominal duration with every later one as long as allowed, and that is
+    where its cold search is centred."""
+    c = core(max_qps_per_tick=4)
+    asked = []
+    solve = c.solve_schedule
+
+    def recording(state, schedule, d1=0.0, d2=0.0, **kwargs):
+        asked.append((len(schedule.steps), d1, d2))
+        return solve(state, schedule, d1, d2, **kwargs)
+
+    c.solve_schedule = recording
+    searches = []
+    new_search = c.new_search
+    c.new_search = lambda *a, **k: searches.append(new_search(*a, **k)) or searches[-1]
+    c.plan(0.0, [X0, 0.8, 0.0], np.zeros(3), FEET, GaitState())
+    m = c.mpc
+    assert asked[0][0] == 0 and asked[1][0] >= 2  # standing, then a step and more
+    assert asked[1][1:] == (m.step_duration_s, m.max_step_duration_s)
+    cold = [s for s in searches if s.cold]
+    assert cold and cold[0].center_s == (m.step_duration_s, m.max_step_duration_s)
+
+
+def test_single_support_tick_rechecks_the_other_schedule_before_failing():
+    """In a swing, within the budget: when OSQP settles neither schedule (stepping on,
+    stopping after this step) and Clarabel finds the searched one infeasible, Clarabel
+    checks the other before the tick is declared infeasible; the plan is then the
+    other's, within the budget, and the failure's status no longer says "not
+    re-checked"."""
+    from balance_mpc.systems.qp_solver import QpSolution
+    c, plan, gait = _swinging_core_within_budget()
+    real_solve = c.solvers.solve
+
+    def osqp_unsettled(qp, key, **kwargs):
+        if kwargs.get("allow_clarabel", True):
+            return real_solve(qp, key, **kwargs)
+        return QpSolution(False, None, np.inf, "osqp",
+                          "maximum iterations reached (not re-checked: no Clarabel in "
+                          "the budget)", 200, 0.0)
+
+    c.solvers.solve = osqp_unsettled
+    rechecked = []
+    real_recheck = c.recheck
+
+    def first_infeasible(cand):
+        rechecked.append((cand.schedule.keep_stepping, cand.solution.status))
+        if len(rechecked) == 1:
+            c.stats.clarabel_solves += 1  # as a Clarabel solve would count
+            return cand.__class__(cand.d1, cand.d2, cand.schedule, cand.qp, QpSolution(
+                False, None, np.inf, "osqp+clarabel",
+                "osqp: maximum iterations reached; clarabel: PrimalInfeasible", 200, 0.0,
+                clarabel_solves=1))
+        return real_recheck(cand)
+
+    c.recheck = first_infeasible
+    new, _ = c.plan(0.05, [X0 + 0.04, 0.75, 0.0], np.zeros(3),
+                    np.array([0, 0, 0, 1, 0.02, 0.3, 0, 0.0]), gait, plan)
+    assert [k for k, _ in rechecked[:2]] in ([True, False], [False, True]), rechecked
+    assert new.status == STATUS_OK, new.status
+    assert c.stats.budget_used <= 4
+
+
+def test_recheck_drops_the_not_rechecked_note():
+    """An OSQP failure left for later says so; once Clarabel has checked it, the
+    status says what both solvers found, without the note."""
+    from balance_mpc.systems.qp_solver import QpSolution
+    c = core()
+    sch = c.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT)
+    cand = c.solve_schedule(standing_state(0.3), sch)
+    unsettled = QpSolution(False, None, np.inf, "osqp", "maximum iterations reached (not "
+                           "re-checked: no Clarabel in the budget)", 200, 0.0)
+    sol = c.solvers.recheck(cand.qp, sch.key(), unsettled, real_time=True)
+    assert sol.success and sol.clarabel_solves == 1
+    # An infeasible QP: the standing schedule 1 m behind the CoM at 3 m/s.
+    hopeless = MeasuredState(com=np.array([1.0, 3.0, 0.0]), trunk=np.zeros(3),
+                             feet=np.zeros((2, 3)))
+    stand = c.schedule_for(GaitState(), 0.0, 1.0, 1.0, None)
+    bad = c.solve_schedule(hopeless, stand, clarabel=False, verify_failure=False)
+    assert bad.qp is not None and not bad.solution.success, bad.solution.status
+    out = c.solvers.recheck(bad.qp, stand.key(), unsettled, real_time=True)
+    assert not out.success and out.clarabel_solves == 1
+    assert "not re-checked" not in out.status and out.status.startswith(
+        "osqp: maximum iterations reached; clarabel:"), out.status
