@@ -29,8 +29,8 @@
    when no schedule is feasible (checked with a second solver) the state is reported as
    unrecoverable.
 
-With a budget every kind of schedule's QP workspace is set up when the core is made,
-so that no tick pays for a solver's setup.
+With a budget the QP workspaces are one per zero pattern (`QpSolverCache`), and those
+a push tick starts with are set up when the core is made.
 """
 
 from __future__ import annotations
@@ -186,7 +186,9 @@ class BalanceMpcCore:
             raise ParameterError(f"mpc = {mpc!r} must be a MpcParameters")
         self.body, self.weights, self.mpc = body, weights, mpc
         self.problem = MpcProblem(body, weights, mpc)
-        self.solvers = QpSolverCache()
+        # The real-time iteration's OSQP workspaces are per zero pattern (cheaper
+        # iterations); the converged search keeps one per gait, and its answers.
+        self.solvers = QpSolverCache(zero_patterns=mpc.max_qps_per_tick is not None)
         self.stats = TickStats()
         self._budget: Optional[int] = None
         # The real-time iteration's live search generator, a cache of the one the
@@ -196,15 +198,19 @@ class BalanceMpcCore:
             self._prepare_workspaces()
 
     def _prepare_workspaces(self) -> None:
-        """Sets up the QP workspace of every kind of schedule (standing, stepping on,
-        stopping, grouping) once, on a body at rest, so that no tick of the real-time
-        iteration pays for a solver's setup. (Not without a budget: OSQP's scaling is
+        """Sets up the QP workspaces a push tick starts with (standing; a step of the
+        nominal duration then the longest, and of the nominal durations; stopping;
+        grouping), on a body at rest, so that the real-time iteration's push tick does
+        not pay for their setup: a workspace is per zero pattern, which the schedule's
+        time grid decides, not the state. (Not without a budget: OSQP's scaling is
         fixed at its setup, and the converged search keeps the answers it has always
         given, its workspaces set up on the first QP of each kind.)"""
         at_rest = MeasuredState(com=np.array([self.body.standing_com_from_ankle_m, 0, 0]),
                                 trunk=np.zeros(3), feet=np.zeros((2, 3)))
         gait, d = GaitState(), self.mpc.step_duration_s
         for schedule in (self.schedule_for(gait, 0.0, 1.0, 1.0, None),
+                         self.schedule_for(gait, 0.0, d, self.mpc.max_step_duration_s,
+                                           RIGHT),
                          self.schedule_for(gait, 0.0, d, d, RIGHT),
                          self.schedule_for(gait, 0.0, d, d, RIGHT, False),
                          self.schedule_for(gait, 0.0, d, d, RIGHT, False,

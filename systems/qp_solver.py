@@ -5,7 +5,9 @@ Every QP of one padded layout has the same sparsity (`mpc_problem.QpPattern`): a
 each QP is then an `update()` of the data arrays and a warm-started `solve()` (Drake's
 OsqpSolver cannot do this: it re-runs OSQP's setup on every Solve). There is one
 workspace per gait (the schedule's key), so that each warm start comes from a QP of
-the same kind.
+the same kind. The real-time iteration's cache (`QpSolverCache(zero_patterns=True)`)
+keeps one per zero pattern instead, given only the entries its QPs fill, the
+workspaces of a gait sharing its warm start.
 
 OSQP sees a preconditioned copy: variables scaled by the QP's `x_scale` (the jerks by
 T^2, which takes OSQP from ~15000 to ~200 iterations on this problem) and constraint
@@ -40,6 +42,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 from typing import Dict, Optional
 
@@ -149,22 +152,50 @@ class QpSolution:
     clarabel_solves: int = 0
 
 
+class WarmStart:
+    """The last OSQP solution (x in physical units, OSQP's multipliers y) of a gait's
+    QPs: a workspace's own, or shared by the workspaces of one gait's zero patterns
+    (every QP of a gait has the same padded layout, whatever its zero pattern)."""
+
+    def __init__(self):
+        self.x: Optional[np.ndarray] = None
+        self.y: Optional[np.ndarray] = None
+
+
 class QpWorkspace:
     """The QPs of one layout and gait: a persistent OSQP workspace (and, for the second
     solver, a MathematicalProgram), both built once.
 
+    With `entries`, OSQP is given only those entries of the pattern: the entries that
+    are nonzero in the QPs of one zero pattern (`QpSolverCache(zero_patterns=True)`).
+    The layout's pattern is the union over all its schedules, about six times what one
+    QP fills, and OSQP's factorisation and every ADMM iteration pay for what they are
+    given.
+
     Args:
         pattern: the layout's `QpPattern`.
+        entries: (indices into P's data, indices into A's data) of the entries OSQP
+            gets, in the pattern's CSC order; None for all of them.
+        warm: the `WarmStart` to read and write (a new one, this workspace's own, if
+            None).
     """
 
-    def __init__(self, pattern):
+    def __init__(self, pattern, entries=None, warm: Optional[WarmStart] = None):
         self.pattern = pattern
         self.nx, self.nc = pattern.nx, pattern.nc
+        self._take = entries
+        if entries is not None:
+            # A subsequence of the pattern's CSC order is still in CSC order.
+            cols = np.arange(self.nx + 1)
+            p_take, a_take = entries
+            self._p_csc = (pattern.p_rows[p_take],
+                           np.searchsorted(pattern.p_cols[p_take], cols))
+            self._a_csc = (pattern.a_rows[a_take],
+                           np.searchsorted(pattern.a_cols[a_take], cols))
+        self.warm = warm if warm is not None else WarmStart()
         self.setups = 0
         self._osqp: Optional[osqp.OSQP] = None
         self._clarabel_structures: Dict[bytes, tuple] = {}
-        self._last_x: Optional[np.ndarray] = None
-        self._last_y: Optional[np.ndarray] = None
         self._qp = None
         self._program_current = False
         self._osqp_current = False
@@ -238,17 +269,27 @@ class QpWorkspace:
             self._program_current = True
         return self.prog
 
-    def setup(self) -> None:
-        """Sets OSQP's workspace and the MathematicalProgram up with the current QP,
-        without solving it (so that the first tick does not pay for it)."""
+    def _setup_osqp(self) -> None:
+        """OSQP's workspace, set up with the current QP (its entries, with `entries`)."""
+        self.setups += 1
+        self._osqp = osqp.OSQP()
+        if self._take is None:
+            P, A = self.pattern.csc_p(self._Ps), self.pattern.csc_a(self._As)
+        else:
+            p_take, a_take = self._take
+            P = sp.csc_matrix((self._Ps[p_take], *self._p_csc), shape=(self.nx, self.nx))
+            A = sp.csc_matrix((self._As[a_take], *self._a_csc), shape=(self.nc, self.nx))
+        self._osqp.setup(P, self._qs, A, self._ls, self._us, **OSQP_SETTINGS)
+
+    def setup(self, program: bool = True) -> None:
+        """Sets OSQP's workspace (and, with `program`, the MathematicalProgram) up with
+        the current QP, without solving it (so that the first tick does not pay for
+        it)."""
         if self._osqp is None:
-            self.setups += 1
-            self._osqp = osqp.OSQP()
-            self._osqp.setup(self.pattern.csc_p(self._Ps), self._qs,
-                             self.pattern.csc_a(self._As), self._ls, self._us,
-                             **OSQP_SETTINGS)
+            self._setup_osqp()
             self._osqp_current = True
-        self.sync_program()
+        if program:
+            self.sync_program()
 
     def solve_osqp(self, warm_start: Optional[np.ndarray] = None) -> QpSolution:
         """The fast path: update the persistent OSQP workspace and solve, warm-started.
@@ -261,20 +302,20 @@ class QpWorkspace:
         """
         start = time.perf_counter()
         if self._osqp is None:
-            self.setups += 1
-            self._osqp = osqp.OSQP()
-            self._osqp.setup(self.pattern.csc_p(self._Ps), self._qs,
-                             self.pattern.csc_a(self._As), self._ls, self._us,
-                             **OSQP_SETTINGS)
+            self._setup_osqp()
         elif self._osqp_current:
             self._osqp_current = False  # set up with this very QP by `setup`
-        else:
+        elif self._take is None:
             self._osqp.update(Px=self._Ps, q=self._qs, Ax=self._As, l=self._ls,
                               u=self._us)
-        x0 = warm_start if warm_start is not None else self._last_x
+        else:
+            p_take, a_take = self._take
+            self._osqp.update(Px=self._Ps[p_take], q=self._qs, Ax=self._As[a_take],
+                              l=self._ls, u=self._us)
+        x0 = warm_start if warm_start is not None else self.warm.x
         if x0 is not None and x0.shape == (self.nx,):
-            if self._last_y is not None:
-                self._osqp.warm_start(x=x0 / self._s, y=self._last_y)
+            if self.warm.y is not None:
+                self._osqp.warm_start(x=x0 / self._s, y=self.warm.y)
             else:
                 self._osqp.warm_start(x=x0 / self._s)
         res = self._osqp.solve(raise_error=False)
@@ -372,7 +413,7 @@ class QpWorkspace:
         x, viol = None, float("nan")
         if ok:
             x = self._s * np.asarray(res.x, float)
-            self._last_x, self._last_y = x.copy(), np.asarray(res.y, float).copy()
+            self.warm.x, self.warm.y = x.copy(), np.asarray(res.y, float).copy()
             viol = self.scaled_violation(x)
             if not polished:
                 ok, status = False, f"{status} (not polished)"
@@ -380,7 +421,7 @@ class QpWorkspace:
                 ok, status = False, f"{status} (violation {viol:.1e})"
         cost = self._qp.cost(x) if ok else np.inf
         if ok:
-            stationarity, gap = self.kkt_residuals(x, self._last_y)
+            stationarity, gap = self.kkt_residuals(x, self.warm.y)
             if stationarity > KKT_TOL or not gap <= KKT_TOL * max(1.0, abs(cost)):
                 ok, cost = False, np.inf
                 status = f"{status} (KKT: stationarity {stationarity:.1e}, gap {gap:.1e})"
@@ -419,28 +460,70 @@ class QpWorkspace:
 
 
 class QpSolverCache:
-    """Workspaces by gait and layout: a QP of a kind seen before reuses its workspace."""
+    """Workspaces by gait and layout: a QP of a kind seen before reuses its workspace.
 
-    def __init__(self):
+    Args:
+        zero_patterns: one OSQP workspace per zero pattern too (the entries a QP fills,
+            which its schedule's time grid decides), given only those entries, the
+            workspaces of a gait sharing its warm start (`WarmStart`). An ADMM
+            iteration then costs about a third, at the price of a setup for each new
+            pattern (the real-time iteration's choice). Without (the default), one
+            workspace per gait and layout over the whole pattern.
+    """
+
+    MAX_ZERO_PATTERN_WORKSPACES = 128
+    """The zero-pattern workspaces kept (the least recently used go first): a long
+    simulation meets new patterns as long as it runs."""
+
+    def __init__(self, zero_patterns: bool = False):
+        self.zero_patterns = zero_patterns
         self._workspaces: Dict[tuple, QpWorkspace] = {}
+        self._warm: Dict[tuple, WarmStart] = {}
+        self._by_zeros: "OrderedDict[tuple, QpWorkspace]" = OrderedDict()
 
     def __len__(self) -> int:
-        return len(self._workspaces)
+        return len(self._workspaces) + len(self._by_zeros)
 
     def workspace(self, key: tuple, pattern) -> QpWorkspace:
-        """The workspace of QPs of gait `key` over `pattern`."""
+        """The workspace of QPs of gait `key` over `pattern` (all its entries)."""
         full = (key, pattern.nx, pattern.nc)
         ws = self._workspaces.get(full)
         if ws is None:
             ws = self._workspaces[full] = QpWorkspace(pattern)
         return ws
 
+    def workspace_for(self, qp, key: tuple) -> QpWorkspace:
+        """The workspace that solves `qp` of gait `key`: the gait's, or with
+        `zero_patterns` the one of `qp`'s zero pattern."""
+        pattern = qp.pattern
+        if not self.zero_patterns:
+            return self.workspace(key, pattern)
+        p_nz, a_nz = qp.P_data != 0.0, qp.A_data != 0.0
+        gait = (key, pattern.nx, pattern.nc)
+        full = gait + (np.packbits(np.concatenate([p_nz, a_nz])).tobytes(),)
+        ws = self._by_zeros.get(full)
+        if ws is None:
+            ws = self._by_zeros[full] = QpWorkspace(
+                pattern, (np.flatnonzero(p_nz), np.flatnonzero(a_nz)),
+                self._warm.setdefault(gait, WarmStart()))
+            if len(self._by_zeros) > self.MAX_ZERO_PATTERN_WORKSPACES:
+                self._by_zeros.popitem(last=False)
+        else:
+            self._by_zeros.move_to_end(full)
+        return ws
+
+    @property
+    def workspaces(self) -> list:
+        """The workspaces kept."""
+        return list(self._workspaces.values()) + list(self._by_zeros.values())
+
     def prepare(self, qp, key: tuple) -> None:
-        """Sets up the workspace of `qp`'s kind (OSQP and Clarabel's program) ahead
-        of its first solve."""
-        ws = self.workspace(key, qp.pattern)
+        """Sets up the workspace of `qp`'s kind (OSQP, and Clarabel's program when
+        Drake's Clarabel may be asked: not with `zero_patterns`) ahead of its first
+        solve."""
+        ws = self.workspace_for(qp, key)
         ws.set_qp(qp)
-        ws.setup()
+        ws.setup(program=not self.zero_patterns)
 
     def solve(self, qp, key: tuple, *, verify_failure: bool = True,
               warm_start: Optional[np.ndarray] = None,
@@ -469,7 +552,7 @@ class QpSolverCache:
                 budget existed, so that the default path's answers do not change
                 with this option.
         """
-        ws = self.workspace(key, qp.pattern)
+        ws = self.workspace_for(qp, key)
         ws.set_qp(qp)
         sol = ws.solve_osqp(warm_start)
         if sol.success:
@@ -488,7 +571,7 @@ class QpSolverCache:
         did not settle: the check `solve` would have made, made later."""
         if sol.success or sol.clarabel_solves:
             return sol
-        ws = self.workspace(key, qp.pattern)
+        ws = self.workspace_for(qp, key)
         ws.set_qp(qp)
         osqp_status = sol.status.replace(_NOT_RECHECKED, "")  # it is re-checked now
         return self._clarabel(ws, qp, replace(sol, status=osqp_status),

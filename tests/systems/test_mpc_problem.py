@@ -186,18 +186,43 @@ def test_schedules_beyond_the_padded_shape():
 
 def test_one_factorisation_per_gait():
     """Every QP of one gait has the same padded shape and fits the structural pattern:
-    a whole duration scan sets OSQP up once. With the real-time iteration's budget the
-    core sets OSQP up once per gait when it is made (standing, stepping on, stopping,
-    grouping), and the scan sets nothing up again."""
-    for budget, kinds in ((None, 0), (6, 4)):
-        c = core(max_qps_per_tick=budget)
-        assert len(c.solvers) == kinds
-        assert [ws.setups for ws in c.solvers._workspaces.values()] == [1] * kinds
-        for d in np.linspace(0.16, 0.55, 25):
-            c.solve_schedule(standing_state(0.9),
-                             c.schedule_for(GaitState(), 0.0, d, d, RIGHT))
-        assert len(c.solvers) == max(kinds, 1)
-        assert sum(ws.setups for ws in c.solvers._workspaces.values()) == max(kinds, 1)
+    a whole duration scan sets OSQP up once."""
+    c = core()
+    assert len(c.solvers) == 0
+    for d in np.linspace(0.16, 0.55, 25):
+        c.solve_schedule(standing_state(0.9), c.schedule_for(GaitState(), 0.0, d, d, RIGHT))
+    assert len(c.solvers) == 1
+    assert [ws.setups for ws in c.solvers._workspaces.values()] == [1]
+
+
+def test_real_time_iteration_sets_osqp_up_once_per_zero_pattern():
+    """With the real-time iteration's budget the core sets OSQP up, when it is made, for
+    the QPs a push tick starts with (standing; a step of 0.3 s then 0.6 s, and of 0.3 s
+    then 0.3 s; stopping; grouping), each once; a scan of durations then sets up one
+    workspace per zero pattern it meets (fewer than its QPs), and scanned again sets
+    nothing up. Each workspace is given only its pattern's entries, and the answers
+    are the whole-pattern workspace's (cost to 1e-6 relative)."""
+    c = core(max_qps_per_tick=6)
+    assert len(c.solvers) == 5
+    assert [ws.setups for ws in c.solvers.workspaces] == [1] * 5
+    full = core()
+    durations = np.linspace(0.16, 0.55, 25)
+    for _ in range(2):
+        for d in durations:
+            sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
+            with c.tick():
+                cand = c.solve_schedule(standing_state(0.9), sch)
+            ref = full.solve_schedule(standing_state(0.9), sch)
+            assert cand.solution.success and ref.solution.success
+            assert cand.cost == pytest.approx(ref.cost, rel=1e-6)
+            ws = c.solvers.workspace_for(cand.qp, sch.key())
+            assert ws._take[1].size == np.count_nonzero(cand.qp.A_data) \
+                < cand.qp.A_data.size / 2
+        if _ == 0:
+            setups = sum(ws.setups for ws in c.solvers.workspaces)
+            assert 5 < len(c.solvers) < 5 + len(durations)
+            assert setups == len(c.solvers)
+    assert sum(ws.setups for ws in c.solvers.workspaces) == setups
 
 
 def test_sparse_qp_is_its_residual_form():

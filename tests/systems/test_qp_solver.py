@@ -74,11 +74,11 @@ def test_accepted_solutions_meet_the_kkt_conditions():
     cand = core.solve_schedule(state, sch)
     assert cand.solution.solver == "osqp" and cand.solution.success
     ws = core.solvers.workspace(sch.key(), cand.qp.pattern)
-    stationarity, gap = ws.kkt_residuals(cand.solution.x, ws._last_y)
+    stationarity, gap = ws.kkt_residuals(cand.solution.x, ws.warm.y)
     assert stationarity <= 1e-8 and abs(gap) <= 1e-8 * max(1.0, cand.solution.cost)
     x = cand.solution.x.copy()
     x[cand.qp.layout.foot(0)] += 1e-3
-    assert max(ws.kkt_residuals(x, ws._last_y)[0], ws.scaled_violation(x)) > 1e-6
+    assert max(ws.kkt_residuals(x, ws.warm.y)[0], ws.scaled_violation(x)) > 1e-6
 
 
 def test_failures_and_rejections_go_to_clarabel():
@@ -159,3 +159,27 @@ def test_real_time_solves_go_to_clarabel_directly():
     assert drake.cost == pytest.approx(reference, rel=1e-7)
     short = cache.solve(qp, sch.key(), warm_start=cold, real_time=True, budget=1)
     assert not short.success and "no Clarabel in the budget" in short.status
+
+
+def test_zero_pattern_workspaces_are_bounded():
+    """`QpSolverCache(zero_patterns=True)` keeps at most MAX_ZERO_PATTERN_WORKSPACES
+    workspaces, dropping the least recently used; a QP whose workspace was dropped is
+    solved again (in a new workspace) to the same optimum."""
+    core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters())
+    cache = QpSolverCache(zero_patterns=True)
+    cache.MAX_ZERO_PATTERN_WORKSPACES = 3
+    state = MeasuredState(com=np.array([X0, 0.6, 0.0]), trunk=np.zeros(3),
+                          feet=np.zeros((2, 3)))
+    schedules = [core.schedule_for(GaitState(), 0.0, d, d, RIGHT)
+                 for d in (0.2, 0.27, 0.33, 0.41, 0.48)]
+    qps = [core.problem.build(state, s) for s in schedules]
+    patterns = {np.packbits(qp.A_data != 0).tobytes() for qp in qps}
+    assert len(patterns) == len(qps)  # five zero patterns: five workspaces asked for
+    first = []
+    for qp, s in zip(qps, schedules):
+        first.append(cache.solve(qp, s.key()))
+        assert first[-1].success and len(cache) <= 3
+    kept = cache.workspaces
+    again = cache.solve(qps[0], schedules[0].key())  # its workspace was dropped
+    assert cache.workspace_for(qps[0], schedules[0].key()) not in kept
+    assert again.success and again.cost == pytest.approx(first[0].cost, rel=1e-6)
