@@ -86,6 +86,9 @@ class DurationSearch:
         origin_s: a warm search's start (D1 total, D2) (s).
         values: the values the search has been sent, in order.
         direction: side of a last step (see build_schedule).
+        other_s: the other schedule's (D1 total, D2) (s), where a tick in a swing
+            evaluates it: the searched schedule's centre when the search switched to
+            this one (None: at this one's centre).
     """
 
     keep_stepping: bool
@@ -95,6 +98,7 @@ class DurationSearch:
     origin_s: Tuple[float, float] = (0.0, 0.0)
     values: Tuple[float, ...] = ()
     direction: int = 1
+    other_s: Optional[Tuple[float, float]] = None
 
 
 @dataclass
@@ -827,9 +831,10 @@ class BalanceMpcCore:
         """`decide` as a real-time iteration: at most `max_qps_per_tick` QP solves.
 
         In single support: the searched schedule (stepping on, or stopping after this
-        step) at the search's centre, and the other at the same durations; the
-        better (by `decide`'s rule) gets the rest of the budget in
-        `iterate_durations` (a warm search of it starts if it was the other).
+        step) at the search's centre, and the other at its own last durations
+        (`DurationSearch.other_s`); the better (by `decide`'s rule) gets the rest of
+        the budget in `iterate_durations` (a warm search of it starts, from its own
+        durations, if it was the other).
         In double support: standing, and a step of the nominal duration followed by
         the longest allowed; if the step may pay, a cold search starts
         (`iterate_durations`), the step is taken now if the best point evaluated
@@ -851,6 +856,10 @@ class BalanceMpcCore:
             elapsed = t - gait.liftoff_time_s
             d1 = float(np.clip(search.center_s[0] - elapsed, lo1, hi1))
             d2 = float(np.clip(search.center_s[1], lo2, hi2))
+            # The other schedule at its own last durations (at first, the searched one's).
+            o1, o2 = (d1, d2) if search.other_s is None else (
+                float(np.clip(search.other_s[0] - elapsed, lo1, hi1)),
+                float(np.clip(search.other_s[1], lo2, hi2)))
             # OSQP alone; Clarabel only checks the searched schedule if neither solves.
             searched = self.solve_schedule(state, self.schedule_for(
                 gait, t, d1, d2, foot, search.keep_stepping, direction=search.direction),
@@ -859,12 +868,12 @@ class BalanceMpcCore:
             side = search.direction
             if keep is None:
                 keep = self.solve_schedule(state, self.schedule_for(
-                    gait, t, d1, d2, foot, True), d1, d2, clarabel=False)
+                    gait, t, o1, o2, foot, True), o1, o2, clarabel=False)
             if keep.solution.success:
                 side = 1 if keep.solution.x[keep.qp.layout.foot(0)] >= stance_x else -1
             stop = searched if not search.keep_stepping else self.solve_schedule(
-                state, self.schedule_for(gait, t, d1, d2, foot, False, direction=side),
-                d1, d2, clarabel=False)
+                state, self.schedule_for(gait, t, o1, o2, foot, False, direction=side),
+                o1, o2, clarabel=False)
             if not keep.solution.success and not stop.solution.success:
                 # Clarabel checks the searched schedule first, and the other too if
                 # that fails: the tick fails only if both are infeasible (or the
@@ -882,8 +891,9 @@ class BalanceMpcCore:
             if not winner.solution.success:
                 return keep if keep.solution.success else stop
             if keep_wins != search.keep_stepping:
-                search = self.new_search(gait, t, keep_wins, (d1 + elapsed, d2),
-                                         direction=side)
+                search = dataclasses.replace(self.new_search(
+                    gait, t, keep_wins, (o1 + elapsed, o2), direction=side),
+                    other_s=(d1 + elapsed, d2))
             elif not keep_wins:
                 search = dataclasses.replace(search, direction=side)
             return self.iterate_durations(state, gait, t, foot, search, first=winner)

@@ -425,3 +425,38 @@ def test_recheck_drops_the_not_rechecked_note():
     assert not out.success and out.clarabel_solves == 1
     assert "not re-checked" not in out.status and out.status.startswith(
         "osqp: maximum iterations reached; clarabel:"), out.status
+
+
+def test_swing_tick_evaluates_the_other_schedule_at_its_own_durations():
+    """In a swing, within the budget, the schedule not searched (stepping on, or
+    stopping after this step) is evaluated at its own last durations
+    (`DurationSearch.other_s`), not at the searched one's, and those durations are
+    carried to the next tick."""
+    import dataclasses
+    c, plan, gait = _swinging_core_within_budget()
+    search = gait.search
+    assert search is not None and search.other_s is None
+    elapsed = 0.05 - gait.liftoff_time_s
+    other = (search.center_s[0] + 0.04, 0.45)
+    gait = dataclasses.replace(gait, search=dataclasses.replace(search, other_s=other))
+    asked = []
+    solve = c.solve_schedule
+
+    def recording(state, schedule, d1=0.0, d2=0.0, **kwargs):
+        asked.append((schedule.keep_stepping, round(d1, 9), round(d2, 9)))
+        return solve(state, schedule, d1, d2, **kwargs)
+
+    c.solve_schedule = recording
+    new, new_gait = c.plan(0.05, [X0 + 0.04, 0.75, 0.0], np.zeros(3),
+                           np.array([0, 0, 0, 1, 0.02, 0.3, 0, 0.0]), gait, plan)
+    assert new.status == STATUS_OK
+    (lo1, hi1), (lo2, hi2) = c.duration_bounds(gait, 0.05)
+    mine = (round(float(np.clip(search.center_s[0] - elapsed, lo1, hi1)), 9),
+            round(float(np.clip(search.center_s[1], lo2, hi2)), 9))
+    theirs = (round(float(np.clip(other[0] - elapsed, lo1, hi1)), 9),
+              round(float(np.clip(other[1], lo2, hi2)), 9))
+    assert mine != theirs
+    assert asked[0] == (search.keep_stepping, *mine)
+    assert asked[1] == (not search.keep_stepping, *theirs)
+    carried = new_gait.search
+    assert carried.keep_stepping == search.keep_stepping and carried.other_s == other
