@@ -572,7 +572,8 @@ class QpSolverCache:
         if sol.success or sol.clarabel_solves:
             return sol
         ws = self.workspace_for(qp, key)
-        ws.set_qp(qp)
+        if ws._qp is not qp:  # (the workspace may have solved other QPs since)
+            ws.set_qp(qp)
         osqp_status = sol.status.replace(_NOT_RECHECKED, "")  # it is re-checked now
         return self._clarabel(ws, qp, replace(sol, status=osqp_status),
                               direct=real_time)

@@ -332,6 +332,19 @@ def test_unsolvable_tick_within_the_budget(caplog):
     assert lost.status == STATUS_UNRECOVERABLE
 
 
+def _record_schedules(c):
+    """The (schedule, d1, d2) of every `solve_schedule` call on core c from now on."""
+    solved = []
+    solve = c.solve_schedule
+
+    def recording(state, schedule, d1=0.0, d2=0.0, **kwargs):
+        solved.append((schedule, d1, d2))
+        return solve(state, schedule, d1, d2, **kwargs)
+
+    c.solve_schedule = recording
+    return solved
+
+
 def _swinging_core_within_budget(budget=4):
     """A core with a budget, and the gait after a push tick from double support (a
     swing in progress), with the push tick's plan."""
@@ -346,19 +359,13 @@ def test_push_tick_probe_within_the_budget_has_the_longest_later_steps():
     step of the nominal duration with every later one as long as allowed, and that is
     where its cold search is centred."""
     c = core(max_qps_per_tick=4)
-    asked = []
-    solve = c.solve_schedule
-
-    def recording(state, schedule, d1=0.0, d2=0.0, **kwargs):
-        asked.append((len(schedule.steps), d1, d2))
-        return solve(state, schedule, d1, d2, **kwargs)
-
-    c.solve_schedule = recording
+    solved = _record_schedules(c)
     searches = []
     new_search = c.new_search
     c.new_search = lambda *a, **k: searches.append(new_search(*a, **k)) or searches[-1]
     c.plan(0.0, [X0, 0.8, 0.0], np.zeros(3), FEET, GaitState())
     m = c.mpc
+    asked = [(len(s.steps), d1, d2) for s, d1, d2 in solved]
     assert asked[0][0] == 0 and asked[1][0] >= 2  # standing, then a step and more
     assert asked[1][1:] == (m.step_duration_s, m.max_step_duration_s)
     cold = [s for s in searches if s.cold]
@@ -439,14 +446,7 @@ def test_swing_tick_evaluates_the_other_schedule_at_its_own_durations():
     elapsed = 0.05 - gait.liftoff_time_s
     other = (search.center_s[0] + 0.04, 0.45)
     gait = dataclasses.replace(gait, search=dataclasses.replace(search, other_s=other))
-    asked = []
-    solve = c.solve_schedule
-
-    def recording(state, schedule, d1=0.0, d2=0.0, **kwargs):
-        asked.append((schedule.keep_stepping, round(d1, 9), round(d2, 9)))
-        return solve(state, schedule, d1, d2, **kwargs)
-
-    c.solve_schedule = recording
+    solved = _record_schedules(c)
     new, new_gait = c.plan(0.05, [X0 + 0.04, 0.75, 0.0], np.zeros(3),
                            np.array([0, 0, 0, 1, 0.02, 0.3, 0, 0.0]), gait, plan)
     assert new.status == STATUS_OK
@@ -456,6 +456,7 @@ def test_swing_tick_evaluates_the_other_schedule_at_its_own_durations():
     theirs = (round(float(np.clip(other[0] - elapsed, lo1, hi1)), 9),
               round(float(np.clip(other[1], lo2, hi2)), 9))
     assert mine != theirs
+    asked = [(s.keep_stepping, round(d1, 9), round(d2, 9)) for s, d1, d2 in solved]
     assert asked[0] == (search.keep_stepping, *mine)
     assert asked[1] == (not search.keep_stepping, *theirs)
     carried = new_gait.search
