@@ -832,9 +832,11 @@ class BalanceMpcCore:
 
         In single support: the searched schedule (stepping on, or stopping after this
         step) at the search's centre, and the other at its own last durations
-        (`DurationSearch.other_s`); the better (by `decide`'s rule) gets the rest of
-        the budget in `iterate_durations` (a warm search of it starts, from its own
-        durations, if it was the other).
+        (`DurationSearch.other_s`), both by OSQP alone; one that OSQP does not settle is
+        checked by Clarabel when the other has solved (or, if neither has, the searched
+        one first), so that neither wins by default; the better (by `decide`'s rule)
+        gets the rest of the budget in `iterate_durations` (a warm search of it
+        starts, from its own durations, if it was the other).
         In double support: standing, and a step of the nominal duration followed by
         the longest allowed; if the step may pay, a cold search starts
         (`iterate_durations`), the step is taken now if the best point evaluated
@@ -860,7 +862,7 @@ class BalanceMpcCore:
             o1, o2 = (d1, d2) if search.other_s is None else (
                 float(np.clip(search.other_s[0] - elapsed, lo1, hi1)),
                 float(np.clip(search.other_s[1], lo2, hi2)))
-            # OSQP alone; Clarabel only checks the searched schedule if neither solves.
+            # OSQP alone first; Clarabel checks below what OSQP does not settle.
             searched = self.solve_schedule(state, self.schedule_for(
                 gait, t, d1, d2, foot, search.keep_stepping, direction=search.direction),
                 d1, d2, clarabel=False)
@@ -886,6 +888,13 @@ class BalanceMpcCore:
                     stop = self.recheck(stop)
                     if not stop.solution.success:
                         keep = self.recheck(keep)
+            # One schedule winning only because OSQP did not settle the other is no
+            # decision (at the Fig 4 push's last swing tick the two cost within 0.1 %):
+            # Clarabel checks the loser by default too, if the budget has room.
+            if keep.solution.success and not stop.solution.success:
+                stop = self.recheck(stop)
+            elif stop.solution.success and not keep.solution.success:
+                keep = self.recheck(keep)
             keep_wins = self.second_length(keep) >= threshold and better(keep, stop)
             winner = keep if keep_wins else stop
             if not winner.solution.success:

@@ -411,6 +411,42 @@ def test_single_support_tick_rechecks_the_other_schedule_before_failing():
     assert c.stats.budget_used <= 4
 
 
+def test_single_support_tick_does_not_let_a_schedule_win_by_default():
+    """In a swing, within the budget: when OSQP settles the searched schedule but not
+    the other (stepping on, or stopping after this step), Clarabel checks the other
+    before the two are compared, so that the decision is the one made when OSQP
+    settles both. On this state stopping wins; left unchecked, stepping on would win
+    by default."""
+    from balance_mpc.systems.qp_solver import QpSolution
+    decisions, rechecked = {}, []
+    for osqp_settles_both in (True, False):
+        c, plan, gait = _swinging_core_within_budget()
+        searched = gait.search.keep_stepping
+        real_solve, real_recheck = c.solvers.solve, c.recheck
+
+        def solve(qp, key, **kwargs):
+            if not osqp_settles_both and not kwargs.get("allow_clarabel", True) \
+                    and qp.schedule.keep_stepping != searched:
+                return QpSolution(False, None, np.inf, "osqp", "maximum iterations "
+                                  "reached (not re-checked: no Clarabel in the budget)",
+                                  200, 0.0)
+            return real_solve(qp, key, **kwargs)
+
+        def recheck(cand):
+            rechecked.append((osqp_settles_both, cand.schedule.keep_stepping))
+            return real_recheck(cand)
+
+        c.solvers.solve, c.recheck = solve, recheck
+        new, g = c.plan(0.15, [X0 + 0.1, 0.5, 0.0], np.zeros(3),
+                        np.array([0, 0, 0, 1, 0.02, 0.3, 0, 0.0]), gait, plan)
+        assert new.status == STATUS_OK, new.status
+        assert c.stats.budget_used <= 4
+        decisions[osqp_settles_both] = g.keep_stepping
+    assert decisions[True] is False  # the state: stopping after this step wins
+    assert decisions[False] is decisions[True], decisions
+    assert (False, not searched) in rechecked, rechecked
+
+
 def test_recheck_drops_the_not_rechecked_note():
     """An OSQP failure left for later says so; once Clarabel has checked it, the
     status says what both solvers found, without the note."""
@@ -460,4 +496,10 @@ def test_swing_tick_evaluates_the_other_schedule_at_its_own_durations():
     assert asked[0] == (search.keep_stepping, *mine)
     assert asked[1] == (not search.keep_stepping, *theirs)
     carried = new_gait.search
-    assert carried.keep_stepping == search.keep_stepping and carried.other_s == other
+    if carried.keep_stepping == search.keep_stepping:
+        assert carried.other_s == other
+    else:
+        # The other won: a search of it starts from its own durations, and the old
+        # centre is the other schedule's durations from now on.
+        assert carried.origin_s == pytest.approx((theirs[0] + elapsed, theirs[1]))
+        assert carried.other_s == pytest.approx((mine[0] + elapsed, mine[1]))
