@@ -57,6 +57,12 @@ from balance_mpc.models.parameters import CLARABEL_QP_COST
 
 _log = logging.getLogger("balance_mpc.planner")
 
+OSQP_ALGEBRA = osqp.default_algebra()
+"""The linear-algebra backend every OSQP workspace uses: OSQP's own default, looked up
+once. `osqp.OSQP()` without it looks it up on every construction by trying to import
+the CUDA and MKL backends, 0.2 ms a workspace (against 4 us with it named), which a
+zero-pattern workspace (the real-time iteration's) paid inside a tick."""
+
 OSQP_SETTINGS = dict(
     verbose=False, eps_abs=1e-3, eps_rel=1e-3, eps_prim_inf=1e-7, eps_dual_inf=1e-7,
     max_iter=200, polishing=True, polish_refine_iter=5, scaling=2, adaptive_rho=True,
@@ -184,14 +190,19 @@ class QpWorkspace:
         self.pattern = pattern
         self.nx, self.nc = pattern.nx, pattern.nc
         self._take = entries
+        # The (row, column) of the entries this workspace holds, in CSC order: its
+        # data arrays (`set_qp`) hold those entries alone. (Leaving out entries that
+        # are zero changes no sum: every value computed from them is the same float.)
+        self._pr, self._pc = pattern.p_rows, pattern.p_cols
+        self._ar, self._ac = pattern.a_rows, pattern.a_cols
         if entries is not None:
             # A subsequence of the pattern's CSC order is still in CSC order.
             cols = np.arange(self.nx + 1)
             p_take, a_take = entries
-            self._p_csc = (pattern.p_rows[p_take],
-                           np.searchsorted(pattern.p_cols[p_take], cols))
-            self._a_csc = (pattern.a_rows[a_take],
-                           np.searchsorted(pattern.a_cols[a_take], cols))
+            self._pr, self._pc = pattern.p_rows[p_take], pattern.p_cols[p_take]
+            self._ar, self._ac = pattern.a_rows[a_take], pattern.a_cols[a_take]
+            self._p_csc = (self._pr, np.searchsorted(self._pc, cols))
+            self._a_csc = (self._ar, np.searchsorted(self._ac, cols))
         self.warm = warm if warm is not None else WarmStart()
         self.setups = 0
         self._osqp: Optional[osqp.OSQP] = None
@@ -206,15 +217,17 @@ class QpWorkspace:
         preconditioned data arrays."""
         if qp.pattern is not self.pattern:
             raise AssertionError("the QP's pattern is not this workspace's")
-        pat = self.pattern
         s = qp.x_scale
         self._qp, self._s = qp, s
-        self._Ps = qp.P_data * s[pat.p_rows] * s[pat.p_cols]
+        P_data, A_data = qp.P_data, qp.A_data
+        if self._take is not None:
+            P_data, A_data = P_data[self._take[0]], A_data[self._take[1]]
+        self._Ps = P_data * s[self._pr] * s[self._pc]
         self._qs = qp.q * s
-        As = qp.A_data * s[pat.a_cols]
-        rn = np.sqrt(np.bincount(pat.a_rows, weights=As * As, minlength=self.nc))
+        As = A_data * s[self._ac]
+        rn = np.sqrt(np.bincount(self._ar, weights=As * As, minlength=self.nc))
         rn[rn == 0] = 1.0
-        self._As = As / rn[pat.a_rows]
+        self._As = As / rn[self._ar]
         self._ls = np.clip(qp.l / rn, -_INF, _INF)
         self._us = np.clip(qp.u / rn, -_INF, _INF)
         self._program_current = False
@@ -223,8 +236,7 @@ class QpWorkspace:
     def scaled_violation(self, x: np.ndarray) -> float:
         """The worst violation of the current QP's constraints at x, on the rows OSQP
         sees (unit length in the scaled variables)."""
-        pat = self.pattern
-        ax = np.bincount(pat.a_rows, weights=self._As * (x / self._s)[pat.a_cols],
+        ax = np.bincount(self._ar, weights=self._As * (x / self._s)[self._ac],
                          minlength=self.nc)
         return float(max(0.0, np.max(self._ls - ax), np.max(ax - self._us)))
 
@@ -237,14 +249,14 @@ class QpWorkspace:
         duality gap, a bound on how far the cost of x is above the optimum (infinite
         when a multiplier pushes against an infinite bound: a wrong sign).
         """
-        pat = self.pattern
+        pr, pc, ar, ac = self._pr, self._pc, self._ar, self._ac
         xs = x / self._s
-        Px = np.bincount(pat.p_rows, weights=self._Ps * xs[pat.p_cols], minlength=self.nx)
-        off = pat.p_rows != pat.p_cols
-        Px += np.bincount(pat.p_cols[off], weights=self._Ps[off] * xs[pat.p_rows[off]],
+        Px = np.bincount(pr, weights=self._Ps * xs[pc], minlength=self.nx)
+        off = pr != pc
+        Px += np.bincount(pc[off], weights=self._Ps[off] * xs[pr[off]],
                           minlength=self.nx)
-        Aty = np.bincount(pat.a_cols, weights=self._As * y[pat.a_rows], minlength=self.nx)
-        ax = np.bincount(pat.a_rows, weights=self._As * xs[pat.a_cols], minlength=self.nc)
+        Aty = np.bincount(ac, weights=self._As * y[ar], minlength=self.nx)
+        ax = np.bincount(ar, weights=self._As * xs[ac], minlength=self.nc)
         yp, ym = np.maximum(y, 0.0), np.minimum(y, 0.0)
         with np.errstate(invalid="ignore"):
             gap = np.where(yp > 0, yp * (self._us - ax), 0.0) + \
@@ -272,13 +284,12 @@ class QpWorkspace:
     def _setup_osqp(self) -> None:
         """OSQP's workspace, set up with the current QP (its entries, with `entries`)."""
         self.setups += 1
-        self._osqp = osqp.OSQP()
+        self._osqp = osqp.OSQP(algebra=OSQP_ALGEBRA)
         if self._take is None:
             P, A = self.pattern.csc_p(self._Ps), self.pattern.csc_a(self._As)
         else:
-            p_take, a_take = self._take
-            P = sp.csc_matrix((self._Ps[p_take], *self._p_csc), shape=(self.nx, self.nx))
-            A = sp.csc_matrix((self._As[a_take], *self._a_csc), shape=(self.nc, self.nx))
+            P = sp.csc_matrix((self._Ps, *self._p_csc), shape=(self.nx, self.nx))
+            A = sp.csc_matrix((self._As, *self._a_csc), shape=(self.nc, self.nx))
         self._osqp.setup(P, self._qs, A, self._ls, self._us, **OSQP_SETTINGS)
 
     def setup(self, program: bool = True) -> None:
@@ -305,13 +316,9 @@ class QpWorkspace:
             self._setup_osqp()
         elif self._osqp_current:
             self._osqp_current = False  # set up with this very QP by `setup`
-        elif self._take is None:
+        else:
             self._osqp.update(Px=self._Ps, q=self._qs, Ax=self._As, l=self._ls,
                               u=self._us)
-        else:
-            p_take, a_take = self._take
-            self._osqp.update(Px=self._Ps[p_take], q=self._qs, Ax=self._As[a_take],
-                              l=self._ls, u=self._us)
         x0 = warm_start if warm_start is not None else self.warm.x
         if x0 is not None and x0.shape == (self.nx,):
             if self.warm.y is not None:
@@ -379,28 +386,28 @@ class QpWorkspace:
         nonzero masks: (entries of A's data in CSC order, their signs, CSC indices and
         indptr, number of rows, entries of [u, l] for b and their signs, the same for
         P's upper triangle, number of equality rows)."""
-        pat, nc = self.pattern, self.nc
+        nc, ar, ac = self.nc, self._ar, self._ac
         blocks = ((eq, 1.0, 0), (finite_u & ~eq, 1.0, 0), (finite_l & ~eq, -1.0, nc))
         take, sign, rows, b_take, b_sign = [], [], [], [], []
         offset = 0
         for mask, s, shift in blocks:
             new_row = np.cumsum(mask) - 1 + offset
-            keep = np.flatnonzero(a_nz & mask[pat.a_rows])
+            keep = np.flatnonzero(a_nz & mask[ar])
             take.append(keep)
             sign.append(np.full(keep.size, s))
-            rows.append(new_row[pat.a_rows[keep]])
+            rows.append(new_row[ar[keep]])
             b_take.append(np.flatnonzero(mask) + shift)
             b_sign.append(np.full(int(mask.sum()), s))
             offset += int(mask.sum())
         take, sign, rows = map(np.concatenate, (take, sign, rows))
         # CSC order: by column (the pattern's order), then row.
-        order = np.lexsort((rows, pat.a_cols[take]))
+        order = np.lexsort((rows, ac[take]))
         take, sign, rows = take[order], sign[order], rows[order]
-        indptr = np.searchsorted(pat.a_cols[take], np.arange(self.nx + 1))
+        indptr = np.searchsorted(ac[take], np.arange(self.nx + 1))
         p_take = np.flatnonzero(p_nz)  # already in CSC order
-        p_indptr = np.searchsorted(pat.p_cols[p_take], np.arange(self.nx + 1))
+        p_indptr = np.searchsorted(self._pc[p_take], np.arange(self.nx + 1))
         return (take, sign, rows, indptr, offset, np.concatenate(b_take),
-                np.concatenate(b_sign), p_take, pat.p_rows[p_take], p_indptr,
+                np.concatenate(b_sign), p_take, self._pr[p_take], p_indptr,
                 int(eq.sum()))
 
     def _judge(self, res):
