@@ -114,11 +114,7 @@ def cold_search(b1: Tuple[float, float], b2: Tuple[float, float], tol: float,
     again in a bracket of one grid spacing, widened to the whole range when the optimum
     lands on the bracket's edge; the better result wins.
     """
-    (lo1, hi1), (lo2, hi2) = b1, b2
-    grid = np.linspace(lo2, hi2, 8)
-    lines: List[List[Point]] = [[(float(np.clip(g, lo1, hi1)), float(g)) for g in grid]]
-    if keep_stepping:
-        lines.append([(float(np.clip(g, lo1, hi1)), float(hi2)) for g in grid])
+    lines, spacing = cold_scan(b1, b2, keep_stepping)
     starts = []
     for line in lines:
         values = []
@@ -126,7 +122,21 @@ def cold_search(b1: Tuple[float, float], b2: Tuple[float, float], tol: float,
             values.append((yield p))
         starts.append(line[int(np.argmin(values))])  # min(): the first of equal values
     sweeps = (0, 1, 0) if keep_stepping else (0,)
-    return (yield from bracketed_sweeps(starts, b1, b2, tol, grid[1] - grid[0], sweeps))
+    return (yield from bracketed_sweeps(starts, b1, b2, tol, spacing, sweeps))
+
+
+def cold_scan(b1: Tuple[float, float], b2: Tuple[float, float],
+              keep_stepping: bool) -> Tuple[List[List[Point]], float]:
+    """The cold search's coarse grid: (its lines of (d1, d2) points, the grid's
+    spacing). Eight later durations evenly over b2; the first line has D1 = D2 (D1
+    clipped to b1), the second (when stepping goes on) every later step as long as
+    allowed."""
+    (lo1, hi1), (lo2, hi2) = b1, b2
+    grid = np.linspace(lo2, hi2, 8)
+    lines: List[List[Point]] = [[(float(np.clip(g, lo1, hi1)), float(g)) for g in grid]]
+    if keep_stepping:
+        lines.append([(float(np.clip(g, lo1, hi1)), float(hi2)) for g in grid])
+    return lines, float(grid[1] - grid[0])
 
 
 def bracketed_sweeps(starts: List[Point], b1: Tuple[float, float],

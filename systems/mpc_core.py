@@ -50,7 +50,7 @@ from balance_mpc.models.lip_flywheel import cop_coefficients, integrate
 from balance_mpc.models.parameters import (CLARABEL_QP_COST, BodyParameters, CostWeights,
                                            MpcParameters)
 from balance_mpc.systems.duration_search import (ResumableSearch, bracketed_sweeps,
-                                                 cold_search, drive)
+                                                 cold_scan, cold_search, drive)
 from balance_mpc.systems.mpc_problem import LANDING_FREEZE_S, MeasuredState, MpcProblem, Qp
 from balance_mpc.systems.mpc_schedule import Schedule, build_schedule
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
@@ -202,23 +202,40 @@ class BalanceMpcCore:
             self._prepare_workspaces()
 
     def _prepare_workspaces(self) -> None:
-        """Sets up the QP workspaces a push tick starts with (standing; a step of the
-        nominal duration then the longest, and of the nominal durations; stopping;
-        grouping), on a body at rest, so that the real-time iteration's push tick does
-        not pay for their setup: a workspace is per zero pattern, which the schedule's
-        time grid decides, not the state. (Not without a budget: OSQP's scaling is
-        fixed at its setup, and the converged search keeps the answers it has always
-        given, its workspaces set up on the first QP of each kind.)"""
+        """Sets up the QP workspaces a push from standing needs first, on a body at
+        rest, so that the real-time iteration's push ticks do not pay for their setup
+        (~1 ms each): a workspace is per zero pattern, which the schedule's time grid
+        decides, not the state. They are standing; a step of the nominal duration then
+        the longest, and of the nominal durations; stopping; grouping; and, with
+        either foot first, the cold search's scan (`cold_scan`) at the push tick and
+        at the two swing ticks after it, stepping on and stopping, where the search
+        goes on (about 60 workspaces, ~0.2 s). (Not without a budget: OSQP's scaling
+        is fixed at its setup, and the converged search keeps the answers it has
+        always given, its workspaces set up on the first QP of each kind.)"""
         at_rest = MeasuredState(com=np.array([self.body.standing_com_from_ankle_m, 0, 0]),
                                 trunk=np.zeros(3), feet=np.zeros((2, 3)))
-        gait, d = GaitState(), self.mpc.step_duration_s
-        for schedule in (self.schedule_for(gait, 0.0, 1.0, 1.0, None),
-                         self.schedule_for(gait, 0.0, d, self.mpc.max_step_duration_s,
-                                           RIGHT),
-                         self.schedule_for(gait, 0.0, d, d, RIGHT),
-                         self.schedule_for(gait, 0.0, d, d, RIGHT, False),
-                         self.schedule_for(gait, 0.0, d, d, RIGHT, False,
-                                           fixed_landing_m=0.0)):
+        m = self.mpc
+        gait, d = GaitState(), m.step_duration_s
+        schedules = [self.schedule_for(gait, 0.0, 1.0, 1.0, None),
+                     self.schedule_for(gait, 0.0, d, m.max_step_duration_s, RIGHT),
+                     self.schedule_for(gait, 0.0, d, d, RIGHT),
+                     self.schedule_for(gait, 0.0, d, d, RIGHT, False),
+                     self.schedule_for(gait, 0.0, d, d, RIGHT, False, fixed_landing_m=0.0)]
+        (lo1, hi1), b2 = self.duration_bounds(gait, 0.0)
+        lines, _ = cold_scan((lo1, hi1), b2, True)
+        scan = [p for line in lines for p in line]
+        for foot in (RIGHT, LEFT):
+            schedules += [self.schedule_for(gait, 0.0, d1, d2, foot) for d1, d2 in scan]
+            swing = dataclasses.replace(gait, swing_foot=foot, liftoff_time_s=0.0,
+                                        touchdown_time_s=d)
+            for k in (1, 2):
+                t = k * m.period_s
+                (l1, h1), _ = self.duration_bounds(swing, t)
+                for d1, d2 in scan:
+                    left = float(np.clip(d1 - t, l1, h1))
+                    schedules += [self.schedule_for(swing, t, left, d2, foot, keep)
+                                  for keep in (True, False)]
+        for schedule in schedules:
             self.solvers.prepare(self.problem.build(at_rest, schedule), schedule.key())
 
     # ---- one QP -----------------------------------------------------------------------

@@ -197,14 +197,33 @@ def test_one_factorisation_per_gait():
 
 def test_real_time_iteration_sets_osqp_up_once_per_zero_pattern():
     """With the real-time iteration's budget the core sets OSQP up, when it is made, for
-    the QPs a push tick starts with (standing; a step of 0.3 s then 0.6 s, and of 0.3 s
-    then 0.3 s; stopping; grouping), each once; a scan of durations then sets up one
-    workspace per zero pattern it meets (fewer than its QPs), and scanned again sets
-    nothing up. Each workspace is given only its pattern's entries, and the answers
-    are the whole-pattern workspace's (cost to 1e-6 relative)."""
+    the QPs a push from standing needs first (standing, the probe, stopping, grouping,
+    and the cold search's scan at the push tick and the two swing ticks after it, with
+    either foot first), each pattern once, on a body at rest: those QPs at a pushed
+    state then set nothing up. A scan of other durations sets up one workspace per
+    zero pattern it meets (fewer than its QPs), and scanned again sets nothing up.
+    Each workspace is given only its pattern's entries, and the answers are the
+    whole-pattern workspace's (cost to 1e-6 relative)."""
+    from balance_mpc.systems.duration_search import cold_scan
     c = core(max_qps_per_tick=6)
-    assert len(c.solvers) == 5
-    assert [ws.setups for ws in c.solvers.workspaces] == [1] * 5
+    prepared = len(c.solvers)
+    assert [ws.setups for ws in c.solvers.workspaces] == [1] * prepared
+    lines, _ = cold_scan(*c.duration_bounds(GaitState(), 0.0), True)
+    scan = [p for line in lines for p in line]
+    pushed = standing_state(0.9)
+    for foot in (RIGHT, LEFT):
+        swing = GaitState(swing_foot=foot, liftoff_time_s=0.0, touchdown_time_s=0.3)
+        schedules = [c.schedule_for(GaitState(), 0.0, d1, d2, foot) for d1, d2 in scan]
+        for t in (0.05, 0.1):
+            (lo1, hi1), _ = c.duration_bounds(swing, t)
+            schedules += [c.schedule_for(swing, t, float(np.clip(d1 - t, lo1, hi1)), d2,
+                                         foot, keep)
+                          for d1, d2 in scan for keep in (True, False)]
+        for sch in schedules:
+            with c.tick():
+                assert c.solve_schedule(pushed, sch).qp is not None
+    assert len(c.solvers) == prepared > 5
+    assert sum(ws.setups for ws in c.solvers.workspaces) == prepared
     full = core()
     durations = np.linspace(0.16, 0.55, 25)
     for _ in range(2):
@@ -220,7 +239,7 @@ def test_real_time_iteration_sets_osqp_up_once_per_zero_pattern():
                 < cand.qp.A_data.size / 2
         if _ == 0:
             setups = sum(ws.setups for ws in c.solvers.workspaces)
-            assert 5 < len(c.solvers) < 5 + len(durations)
+            assert prepared < len(c.solvers) < prepared + len(durations)
             assert setups == len(c.solvers)
     assert sum(ws.setups for ws in c.solvers.workspaces) == setups
 
