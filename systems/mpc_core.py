@@ -221,8 +221,7 @@ class BalanceMpcCore:
                      self.schedule_for(gait, 0.0, d, d, RIGHT),
                      self.schedule_for(gait, 0.0, d, d, RIGHT, False),
                      self.schedule_for(gait, 0.0, d, d, RIGHT, False, fixed_landing_m=0.0)]
-        (lo1, hi1), b2 = self.duration_bounds(gait, 0.0)
-        lines, _ = cold_scan((lo1, hi1), b2, True)
+        lines, _ = cold_scan(*self.duration_bounds(gait, 0.0), True)
         scan = [p for line in lines for p in line]
         for foot in (RIGHT, LEFT):
             schedules += [self.schedule_for(gait, 0.0, d1, d2, foot) for d1, d2 in scan]
