@@ -848,9 +848,9 @@ class BalanceMpcCore:
 
         In single support: the searched schedule (stepping on, or stopping after this
         step) at the search's centre, and the other at its own last durations
-        (`DurationSearch.other_s`), both by OSQP alone; one that OSQP does not settle is
-        checked by Clarabel when the other has solved (or, if neither has, the searched
-        one first), so that neither wins by default; the better (by `decide`'s rule)
+        (`DurationSearch.other_s`), both by OSQP alone; what OSQP does not settle is
+        then checked by Clarabel (the searched schedule first), so that neither wins by
+        default; the better (by `decide`'s rule)
         gets the rest of the budget in `iterate_durations` (a warm search of it
         starts, from its own durations, if it was the other).
         In double support: standing, and a step of the nominal duration followed by
@@ -892,24 +892,16 @@ class BalanceMpcCore:
             stop = searched if not search.keep_stepping else self.solve_schedule(
                 state, self.schedule_for(gait, t, o1, o2, foot, False, direction=side),
                 o1, o2, clarabel=False)
-            if not keep.solution.success and not stop.solution.success:
-                # Clarabel checks the searched schedule first, and the other too if
-                # that fails: the tick fails only if both are infeasible (or the
-                # budget has no room left to know).
-                if search.keep_stepping:
-                    keep = self.recheck(keep)
-                    if not keep.solution.success:
-                        stop = self.recheck(stop)
-                else:
-                    stop = self.recheck(stop)
-                    if not stop.solution.success:
-                        keep = self.recheck(keep)
-            # One schedule winning only because OSQP did not settle the other is no
-            # decision (at the Fig 4 push's last swing tick the two cost within 0.1 %):
-            # Clarabel checks the loser by default too, if the budget has room.
-            if keep.solution.success and not stop.solution.success:
+            # Clarabel checks what OSQP did not settle, the searched schedule first, as
+            # far as the budget has room: the tick fails only if both are infeasible,
+            # and neither wins only because the other was not settled (at the Fig 4
+            # push's last swing tick the two cost within 0.1 %). (`recheck` leaves a
+            # solved or already checked candidate as it is.)
+            if search.keep_stepping:
+                keep = self.recheck(keep)
                 stop = self.recheck(stop)
-            elif stop.solution.success and not keep.solution.success:
+            else:
+                stop = self.recheck(stop)
                 keep = self.recheck(keep)
             keep_wins = self.second_length(keep) >= threshold and better(keep, stop)
             winner = keep if keep_wins else stop
