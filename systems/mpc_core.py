@@ -850,9 +850,9 @@ class BalanceMpcCore:
         step) at the search's centre, and the other at its own last durations
         (`DurationSearch.other_s`), both by OSQP alone; what OSQP does not settle is
         then checked by Clarabel (the searched schedule first), so that neither wins by
-        default; the better (by `decide`'s rule)
-        gets the rest of the budget in `iterate_durations` (a warm search of it
-        starts, from its own durations, if it was the other).
+        default; the better (by `decide`'s rule) gets the rest of the budget in
+        `iterate_durations` (a warm search of it starts, from its own durations, if it
+        was the other).
         In double support: standing, and a step of the nominal duration followed by
         the longest allowed; if the step may pay, a cold search starts
         (`iterate_durations`), the step is taken now if the best point evaluated

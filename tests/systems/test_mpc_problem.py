@@ -373,6 +373,14 @@ def _swinging_core_within_budget(budget=4):
     return c, plan, gait
 
 
+def _osqp_unsettled():
+    """What `QpSolverCache.solve` returns for a QP that OSQP does not settle in its
+    iterations when the budget leaves Clarabel out."""
+    from balance_mpc.systems.qp_solver import _NOT_RECHECKED, QpSolution
+    return QpSolution(False, None, np.inf, "osqp",
+                      f"maximum iterations reached{_NOT_RECHECKED}", 200, 0.0)
+
+
 def test_push_tick_probe_within_the_budget_has_the_longest_later_steps():
     """In double support, the real-time iteration's first look at a step is a first
     step of the nominal duration with every later one as long as allowed, and that is
@@ -404,9 +412,7 @@ def test_single_support_tick_rechecks_the_other_schedule_before_failing():
     def osqp_unsettled(qp, key, **kwargs):
         if kwargs.get("allow_clarabel", True):
             return real_solve(qp, key, **kwargs)
-        return QpSolution(False, None, np.inf, "osqp",
-                          "maximum iterations reached (not re-checked: no Clarabel in "
-                          "the budget)", 200, 0.0)
+        return _osqp_unsettled()
 
     c.solvers.solve = osqp_unsettled
     rechecked = []
@@ -436,7 +442,6 @@ def test_single_support_tick_does_not_let_a_schedule_win_by_default():
     before the two are compared, so that the decision is the one made when OSQP
     settles both. On this state stopping wins; left unchecked, stepping on would win
     by default."""
-    from balance_mpc.systems.qp_solver import QpSolution
     decisions, rechecked = {}, []
     for osqp_settles_both in (True, False):
         c, plan, gait = _swinging_core_within_budget()
@@ -446,9 +451,7 @@ def test_single_support_tick_does_not_let_a_schedule_win_by_default():
         def solve(qp, key, **kwargs):
             if not osqp_settles_both and not kwargs.get("allow_clarabel", True) \
                     and qp.schedule.keep_stepping != searched:
-                return QpSolution(False, None, np.inf, "osqp", "maximum iterations "
-                                  "reached (not re-checked: no Clarabel in the budget)",
-                                  200, 0.0)
+                return _osqp_unsettled()
             return real_solve(qp, key, **kwargs)
 
         def recheck(cand):
@@ -469,12 +472,10 @@ def test_single_support_tick_does_not_let_a_schedule_win_by_default():
 def test_recheck_drops_the_not_rechecked_note():
     """An OSQP failure left for later says so; once Clarabel has checked it, the
     status says what both solvers found, without the note."""
-    from balance_mpc.systems.qp_solver import QpSolution
     c = core()
     sch = c.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT)
     cand = c.solve_schedule(standing_state(0.3), sch)
-    unsettled = QpSolution(False, None, np.inf, "osqp", "maximum iterations reached (not "
-                           "re-checked: no Clarabel in the budget)", 200, 0.0)
+    unsettled = _osqp_unsettled()
     sol = c.solvers.recheck(cand.qp, sch.key(), unsettled, real_time=True)
     assert sol.success and sol.clarabel_solves == 1
     # An infeasible QP: the standing schedule 1 m behind the CoM at 3 m/s.
