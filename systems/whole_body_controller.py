@@ -54,6 +54,13 @@ each a feed-forward from the plan plus a PD on the plan's position and velocity:
   the interpolator's ankle height, and a PD that keeps it flat;
 - posture: a weak PD of the joints towards a reference posture (the IK's desired state
   when connected, else the nominal standing posture), which only resolves redundancy;
+- braking of a support leg's joint: one moving towards a limit faster than it could
+  stop there decelerating at a_b (`support_joint_braking_radps2`), i.e. with
+  qdot^2 > 2 a_b d, d its distance to the limit, is asked for the deceleration
+  qdot^2 / (2 d) that stops it at the limit (weight `support_joint_braking_weight`).
+  Without it, when the stance hip saturates holding the bent trunk (the Fig 4
+  grouping step), the other tasks straightened the stance knee at 19-21 rad/s into
+  its limit: the impact tipped the foot onto its toe, unloaded it and slid it;
 - small penalties on the forces, the limit reactions and the accelerations.
 
 The QP (a few dozen variables) is solved first by an active-set check warm-started
@@ -101,6 +108,9 @@ _OSQP_SETTINGS = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, max_iter=1000,
                       polishing=True, polish_refine_iter=3, adaptive_rho=True,
                       check_termination=10, warm_starting=True)
 _INF = 1e20
+# A joint closer than this to its limit is not braked: the joint-limit rows hold it
+# there (joint_limit_margin_rad), and v^2 / (2 d) would grow without bound (rad).
+_BRAKING_MIN_DISTANCE_RAD = 0.01
 
 
 def _finite(x) -> bool:
@@ -158,6 +168,18 @@ class WholeBodyControllerParameters:
             at h and the legs must stretch as the trunk bends (3.8 cm at 0.6 rad),
             which in the Fig 4 grouping step drove the stance knee onto its straight
             limit at 2.5 rad/s and jerked that foot off its heel (a 2 cm slide).
+        support_joint_braking_radps2: a_b, the deceleration by which a support leg's
+            joint must be able to stop before its limit (rad/s^2); 0 turns the braking
+            off. 200 is measured, not derived: on the 95 pushes of the whole-body
+            robustness sweep (1.3-1.6 m g, forward and backward; see the README) it
+            raised the pushes that meet every Fig 4 criterion from 46 to 58 with the
+            converged search and kept them at 58 with the real-time iteration, by
+            fewer slips (75 -> 86 and 78 -> 88 pushes without one), for a few more
+            feet left 1-2 cm apart (69 -> 63 and 72 -> 63 grouped); 100 recovered
+            more pushes (91 and 92 of 95, against 87 and 88) but met every criterion
+            on fewer (52, 49). On the Fig 4 push the support knees come to their
+            limit at 2.2-3.2 rad/s (6.6-19 rad/s without).
+        support_joint_braking_weight: the braking task's weight.
     """
 
     com_kp: float = 100.0
@@ -193,6 +215,8 @@ class WholeBodyControllerParameters:
     joint_limit_horizon_s: float = 0.02
     support_height_m: float = 0.01
     com_height_trunk_drop: float = 1.0
+    support_joint_braking_radps2: float = 200.0
+    support_joint_braking_weight: float = 1000.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -222,6 +246,10 @@ class QpTick:
         saturated: whether a torque was at its limit.
         trunk_acceleration_radps2: the trunk pitch acceleration of the QP's solution
             (rad/s^2), NaN when it failed.
+        braked: the names of the joints that the braking task braked (see
+            support_joint_braking_radps2).
+        joint_accelerations_radps2: the actuated joints' accelerations of the QP's
+            solution, in actuator order (rad/s^2), NaN when it failed.
     """
 
     time_s: float
@@ -233,6 +261,8 @@ class QpTick:
     cop_m: float
     saturated: bool
     trunk_acceleration_radps2: float = math.nan
+    braked: tuple = ()
+    joint_accelerations_radps2: Optional[np.ndarray] = None
 
 
 class _QpWorkspace:
@@ -544,6 +574,17 @@ class WholeBodyController(LeafSystem):
         require(all(int(v) in v_to_q for v in self._actuated), "plant", plant,
                 "a plant whose actuated velocities are those of 1-dof joints")
         self._joint_q = np.array([v_to_q[int(v)] for v in self._actuated], int)
+        # The leg (0 left, 1 right, -1 neither) each actuated joint moves: the one whose
+        # thigh, shank or foot is the joint's child body.
+        leg_bodies = {plant.GetBodyByName(names[side], model_instance).index(): side
+                      for names in (HumanoidNames.THIGHS, HumanoidNames.SHANKS,
+                                    HumanoidNames.FEET) for side in range(2)}
+        joint_of_v = {plant.get_joint(i).velocity_start(): plant.get_joint(i)
+                      for i in plant.GetJointIndices(model_instance)
+                      if plant.get_joint(i).num_velocities() == 1}
+        self._joint_leg = np.array([leg_bodies.get(
+            joint_of_v[int(v)].child_body().index(), -1) for v in self._actuated], int)
+        self._joint_names = [joint_of_v[int(v)].name() for v in self._actuated]
         self._q_lower = plant.GetPositionLowerLimits()[self._joint_q]
         self._q_upper = plant.GetPositionUpperLimits()[self._joint_q]
 
@@ -785,6 +826,22 @@ class WholeBodyController(LeafSystem):
         # Posture.
         task(self._S, p.posture_kp * (q_post - qj) + p.posture_kd * (v_post - vj),
              p.posture_weight)
+        # Braking: a support leg's joint that could not stop before its limit at a_b.
+        a_brake = p.support_joint_braking_radps2
+        braked_names = ()
+        if a_brake > 0.0 and (supports[0] or supports[1]):
+            towards_lower = vj < 0.0
+            d = np.where(towards_lower, qj - self._q_lower, self._q_upper - qj)
+            support_leg = ((self._joint_leg == 0) & supports[0]) \
+                | ((self._joint_leg == 1) & supports[1])
+            braked = support_leg & (d > _BRAKING_MIN_DISTANCE_RAD) \
+                & (vj * vj > 2.0 * a_brake * d)
+            if braked.any():
+                j = np.flatnonzero(braked)
+                braked_names = tuple(self._joint_names[i] for i in j)
+                task(self._S[j], vj[j] * vj[j] / (2.0 * d[j])
+                     * np.where(towards_lower[j], 1.0, -1.0),
+                     p.support_joint_braking_weight)
         J_all, b_all = np.concatenate(task_rows), np.concatenate(task_targets)
         P = np.zeros((nx, nx))
         qv = np.zeros(nx)
@@ -845,6 +902,7 @@ class WholeBodyController(LeafSystem):
         if x is not None:
             vdot, f, r = x[:nv], x[f0:r0], x[r0:s0]
             alpha_qp = float(Jt[0] @ vdot + at_y)
+            joint_accelerations = self._Ba.T @ vdot[ac]
             tau = M_ac @ vdot + h_ac - JcT_ac @ f - mg * r
             fz = f[1::2]
             fz_sum = fz.sum()
@@ -854,13 +912,15 @@ class WholeBodyController(LeafSystem):
             u = np.minimum(np.maximum(self._Ba.T @ tau, self._minus_effort), self._effort)
         else:
             u = context.get_discrete_state(self._torque_index).get_value().copy()
+            joint_accelerations = np.full(self._nu, np.nan)
             self.failures += 1
             _log.warning("t = %.3f s: the whole-body QP failed (%s); keeping the last "
                          "torques", context.get_time(), status)
         saturated = bool((np.abs(u) >= self._saturation).any())
         self.ticks.append(QpTick(context.get_time(), solve_time,
                                  time.perf_counter() - start, solver, status, supports,
-                                 cop, saturated, alpha_qp))
+                                 cop, saturated, alpha_qp, braked_names,
+                                 joint_accelerations))
         discrete_state.set_value(self._torque_index, u)
 
 

@@ -15,6 +15,7 @@ from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M,
                                              WholeBodyScenario, _steps_from_contacts,
                                              simulate_whole_body)
 from balance_mpc.models.errors import ParameterError
+from balance_mpc.models.humanoid import HumanoidNames
 from balance_mpc.models.parameters import PushParameters
 
 NO_PUSH = PushParameters(magnitude_body_weights=0.0)
@@ -141,8 +142,8 @@ def test_fig4_trunk_within_its_limits(fig4):
     """Fig 4 push: the measured trunk pitch stays within the bounds the planner plans
     with, theta_min = -pi/3 <= theta <= WHOLE_BODY_TRUNK_MAX_RAD = 0.6 rad (inside the
     paper's (13) theta_max = pi/2), within 0.1 rad forward (the body lags the plan)
-    and 0.05 rad backward, over the whole run (peak 0.61-0.66 rad in practice;
-    1.35-1.5 rad when the planner had pi/2)."""
+    and 0.05 rad backward, over the whole run (peak 0.58 rad in practice, 0.61-0.66
+    rad before the support-joint braking; 1.35-1.5 rad when the planner had pi/2)."""
     b = PlannerBody(WholeBodyScenario().body)
     assert np.max(fig4.trunk[:, 0]) <= b.theta_max_rad + 0.1
     assert np.min(fig4.trunk[:, 0]) >= b.theta_min_rad - 0.05
@@ -150,9 +151,27 @@ def test_fig4_trunk_within_its_limits(fig4):
 
 def test_fig4_support_feet_do_not_slip(fig4):
     """Fig 4 push: no foot slips by more than 1 cm while it carries load (from 30 ms
-    after its touch-down; 0.47 cm in practice, 0.5-2 cm before the whole-body margins
-    of PlannerBody and the controller's CoM height following the trunk's bend)."""
+    after its touch-down; 0.25 cm in practice, 0.47 cm before the support-joint
+    braking, 0.5-2 cm before the whole-body margins of PlannerBody and the
+    controller's CoM height following the trunk's bend)."""
     assert loaded_slip_m(fig4) < 0.01
+
+
+def test_fig4_support_knees_reach_their_limit_slowly(fig4):
+    """Fig 4 push: a knee whose foot is on the ground comes to its straight limit
+    (within 0.02 rad of it) at less than 4 rad/s (2.2-3.2 rad/s when written), braked
+    by the controller (support_joint_braking_radps2); without the braking the stance
+    knee struck it at 6.6-19 rad/s, which tipped the foot onto its toe and slid it."""
+    plant = MakePushRecoverySimulation(WholeBodyScenario()).plant
+    nq = plant.num_positions()
+    for side, name in enumerate(HumanoidNames.KNEES):
+        knee = plant.GetJointByName(name)
+        q = fig4.state[:, knee.position_start()]
+        v = fig4.state[:, nq + knee.velocity_start()]
+        on_ground = fig4.feet[:, 4 * side + 3] > 0.5
+        at_limit = on_ground & (q < knee.position_lower_limits()[0] + 0.02)
+        assert at_limit.any(), name  # the check is not empty: the knees do straighten
+        assert np.max(np.abs(v[at_limit])) < 4.0, name
 
 
 def test_fig4_feet_end_grouped_where_the_planner_has_them(fig4):

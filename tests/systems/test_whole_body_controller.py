@@ -354,3 +354,45 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     assert l[box + s0] < -big and u[box + s0] > big
     fric = controller._rows_fric
     assert np.all(l[fric] < -big) and np.all(u[fric] == 0.0)
+
+
+def test_a_support_knee_is_braked_before_its_limit(standing):
+    """Braking: with the right foot on the ground and its knee 0.3 rad from its
+    straight limit, turning towards it at 12 rad/s (faster than a_b = 200 rad/s^2 can
+    stop it: 12^2 > 2 a_b 0.3), the QP decelerates the knee by the 12^2 / (2 0.3) =
+    240 rad/s^2 that stop it at the limit (within 10 %), and the tick names it; with
+    the braking off (a_b = 0) the same tick accelerates the knee further towards the
+    limit (-940 rad/s^2 when written); with the right foot in the air the knee is not
+    braked (the same accelerations as without braking)."""
+    plant, q0, controller, context = standing
+    knee = plant.GetJointByName(HumanoidNames.KNEES[1])
+    q_knee, v_knee = 0.3, -12.0
+    state = np.r_[q0, np.zeros(plant.num_velocities())]
+    state[knee.position_start()] = q_knee
+    state[plant.num_positions() + knee.velocity_start()] = v_knee
+    a_b = controller.parameters.support_joint_braking_radps2
+    assert v_knee ** 2 > 2 * a_b * q_knee and knee.position_lower_limits()[0] == 0.0
+    stop = v_knee ** 2 / (2 * q_knee)
+    i = [plant.get_joint_actuator(a).joint().name()
+         for a in plant.GetJointActuatorIndices()].index(knee.name())
+    unbraked = WholeBodyController(plant, nominal_positions=q0, parameters=(
+        WholeBodyControllerParameters(support_joint_braking_radps2=0.0)))
+    unbraked_context = unbraked.CreateDefaultContext()
+
+    def knee_acceleration(c, ctx, **inputs):
+        c.Clear()
+        Fix(c, ctx, state, **inputs)
+        return c.ticks[-1].joint_accelerations_radps2[i], c.ticks[-1].braked
+
+    with_braking, braked = knee_acceleration(controller, context)
+    without, braked_off = knee_acceleration(unbraked, unbraked_context)
+    assert braked == (knee.name(),) and braked_off == ()
+    assert with_braking == pytest.approx(stop, rel=0.1)
+    assert without < 0.0
+    right_up = ON_GROUND[:4] + [0.0, 0.0, 0.0, 0.0]
+    swing = dict(feet_state=right_up, cop=0.0,
+                 feet_pose=FLAT_FEET[:3] + [0.0, ANKLE_HEIGHT_M + 0.02, 0.0])
+    in_air, braked_air = knee_acceleration(controller, context, **swing)
+    assert braked_air == ()
+    assert in_air == pytest.approx(knee_acceleration(unbraked, unbraked_context,
+                                                     **swing)[0], abs=1e-9)
