@@ -176,6 +176,12 @@ class MpcParameters:
         min_step_duration_s: lower bound of a step's duration (s).
         max_step_duration_s: upper bound of a step's duration (s).
         step_threshold_m: a planned step shorter than this is not taken (m).
+        feet_grouped_m: the feet are side by side (grouped) when their ankles are
+            less than this apart (m); a recovery that comes to a stop with them
+            farther apart ends with a grouping step. 1 cm, what the Fig 4 and Fig 5
+            tests ask; it was step_threshold_m (2 cm), which left the whole body's
+            feet 1-2 cm apart when a grouping step landed short (on the 95 pushes of
+            the whole-body sweep, 75 instead of 58 meet every Fig 4 criterion).
         step_cost_margin: a step is taken (or stepping goes on) only if it lowers the
             optimal cost (21) by more than this fraction of the cost without it.
         duration_tolerance_s: the accuracy to which the converged search
@@ -202,6 +208,7 @@ class MpcParameters:
     min_step_duration_s: float = 0.15
     max_step_duration_s: float = 0.6
     step_threshold_m: float = 0.02
+    feet_grouped_m: float = 0.01
     step_cost_margin: float = 1e-3
     duration_tolerance_s: float = 0.002
     max_qps_per_tick: Optional[int] = None
@@ -222,6 +229,8 @@ class MpcParameters:
             f"None or an integer >= {1 + CLARABEL_QP_COST}")
         require(_finite(self.step_threshold_m) and self.step_threshold_m >= 0,
                 "MpcParameters.step_threshold_m", self.step_threshold_m, "a number >= 0")
+        require(_finite(self.feet_grouped_m) and self.feet_grouped_m > 0,
+                "MpcParameters.feet_grouped_m", self.feet_grouped_m, "a number > 0")
         require(_finite(self.step_cost_margin) and 0 <= self.step_cost_margin < 1,
                 "MpcParameters.step_cost_margin", self.step_cost_margin, "in [0, 1)")
         require(self.min_step_duration_s <= self.max_step_duration_s,

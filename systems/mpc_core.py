@@ -824,7 +824,7 @@ class BalanceMpcCore:
     def may_group(self, com: np.ndarray, feet_x: np.ndarray) -> bool:
         """Whether a recovery may end here with a grouping step: the feet apart, the
         CoM still."""
-        return abs(feet_x[0] - feet_x[1]) >= self.mpc.step_threshold_m and abs(com[1]) < 0.1
+        return abs(feet_x[0] - feet_x[1]) >= self.mpc.feet_grouped_m and abs(com[1]) < 0.1
 
     def grouping_or_standing(self, state: MeasuredState, gait: GaitState, t: float,
                              com: np.ndarray, feet_x: np.ndarray, stand: Candidate,

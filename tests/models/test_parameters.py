@@ -34,6 +34,8 @@ def test_table_one_defaults():
     (lambda: MpcParameters(max_qps_per_tick=1), "max_qps_per_tick"),
     (lambda: MpcParameters(max_qps_per_tick=4.0), "max_qps_per_tick"),
     (lambda: MpcParameters(max_qps_per_tick=True), "max_qps_per_tick"),
+    (lambda: MpcParameters(feet_grouped_m=0.0), "feet_grouped_m"),
+    (lambda: MpcParameters(feet_grouped_m=float("nan")), "feet_grouped_m"),
     (lambda: CostWeights(alpha1=0.0), "alpha1"),
     (lambda: CostWeights(alpha3=-5.0), "alpha3"),
     (lambda: PushParameters(duration_s=-0.1), "duration_s"),

@@ -523,3 +523,24 @@ def test_swing_tick_evaluates_the_other_schedule_at_its_own_durations():
         # centre is the other schedule's durations from now on.
         assert carried.origin_s == pytest.approx((theirs[0] + elapsed, theirs[1]))
         assert carried.other_s == pytest.approx((mine[0] + elapsed, mine[1]))
+
+
+@pytest.mark.parametrize("budget", [None, 4])
+def test_feet_a_centimetre_and_a_half_apart_are_grouped(budget):
+    """A body at rest with its feet 1.5 cm apart (a grouping step that landed short)
+    is not grouped (feet_grouped_m = 1 cm, what the Fig 4 and Fig 5 tests ask): the
+    tick plans the grouping step, the rear foot onto the front foot's x; with
+    feet_grouped_m = 2 cm (the step threshold, as before) it stands. Both with the
+    converged search and with the real-time iteration."""
+    x_front = 0.015
+    com = np.array([0.5 * x_front + X0, 0.0, 0.0])
+    feet = np.array([0.0, 0, 0, 1, x_front, 0, 0, 1])
+    for grouped_m, steps in ((0.01, True), (0.02, False)):
+        c = core(max_qps_per_tick=budget, feet_grouped_m=grouped_m)
+        plan, gait = c.plan(1.0, com, np.zeros(3), feet, GaitState())
+        assert plan.status == "ok"
+        if steps:
+            assert gait.grouping and gait.swing_foot == 0
+            assert gait.target_m == pytest.approx(x_front, abs=1e-9)
+        else:
+            assert gait.swing_foot < 0 and not gait.grouping
