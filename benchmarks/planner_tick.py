@@ -5,7 +5,8 @@
 1. Runs the Fig 5 scenario (1.5 m g forward, 0.05 s) on the reduced model once, and
    records the planner's inputs at every tick.
 2. Replays those ticks, each `--repeats` times (medians over the repeats), with:
-   - the production tick: durations optimised, persistent warm-started OSQP;
+   - the production tick: durations optimised by the real-time iteration
+     (`MpcParameters.max_qps_per_tick`, 4 by default), persistent warm-started OSQP;
    - the fixed-duration tick (durations not optimised: the plain QP path);
    - rebuilding everything every tick (a new core: new MathematicalPrograms and OSQP
      workspaces, no warm start);
@@ -17,8 +18,10 @@
      that checkout's planner core (systems/mpc_problem.py, qp_solver.py, mpc_core.py)
      on the same ticks in the same process, repeats interleaved with this one's, and
      the ratios of medians and p95 (this / baseline);
-   - with `--budget N` (default 4; 0 for none), the real-time iteration
-     (`MpcParameters.max_qps_per_tick = N`) on the same ticks, interleaved likewise.
+   - the converged search (`MpcParameters.max_qps_per_tick = None`: every tick
+     searches the durations to convergence) on its own run's ticks, interleaved
+     likewise; `--budget N` sets the production tick's max_qps_per_tick instead of
+     the default (0: None, the converged search, and then nothing alongside).
 For each: max, p95 and median tick, ticks under the paper's 10 ms, and QP solves per
 tick (a Clarabel solve counted CLARABEL_QP_COST). Prints medians and p95 in ms and every figure as a ratio to the production tick's
 median measured in the same run. Not a test: nothing here passes or fails.
@@ -126,20 +129,24 @@ def main():
     ap.add_argument("--ipopt-ticks", type=int, default=4)
     ap.add_argument("--baseline", default=None,
                     help="another checkout whose planner core to time alongside")
-    ap.add_argument("--budget", type=int, default=4,
-                    help="max_qps_per_tick of the real-time iteration timed alongside "
-                         "(0: none)")
+    ap.add_argument("--budget", type=int, default=None,
+                    help="max_qps_per_tick of the production tick (default: "
+                         "MpcParameters' own; 0: None, the converged search)")
     args = ap.parse_args()
     sc = Scenario()
+    if args.budget is not None:
+        sc = dataclasses.replace(sc, mpc=dataclasses.replace(
+            sc.mpc, max_qps_per_tick=args.budget or None))
+    budget = sc.mpc.max_qps_per_tick
+    converged_mpc = dataclasses.replace(sc.mpc, max_qps_per_tick=None)
     ticks = record_ticks(sc)
     stepping = [i for i, tk in enumerate(ticks) if tk[4].swing_foot != DOUBLE_SUPPORT]
     print(f"Fig 5 run: {len(ticks)} ticks, {len(stepping)} in single support")
 
     makers = {"this": lambda: BalanceMpcCore(sc.body, sc.weights, sc.mpc)}
-    if args.budget:
-        rti = dataclasses.replace(sc.mpc, max_qps_per_tick=args.budget)
-        makers["rti"] = lambda: BalanceMpcCore(sc.body, sc.weights, rti)
-        OWN_TICKS["rti"] = record_ticks(dataclasses.replace(sc, mpc=rti))
+    if budget is not None:
+        makers["converged"] = lambda: BalanceMpcCore(sc.body, sc.weights, converged_mpc)
+        OWN_TICKS["converged"] = record_ticks(dataclasses.replace(sc, mpc=converged_mpc))
     if args.baseline:
         Baseline = load_baseline_core(args.baseline)
         makers["baseline"] = lambda: Baseline(sc.body, sc.weights, sc.mpc)
@@ -180,8 +187,10 @@ def main():
               for i in np.argsort(-prod)[:5]))
     print("Every tick (max, p95, ticks under 10 ms; QPs per tick, Clarabel counted "
           f"{CLARABEL_QP_COST}):")
-    for name, label in (("this", "default (converged search every tick)"),
-                        ("rti", f"real-time iteration, max_qps_per_tick={args.budget}"),
+    production = "converged search every tick" if budget is None else \
+        f"real-time iteration, max_qps_per_tick={budget}"
+    for name, label in (("this", f"production ({production})"),
+                        ("converged", "converged search every tick (None)"),
                         ("baseline", f"baseline {args.baseline}")):
         if name not in medians:
             continue
@@ -192,16 +201,11 @@ def main():
               f"  under 10 ms: {int(np.sum(x < bound))} of {len(x)}  QPs/tick median "
               f"{np.median(q):.0f} max {q.max():.0f}")
         if name != "this":
-            print(f"    {name} / default: max x{x.max() / prod.max():.3f}, p95 x"
+            print(f"    {name} / production: max x{x.max() / prod.max():.3f}, p95 x"
                   f"{np.percentile(x, 95) / np.percentile(prod, 95):.3f}, median x"
                   f"{np.median(x) / np.median(prod):.3f}; slowest: " + ", ".join(
                       f"t = {own[i][0]:.2f} s {x[i] * 1e3:.1f} ms ({q[i]:.0f} QPs)"
                       for i in np.argsort(-x)[:4]))
-    if "rti" in medians and "baseline" in medians:
-        x, b = medians["rti"], medians["baseline"]
-        print(f"    rti / baseline: max x{x.max() / b.max():.3f}, p95 x"
-              f"{np.percentile(x, 95) / np.percentile(b, 95):.3f}, median x"
-              f"{np.median(x) / np.median(b):.3f}")
     if args.baseline:
         old = medians["baseline"]
         print(f"Against the baseline {args.baseline} (same ticks, interleaved repeats):")
@@ -214,7 +218,8 @@ def main():
 
     # Per-QP comparison on the QP each tick chose.
     build, warm, drake_osqp, clarabel, sizes = [], [], [], [], []
-    qcore = BalanceMpcCore(sc.body, sc.weights, sc.mpc)
+    # The converged search's core: one workspace per gait over the whole pattern.
+    qcore = BalanceMpcCore(sc.body, sc.weights, converged_mpc)
     for (t, com, trunk, feet, gait, last) in ticks:
         plan, g = qcore.plan(t, com, trunk, feet, gait, last)
     for (t, com, trunk, feet, gait, last) in ticks:

@@ -23,7 +23,8 @@ push (1.5 m g); this says whether the result there is a property of the controll
 a point where it happens to hold, and is the measure to compare a change of the
 planner or the controller by (a change that moves the outputs at all moves them at the
 centimetre level: the closed loop is sensitive). `--budget N` runs the planner with
-`MpcParameters.max_qps_per_tick = N` where this version has it. Deterministic: no
+`MpcParameters.max_qps_per_tick = N` where this version has it (0: None, the converged
+search every tick; without it, the default: the real-time iteration, 4). Deterministic: no
 timing is judged. Not a test: nothing here passes or fails.
 """
 
@@ -80,7 +81,8 @@ def main(argv=None) -> None:
                     help="push magnitudes (m g)")
     ap.add_argument("--backward", action="store_true", help="push backward")
     ap.add_argument("--budget", type=int, default=None,
-                    help="MpcParameters.max_qps_per_tick, where this version has it")
+                    help="MpcParameters.max_qps_per_tick, where this version has it "
+                         "(0: None, the converged search)")
     args = ap.parse_args(argv)
     if args.budget is not None and "max_qps_per_tick" not in {
             f.name for f in dataclasses.fields(WholeBodyScenario().mpc)}:
@@ -94,7 +96,7 @@ def main(argv=None) -> None:
             magnitude_body_weights=magnitude, direction_W=direction, duration_s=0.05))
         if args.budget is not None:
             scenario = dataclasses.replace(scenario, mpc=dataclasses.replace(
-                scenario.mpc, max_qps_per_tick=args.budget))
+                scenario.mpc, max_qps_per_tick=args.budget or None))
         start = time.perf_counter()
         result = simulate_whole_body(scenario, stop_at_rest_s=0.5)
         wall = time.perf_counter() - start

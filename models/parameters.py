@@ -186,17 +186,18 @@ class MpcParameters:
             optimal cost (21) by more than this fraction of the cost without it.
         duration_tolerance_s: the accuracy to which the converged search
             (`BalanceMpcCore.optimize_durations`) locates the optimal durations (s).
-        max_qps_per_tick: None (the default): every tick searches the durations to
-            convergence (`BalanceMpcCore.optimize_durations`). An integer: the
-            real-time iteration (`BalanceMpcCore.decide_within_budget`), at most this
-            many QP solves per tick, a Clarabel solve counting as `CLARABEL_QP_COST`
-            of them (called directly, `qp_solver.QpWorkspace.solve_clarabel`): a
-            count, not a wall-clock deadline, so that a run does not depend on the
-            machine's load. The search goes on over the following
-            ticks from where it stopped (on a state that holds still it ends at
-            the converged search's answer). At least 1 + CLARABEL_QP_COST. Not the
-            default yet: see the README (the whole-body closed loop has not been
-            shown to recover as well with it).
+        max_qps_per_tick: an integer (4, the default): the real-time iteration
+            (`BalanceMpcCore.decide_within_budget`), at most this many QP solves per
+            tick, a Clarabel solve counting as `CLARABEL_QP_COST` of them (called
+            directly, `qp_solver.QpWorkspace.solve_clarabel`): a count, not a
+            wall-clock deadline, so that a run does not depend on the machine's
+            load. The search goes on over the following ticks from where it stopped
+            (on a state that holds still it ends at the converged search's answer).
+            At least 1 + CLARABEL_QP_COST. 4 keeps the Fig 5 ticks at a median of
+            3 ms and a p95 of 6 ms (`benchmarks/planner_tick.py`). None: every tick
+            searches the durations to convergence
+            (`BalanceMpcCore.optimize_durations`), the reference the real-time
+            iteration is checked against (up to 0.4 s on a push tick).
     """
 
     horizon_intervals: int = 20
@@ -211,7 +212,7 @@ class MpcParameters:
     feet_grouped_m: float = 0.01
     step_cost_margin: float = 1e-3
     duration_tolerance_s: float = 0.002
-    max_qps_per_tick: Optional[int] = None
+    max_qps_per_tick: Optional[int] = 4
 
     def __post_init__(self):
         require(isinstance(self.horizon_intervals, int) and self.horizon_intervals >= 1,

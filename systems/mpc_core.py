@@ -9,22 +9,22 @@
 3. In double support the planner considers a step now. If the optimal first step is
    shorter than `step_threshold_m`, no step is taken and the standing schedule (both feet
    on the ground) is used instead.
-4. The durations are found, by default (`MpcParameters.max_qps_per_tick = None`), by
-   the converged search `optimize_durations`: a bounded 1-D search on each duration in
-   turn (Brent's method, after a coarse scan at a push; one Newton step per duration
-   in later ticks), each evaluation a warm-started OSQP solve of the QP for those
-   durations. `systems/step_timing_reference.py` solves the same nonlinear problem
-   with Ipopt, for checking.
-   With an integer `max_qps_per_tick` the tick is instead one step of a real-time
-   iteration (`decide_within_budget`, `iterate_durations`): at most that many QP
-   solves (a Clarabel solve counting `CLARABEL_QP_COST`). The search of the converged
-   path, written as a generator (`duration_search`), is carried from tick to tick as
-   data (`DurationSearch` in the GaitState: how it was made and the values it has been
-   sent, from which it is replayed) and driven a few points a tick at each tick's
-   state: a cold search from a push, then warm searches around each answer. On a
-   state that holds still it ends at the converged search's answer (tested on the
-   five reference states against Ipopt). It is not the default: the whole-body
-   closed loop has not been shown to recover as well with it (see the README).
+4. The durations are found by a real-time iteration, by default
+   (`MpcParameters.max_qps_per_tick = 4`; `decide_within_budget`,
+   `iterate_durations`): each tick makes at most that many QP solves (a Clarabel solve
+   counting `CLARABEL_QP_COST`). The search, written as a generator
+   (`duration_search`), is carried from tick to tick as data (`DurationSearch` in the
+   GaitState: how it was made and the values it has been sent, from which it is
+   replayed) and driven a few points a tick at each tick's state: a cold search from a
+   push, then warm searches around each answer. On a state that holds still it ends
+   at the converged search's answer (tested on the five reference states against
+   Ipopt).
+   With `max_qps_per_tick = None` every tick runs that search to convergence
+   (`optimize_durations`): a bounded 1-D search on each duration in turn (Brent's
+   method, after a coarse scan at a push; one Newton step per duration in later
+   ticks), each evaluation a warm-started OSQP solve of the QP for those durations.
+   `systems/step_timing_reference.py` solves the same nonlinear problem with Ipopt,
+   for checking.
 5. A tick whose QP cannot be solved keeps the last good plan, flags it and logs a line;
    when no schedule is feasible (checked with a second solver) the state is reported as
    unrecoverable.

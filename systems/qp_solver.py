@@ -474,8 +474,9 @@ class QpSolverCache:
             which its schedule's time grid decides), given only those entries, the
             workspaces of a gait sharing its warm start (`WarmStart`). An ADMM
             iteration then costs about a third, at the price of a setup for each new
-            pattern (the real-time iteration's choice). Without (the default), one
-            workspace per gait and layout over the whole pattern.
+            pattern (the real-time iteration's choice). Without (the converged
+            search's, and the class's default), one workspace per gait and layout
+            over the whole pattern.
     """
 
     MAX_ZERO_PATTERN_WORKSPACES = 128
@@ -556,7 +557,7 @@ class QpSolverCache:
             real_time: the real-time iteration's solve: Clarabel is called directly
                 (`QpWorkspace.solve_clarabel`). Without it (the converged search)
                 Clarabel goes through Drake's MathematicalProgram, as before the
-                budget existed, so that the default path's answers do not change
+                budget existed, so that the converged search's answers do not change
                 with this option.
         """
         ws = self.workspace_for(qp, key)

@@ -52,21 +52,28 @@ def test_ik_meets_the_targets_over_the_fig4_run(fig4, trajectory, plant):
     within 5 mm of the run's, the trunk within 0.01 rad of the run's theta, every
     ankle point within 5 mm of its target and the feet on the ground flat (or on
     their toes, for a toe-off) within 0.01 rad; the CoM height within 5 mm of its
-    target, which is h or at most 5 cm below it; the targets' relaxations small (ankle
-    x within 1.5 cm of the feet log, toe-off pitch below 0.2 rad). The errors the
-    trajectory reports agree with these bounds."""
+    target, which is h or lower by no more than 5 mm past what the trunk's bend alone
+    lowers the whole-body CoM at the run's largest pitch, m_T |p_TTcm| / m
+    (1 - cos theta_max) (6.0 cm against 6.8 cm when written, the trunk at 0.82 rad);
+    the targets' relaxations small (ankle x within 1.5 cm of the feet log, toe-off
+    pitch below 0.2 rad). The errors the trajectory reports agree with these
+    bounds."""
+    context = plant.CreateDefaultContext()
+    trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
+    bend_drop = trunk.default_mass() * np.linalg.norm(
+        trunk.CalcCenterOfMassInBodyFrame(context)) / plant.CalcTotalMass(context) * (
+        1.0 - np.cos(np.max(np.abs(fig4.trunk[:, 0]))))
+    lowest = bend_drop + 5e-3
     e = trajectory.errors
     assert e.com_m < 5e-3 and e.com_x_m < 5e-3 and e.trunk_rad < 0.01 and e.feet_m < 5e-3
     assert e.grounded_foot_pitch_rad < 0.01
-    assert 0.0 <= e.com_lowered_m <= 0.05
+    assert 0.0 <= e.com_lowered_m <= lowest
     assert e.ankle_shift_m <= 0.015 and 0.0 <= e.heel_rise_rad < 0.2
-    context = plant.CreateDefaultContext()
     instance = plant.GetModelInstanceByName(HumanoidNames.MODEL)
-    trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
     ankles = [plant.GetJointByName(n).frame_on_child() for n in HumanoidNames.ANKLES]
     feet = [plant.GetBodyByName(n) for n in HumanoidNames.FEET]
     z_target = trajectory.com_targets[:, 1]
-    assert np.all(z_target <= H + 1e-12) and np.all(z_target >= H - 0.05)
+    assert np.all(z_target <= H + 1e-12) and np.all(z_target >= H - lowest)
     assert z_target[0] == H  # standing, before the push: the LIP's height exactly
     for k, q in enumerate(trajectory.positions):
         plant.SetPositions(context, q)

@@ -28,11 +28,19 @@ def core(alpha3=300.0, **mpc):
     return BalanceMpcCore(B, CostWeights(alpha3=alpha3), MpcParameters(**mpc))
 
 
+def converged_core(alpha3=300.0, **mpc):
+    """A core with the converged search (max_qps_per_tick=None), whose QP cache holds
+    one workspace per gait and layout over the whole pattern (the tests below look
+    into it; the real-time iteration's zero-pattern workspaces have tests of their
+    own)."""
+    return core(alpha3, max_qps_per_tick=None, **mpc)
+
+
 @pytest.mark.parametrize("v, d", [(0.3, 0.3), (1.0, 0.23), (1.0, 0.4), (0.8, 0.17)])
 def test_osqp_matches_clarabel(v, d):
     """The warm-started OSQP fast path and Drake's Clarabel (through the same
     MathematicalProgram) find the same optimum: cost within 1e-6 relative."""
-    c = core()
+    c = converged_core()
     sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
     cand = c.solve_schedule(standing_state(v), sch)
     ws = c.solvers.workspace(sch.key(), cand.qp.pattern)
@@ -175,7 +183,7 @@ def test_bad_parameters_refused_at_construction():
 def test_schedules_beyond_the_padded_shape():
     """A schedule with more steps than the padded shape allows (0.1 s steps, below
     min_step_duration_s, as Fig 1 uses) gets its own layout and solves exactly."""
-    c = core()
+    c = converged_core()
     sch = c.schedule_for(GaitState(), 0.0, 0.1, 0.1, RIGHT)
     assert len(sch.steps) > c.problem.max_steps
     cand = c.solve_schedule(standing_state(1.0), sch)
@@ -187,7 +195,7 @@ def test_schedules_beyond_the_padded_shape():
 def test_one_factorisation_per_gait():
     """Every QP of one gait has the same padded shape and fits the structural pattern:
     a whole duration scan sets OSQP up once."""
-    c = core()
+    c = converged_core()
     assert len(c.solvers) == 0
     for d in np.linspace(0.16, 0.55, 25):
         c.solve_schedule(standing_state(0.9), c.schedule_for(GaitState(), 0.0, d, d, RIGHT))

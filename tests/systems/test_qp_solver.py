@@ -67,7 +67,7 @@ def test_accepted_solutions_meet_the_kkt_conditions():
     """An accepted OSQP solution meets the KKT conditions with OSQP's multipliers
     (stationarity and the complementarity gap below 1e-8), and a perturbed one does
     not: the check that turns inexact polished solutions away can tell them apart."""
-    core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters())
+    core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters(max_qps_per_tick=None))
     sch = core.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT)
     state = MeasuredState(com=np.array([X0, 0.6, 0.0]), trunk=np.zeros(3),
                           feet=np.zeros((2, 3)))
