@@ -28,9 +28,10 @@ needed (see `_PostureSolver`), and the trajectory reports by how much:
   (bending forward at the hips lowers a real body's CoM too).
 
 On the paper's Fig 4 run (Table I body) the CoM x, trunk pitch and ankle points are
-met to 1e-5 m and rad; the CoM comes down by at most 4.5 cm (with the trunk bent
-forward 0.7 rad at the end), the rear heel rises by at most 0.125 rad and no ankle
-moves more than 1 cm from the log; a lifted foot pitches by up to 0.1 rad where the
+met to 1e-5 m and rad; the CoM comes down by at most 6.0 cm (the trunk's bend alone
+lowers it 7.3 cm at its largest pitch, 0.85 rad; 4.5 cm at 0.7 rad with the converged
+search), the rear heel rises by at most 0.12 rad and no ankle moves more than 1 cm
+from the log; a lifted foot pitches by up to 0.1 rad where the
 ankle's dorsiflexion limit stops it staying flat.
 
 Nothing is simulated: the postures are the IK's, played back in Meshcat

@@ -54,7 +54,7 @@ def test_ik_meets_the_targets_over_the_fig4_run(fig4, trajectory, plant):
     their toes, for a toe-off) within 0.01 rad; the CoM height within 5 mm of its
     target, which is h or lower by no more than 5 mm past what the trunk's bend alone
     lowers the whole-body CoM at the run's largest pitch, m_T |p_TTcm| / m
-    (1 - cos theta_max) (6.0 cm against 6.8 cm when written, the trunk at 0.82 rad);
+    (1 - cos theta_max) (6.0 cm against 7.3 cm when written, the trunk at 0.85 rad);
     the targets' relaxations small (ankle x within 1.5 cm of the feet log, toe-off
     pitch below 0.2 rad). The errors the trajectory reports agree with these
     bounds."""
