@@ -194,7 +194,7 @@ class MpcParameters:
             load. The search goes on over the following ticks from where it stopped
             (on a state that holds still it ends at the converged search's answer).
             At least 1 + CLARABEL_QP_COST. 4 keeps the Fig 5 ticks at a median of
-            3 ms and a p95 of 6 ms (`benchmarks/planner_tick.py`). None: every tick
+            3-4 ms and a p95 of 6-8 ms (`benchmarks/planner_tick.py`). None: every tick
             searches the durations to convergence
             (`BalanceMpcCore.optimize_durations`), the reference the real-time
             iteration is checked against (up to 0.4 s on a push tick).

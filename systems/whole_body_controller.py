@@ -178,7 +178,7 @@ class WholeBodyControllerParameters:
             feet left 1-2 cm apart (69 -> 63 and 72 -> 63 grouped); 100 recovered
             more pushes (91 and 92 of 95, against 87 and 88) but met every criterion
             on fewer (52, 49). On the Fig 4 push the support knees come to their
-            limit at 2.2-3.2 rad/s (6.6-19 rad/s without).
+            limit at 2.2-3.2 rad/s (6.6-19 rad/s without), with either search.
         support_joint_braking_weight: the braking task's weight.
     """
 
@@ -565,26 +565,22 @@ class WholeBodyController(LeafSystem):
         effort = np.array([plant.get_joint_actuator(i).effort_limit()
                            for i in plant.GetJointActuatorIndices()])
         self._effort = np.where(np.isfinite(effort), effort, 1e4)
-        # The joints are the actuated rows; their position indices for the limits.
-        v_to_q = {}
+        # The joints are the actuated rows: their position indices for the limits.
+        joint_of_v = {}
         for i in plant.GetJointIndices(model_instance):
             joint = plant.get_joint(i)
             if joint.num_velocities() == 1 and joint.num_positions() == 1:
-                v_to_q[joint.velocity_start()] = joint.position_start()
-        require(all(int(v) in v_to_q for v in self._actuated), "plant", plant,
+                joint_of_v[joint.velocity_start()] = joint
+        require(all(int(v) in joint_of_v for v in self._actuated), "plant", plant,
                 "a plant whose actuated velocities are those of 1-dof joints")
-        self._joint_q = np.array([v_to_q[int(v)] for v in self._actuated], int)
-        # The leg (0 left, 1 right, -1 neither) each actuated joint moves: the one whose
-        # thigh, shank or foot is the joint's child body.
-        leg_bodies = {plant.GetBodyByName(names[side], model_instance).index(): side
-                      for names in (HumanoidNames.THIGHS, HumanoidNames.SHANKS,
-                                    HumanoidNames.FEET) for side in range(2)}
-        joint_of_v = {plant.get_joint(i).velocity_start(): plant.get_joint(i)
-                      for i in plant.GetJointIndices(model_instance)
-                      if plant.get_joint(i).num_velocities() == 1}
-        self._joint_leg = np.array([leg_bodies.get(
-            joint_of_v[int(v)].child_body().index(), -1) for v in self._actuated], int)
-        self._joint_names = [joint_of_v[int(v)].name() for v in self._actuated]
+        joints = [joint_of_v[int(v)] for v in self._actuated]
+        self._joint_q = np.array([j.position_start() for j in joints], int)
+        self._joint_names = [j.name() for j in joints]
+        # Per leg (left, right), which actuated joints move it: those whose child body
+        # is its thigh, shank or foot (the support joints that braking watches).
+        self._leg_joints = [np.array([j.child_body().name() in (
+            HumanoidNames.THIGHS[side], HumanoidNames.SHANKS[side],
+            HumanoidNames.FEET[side]) for j in joints]) for side in range(2)]
         self._q_lower = plant.GetPositionLowerLimits()[self._joint_q]
         self._q_upper = plant.GetPositionUpperLimits()[self._joint_q]
 
@@ -832,8 +828,8 @@ class WholeBodyController(LeafSystem):
         if a_brake > 0.0 and (supports[0] or supports[1]):
             towards_lower = vj < 0.0
             d = np.where(towards_lower, qj - self._q_lower, self._q_upper - qj)
-            support_leg = ((self._joint_leg == 0) & supports[0]) \
-                | ((self._joint_leg == 1) & supports[1])
+            support_leg = (self._leg_joints[0] & supports[0]) \
+                | (self._leg_joints[1] & supports[1])
             braked = support_leg & (d > _BRAKING_MIN_DISTANCE_RAD) \
                 & (vj * vj > 2.0 * a_brake * d)
             if braked.any():

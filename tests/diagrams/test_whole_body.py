@@ -151,7 +151,7 @@ def test_fig4_trunk_within_its_limits(fig4):
 
 def test_fig4_support_feet_do_not_slip(fig4):
     """Fig 4 push: no foot slips by more than 1 cm while it carries load (from 30 ms
-    after its touch-down; 0.25 cm in practice, 0.47 cm before the support-joint
+    after its touch-down; 0.24-0.31 cm in practice, 0.47 cm before the support-joint
     braking, 0.5-2 cm before the whole-body margins of PlannerBody and the
     controller's CoM height following the trunk's bend)."""
     assert loaded_slip_m(fig4) < 0.01
@@ -159,7 +159,7 @@ def test_fig4_support_feet_do_not_slip(fig4):
 
 def test_fig4_support_knees_reach_their_limit_slowly(fig4):
     """Fig 4 push: a knee whose foot is on the ground comes to its straight limit
-    (within 0.02 rad of it) at less than 4 rad/s (2.2-3.2 rad/s when written), braked
+    (within 0.02 rad of it) at less than 4 rad/s (2.2-2.9 rad/s when written), braked
     by the controller (support_joint_braking_radps2); without the braking the stance
     knee struck it at 6.6-19 rad/s, which tipped the foot onto its toe and slid it."""
     plant = MakePushRecoverySimulation(WholeBodyScenario()).plant
