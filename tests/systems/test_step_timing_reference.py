@@ -241,14 +241,14 @@ def test_reference_without_stepping_on():
     assert abs(ref.d1 - best_d1) <= 0.005 + 1e-9
 
 
-RTI_BUDGET = 6
+RTI_BUDGET = MpcParameters().max_qps_per_tick  # the production tick's (4)
 RTI_TICKS = 60
 
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_real_time_iteration_converges_on_a_frozen_state(name):
     """The real-time iteration (`iterate_durations`, at most RTI_BUDGET QP solves a
-    tick, Clarabel counted), repeated on a frozen state from what the planner's ticks
+    tick, Clarabel counted: the production default), repeated on a frozen state from what the planner's ticks
     start (a cold search from double support, a warm one around the step's durations
     in a swing), reaches the Ipopt reference's durations to 0.01 s and its cost to
     1e-3 relative within RTI_TICKS ticks, and stays there (the last 5 ticks); every
