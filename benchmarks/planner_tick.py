@@ -8,8 +8,8 @@
    - the production tick: durations optimised by the real-time iteration
      (`MpcParameters.max_qps_per_tick`, 4 by default), persistent warm-started OSQP;
    - the fixed-duration tick (durations not optimised: the plain QP path);
-   - rebuilding everything every tick (a new core: new MathematicalPrograms and OSQP
-     workspaces, no warm start);
+   - rebuilding everything every tick (a new core, its construction timed too: new
+     MathematicalPrograms and OSQP workspaces, no warm start);
    - per QP, on the QP each tick chose: the persistent OSQP update+solve, Drake's
      OsqpSolver through MathematicalProgram (set up anew each solve), and Clarabel;
    - the Ipopt reference of the durations (systems/step_timing_reference.py) on a few
@@ -157,10 +157,12 @@ def main():
     fixed, _ = time_ticks(lambda: BalanceMpcCore(sc.body, sc.weights, fixed_mpc), ticks,
                           args.repeats)
     # Rebuild every tick: a fresh core (programs, workspaces) for each tick.
+    # Timed with the core's construction: with a budget the core sets its first OSQP
+    # workspaces up when it is made, which is part of rebuilding.
     rebuild = np.zeros(len(ticks))
     for i, (t, com, trunk, feet, gait, last) in enumerate(ticks):
-        fresh = BalanceMpcCore(sc.body, sc.weights, sc.mpc)
         start = time.perf_counter()
+        fresh = BalanceMpcCore(sc.body, sc.weights, sc.mpc)
         fresh.plan(t, com, trunk, feet, gait, last)
         rebuild[i] = time.perf_counter() - start
 

@@ -835,8 +835,8 @@ class WholeBodyController(LeafSystem):
             if braked.any():
                 j = np.flatnonzero(braked)
                 braked_names = tuple(self._joint_names[i] for i in j)
-                task(self._S[j], vj[j] * vj[j] / (2.0 * d[j])
-                     * np.where(towards_lower[j], 1.0, -1.0),
+                # Against the motion: -v |v| / (2 d).
+                task(self._S[j], -vj[j] * np.abs(vj[j]) / (2.0 * d[j]),
                      p.support_joint_braking_weight)
         J_all, b_all = np.concatenate(task_rows), np.concatenate(task_targets)
         P = np.zeros((nx, nx))
