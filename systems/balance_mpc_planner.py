@@ -81,6 +81,11 @@ class BalanceMpcPlanner(LeafSystem):
                 allocate=lambda: AbstractValue.Make(_PlanTable(default_plan)),
                 calc=self._CalcPlanTable), prerequisites_of_calc={plan_ticket})
         reads_plan = {self.time_ticket(), plan_ticket}
+        # The plan's CoM and trunk now: the four reference ports read one evaluation.
+        self._now_entry = self.DeclareCacheEntry(
+            "the plan's CoM and trunk at the context's time", ValueProducer(
+                allocate=lambda: AbstractValue.Make(((0.0,) * 3, (0.0,) * 3)),
+                calc=self._CalcReferencesNow), prerequisites_of_calc=reads_plan)
         self._plan_port = self.DeclareAbstractOutputPort(
             "plan", lambda: AbstractValue.Make(default_plan), self._CalcPlan,
             prerequisites_of_calc={self.abstract_state_ticket(self._plan_index)})
@@ -147,21 +152,22 @@ class BalanceMpcPlanner(LeafSystem):
     def _CalcPlanTable(self, context: Context, value: AbstractValue) -> None:
         value.set_value(_PlanTable(self.GetPlan(context)))
 
+    def _CalcReferencesNow(self, context: Context, value: AbstractValue) -> None:
+        table, t = self._table_entry.Eval(context), context.get_time()
+        value.set_value((table.com_at(t), table.trunk_at(t)))
+
     def _CalcComReference(self, context: Context, output: BasicVector) -> None:
-        table = self._table_entry.Eval(context)
-        output.SetFromVector(table.com_at(context.get_time()))
+        output.SetFromVector(self._now_entry.Eval(context)[0])
 
     def _CalcTrunkReference(self, context: Context, output: BasicVector) -> None:
-        table = self._table_entry.Eval(context)
-        output.SetFromVector(table.trunk_at(context.get_time()))
+        output.SetFromVector(self._now_entry.Eval(context)[1])
 
     def _CalcCopReference(self, context: Context, output: BasicVector) -> None:
-        table, t = self._table_entry.Eval(context), context.get_time()
-        c, th = table.com_at(t), table.trunk_at(t)
+        c, th = self._now_entry.Eval(context)
         output.SetAtIndex(0, c[0] - self._kc * c[2] - self._kt * th[2])
 
     def _CalcTorqueReference(self, context: Context, output: BasicVector) -> None:
-        th = self._table_entry.Eval(context).trunk_at(context.get_time())
+        th = self._now_entry.Eval(context)[1]
         output.SetAtIndex(0, self.body.trunk_inertia_kgm2 * th[2])
 
 

@@ -93,6 +93,7 @@ from typing import List, Optional, Sequence, Tuple
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from scipy.linalg.lapack import dgesv as _dgesv
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
@@ -367,46 +368,51 @@ class _QpWorkspace:
 
     def solve_active_set(self, P, q, A, l, u) -> Optional[np.ndarray]:
         """The QP's minimiser by the warm-started active-set check (see the class
-        docstring), or None when it is not found within the iterations."""
+        docstring), or None when it is not found within the iterations.
+
+        It runs at every control tick, so it is written for numpy's per-call
+        overhead: LAPACK's dgesv is called directly (the solver np.linalg.solve
+        calls, without its checks), and each mask is computed once a tick."""
         equal = (u - l) <= 0.0
         has_lo, has_hi = l > -_INF, u < _INF
-        active = np.where(equal, 0, self._active)
-        active[(active < 0) & ~has_lo] = 0
-        active[(active > 0) & ~has_hi] = 0
+        active = self._active.copy()
+        active[equal | ((active < 0) & ~has_lo) | ((active > 0) & ~has_hi)] = 0
         nx = self.nx
         # A row may miss a bound by primal_tolerance, relative to the bound past 1.
         slack_lo = self._primal_tol * (1.0 + np.abs(np.where(has_lo, l, 0.0)))
         slack_hi = self._primal_tol * (1.0 + np.abs(np.where(has_hi, u, 0.0)))
+        lo_checked, hi_checked = has_lo & ~equal, has_hi & ~equal
+        minus_q = -q
         for _ in range(self._max_iterations):
-            rows = np.nonzero(equal | (active != 0))[0]
+            rows = np.flatnonzero(equal | (active != 0))
             A_w = A[rows]
-            b_w = np.where(active[rows] > 0, u[rows], l[rows])
-            k = len(rows)
-            K = np.zeros((nx + k, nx + k))
+            side = active[rows]
+            b_w = np.where(side > 0, u[rows], l[rows])
+            n = nx + len(rows)
+            K = np.zeros((n, n))
             K[:nx, :nx] = P
             K[:nx, nx:] = A_w.T
             K[nx:, :nx] = A_w
-            rhs = np.concatenate((-q, b_w))
-            try:
-                z = np.linalg.solve(K, rhs)
-            except np.linalg.LinAlgError:
-                return None
+            rhs = np.concatenate((minus_q, b_w))
+            z, info = _dgesv(K, rhs)[2:]
+            if info != 0:
+                return None  # singular
             if not np.isfinite(z).all() or np.abs(K @ z - rhs).max() > \
                     1e-8 * (1.0 + np.abs(rhs).max()):
                 return None  # a degenerate working set: rows that depend on others
             x, lam = z[:nx], z[nx:]
-            # Multipliers: a row held at its lower bound must push up (lam <= 0), one
-            # at its upper bound down (lam >= 0); equality rows are free.
-            side = active[rows]
-            wrong = np.where(side < 0, lam, np.where(side > 0, -lam, 0.0))
+            # Multipliers: a row held at its lower bound (side -1) must push up
+            # (lam <= 0), one at its upper bound (+1) down (lam >= 0); equality rows
+            # (0) are free.
+            wrong = -side * lam
             worst = int(np.argmax(wrong))
             if wrong[worst] > self._dual_tol:
                 active[rows[worst]] = 0
                 continue
             Ax = A @ x
-            free = ~equal & (active == 0)
-            below = np.where(has_lo & free, l - Ax - slack_lo, -np.inf)
-            above = np.where(has_hi & free, Ax - u - slack_hi, -np.inf)
+            free = active == 0
+            below = np.where(lo_checked & free, l - Ax - slack_lo, -np.inf)
+            above = np.where(hi_checked & free, Ax - u - slack_hi, -np.inf)
             violation = np.maximum(below, above)
             worst = int(np.argmax(violation))
             if violation[worst] > 0.0:
@@ -825,7 +831,10 @@ class WholeBodyController(LeafSystem):
         # Braking: a support leg's joint that could not stop before its limit at a_b.
         a_brake = p.support_joint_braking_radps2
         braked_names = ()
-        if a_brake > 0.0 and (supports[0] or supports[1]):
+        # A joint is braked only if qdot^2 > 2 a_b d with d > the minimum distance:
+        # the masks are computed only when some joint is that fast.
+        if a_brake > 0.0 and (supports[0] or supports[1]) and float(
+                np.max(np.abs(vj)))**2 > 2.0 * a_brake * _BRAKING_MIN_DISTANCE_RAD:
             towards_lower = vj < 0.0
             d = np.where(towards_lower, qj - self._q_lower, self._q_upper - qj)
             support_leg = (self._leg_joints[0] & supports[0]) \
