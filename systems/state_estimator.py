@@ -13,7 +13,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
-from pydrake.systems.framework import BasicVector, Context, InputPort, LeafSystem, OutputPort
+from pydrake.systems.framework import (BasicVector, Context, InputPort, LeafSystem,
+                                       OutputPort, ValueProducer)
 
 from balance_mpc.models.errors import ParameterError, require
 from balance_mpc.models.humanoid import HumanoidNames
@@ -110,6 +111,14 @@ class HumanoidStateEstimator(LeafSystem):
                                                        plant.num_multibody_states())
         self._contact_results_port = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults()))
+        # The contact results' sums that com_state and feet_state read, made once per
+        # contact results (one pass over the contacts for both).
+        self._contact_sums_entry = self.DeclareCacheEntry(
+            "the contact forces on the humanoid and the feet's normal forces",
+            ValueProducer(allocate=lambda: AbstractValue.Make((None, None)),
+                          calc=self._CalcContactSums),
+            prerequisites_of_calc={self.input_port_ticket(
+                self._contact_results_port.get_index())})
         self._com_state_port = self.DeclareVectorOutputPort("com_state", 3,
                                                             self._CalcComState)
         self._trunk_state_port = self.DeclareVectorOutputPort("trunk_state", 3,
@@ -162,23 +171,44 @@ class HumanoidStateEstimator(LeafSystem):
                 f"plant with contact_model='point' (see HumanoidPlantConfig).")
         return results
 
+    def _CalcContactSums(self, context: Context, value: AbstractValue) -> None:
+        """(f_W, normal_N): the sum of the contact forces on the humanoid (N, in W) and
+        the normal force on each foot (N, left then right); (None, None) without
+        contact results."""
+        results = self._ContactResults(context)
+        if results is None:
+            value.set_value((None, None))
+            return
+        f_W = np.zeros(3)
+        normal_N = [0.0, 0.0]
+        humanoid, foot_bodies = self._humanoid_bodies, self._feet
+        for i in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(i)
+            a, b = int(info.bodyA_index()), int(info.bodyB_index())
+            force = info.contact_force()
+            # contact_force() is the force on body B; A gets its opposite.
+            if b in humanoid:
+                f_W += force
+            if a in humanoid:
+                f_W -= force
+            sides = [side for side, foot in enumerate(foot_bodies) if foot in (a, b)]
+            if not sides:
+                continue
+            # nhat_BA_W points from B into A; compression pushes B along -nhat_BA_W.
+            f_n = -force.dot(info.point_pair().nhat_BA_W)
+            for side in sides:
+                normal_N[side] += f_n
+        value.set_value((f_W, normal_N))
+
     def _CalcComState(self, context: Context, output: BasicVector) -> None:
         plant_context = self._PlantContext(context)
         p = self._plant.CalcCenterOfMassPositionInWorld(plant_context, [self._instance])
         v = self._plant.CalcCenterOfMassTranslationalVelocityInWorld(plant_context,
                                                                      [self._instance])
         a = 0.0
-        results = self._ContactResults(context)
-        if results is not None:
+        f_W = self._contact_sums_entry.Eval(context)[0]
+        if f_W is not None:
             mass = self._plant.CalcTotalMass(plant_context, [self._instance])
-            f_W = np.zeros(3)
-            for i in range(results.num_point_pair_contacts()):
-                info = results.point_pair_contact_info(i)
-                # contact_force() is the force on body B; A gets its opposite.
-                if int(info.bodyB_index()) in self._humanoid_bodies:
-                    f_W += info.contact_force()
-                if int(info.bodyA_index()) in self._humanoid_bodies:
-                    f_W -= info.contact_force()
             g_W = self._plant.gravity_field().gravity_vector()
             a = f_W[0] / mass + g_W[0]
         output.SetFromVector([p[0], v[0], a])
@@ -191,26 +221,13 @@ class HumanoidStateEstimator(LeafSystem):
 
     def _CalcFeetState(self, context: Context, output: BasicVector) -> None:
         plant_context = self._PlantContext(context)
-        results = self._ContactResults(context)
-        normal_N = [0.0, 0.0]
-        if results is not None:
-            foot_bodies = self._feet  # body indices read once per contact, not per foot
-            for i in range(results.num_point_pair_contacts()):
-                info = results.point_pair_contact_info(i)
-                bodies = (int(info.bodyA_index()), int(info.bodyB_index()))
-                sides = [side for side, foot in enumerate(foot_bodies) if foot in bodies]
-                if not sides:
-                    continue
-                # nhat_BA_W points from B into A; compression pushes B along -nhat_BA_W.
-                f_n = -info.contact_force().dot(info.point_pair().nhat_BA_W)
-                for side in sides:
-                    normal_N[side] += f_n
+        normal_N = self._contact_sums_entry.Eval(context)[1]
         feet = np.zeros(8)
         for side in (0, 1):
             ankle = self._ankles[side]
             x = ankle.CalcPoseInWorld(plant_context).translation()[0]
             xdot = ankle.CalcSpatialVelocityInWorld(plant_context).translational()[0]
-            if results is not None:
+            if normal_N is not None:
                 in_contact = normal_N[side] > self._force_threshold_N
             else:
                 sole_z = min(frame.CalcPoseInWorld(plant_context).translation()[2]
