@@ -104,6 +104,7 @@ class _GroundReaction(LeafSystem):
         self._humanoid = {int(i) for i in plant.GetBodyIndices(instance)}
         self._feet = [int(plant.GetBodyByName(n, instance).index())
                       for n in HumanoidNames.FEET]
+        self._others = self._humanoid - set(self._feet)  # its bodies but the feet
         self._contact_port = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults()))
         self._output_port = self.DeclareVectorOutputPort("ground_reaction", 6, self._Calc)
@@ -119,9 +120,12 @@ class _GroundReaction(LeafSystem):
         feet (the output's GR_OTHER > 0), read without the forces: the fall monitor
         asks this every plant step, the loggers want the whole output only every
         log period."""
+        # _HumanoidBody's choice of body, inlined (this runs at every plant step).
+        humanoid, others = self._humanoid, self._others
         for i in range(results.num_point_pair_contacts()):
-            body, _ = self._HumanoidBody(results.point_pair_contact_info(i))
-            if body is not None and body not in self._feet:
+            info = results.point_pair_contact_info(i)
+            b = int(info.bodyB_index())
+            if (b if b in humanoid else int(info.bodyA_index())) in others:
                 return True
         return False
 
