@@ -1,7 +1,7 @@
 """How robust the whole-body Fig 4 result is: the Fig 4 tests' criteria over nearby pushes.
 
     DRAKE_ALLOW_NETWORK=none python benchmarks/whole_body_robustness.py
-        [--magnitudes 1.40 1.42 ... 1.60] [--backward] [--budget N]
+        [--magnitudes 1.40 1.42 ... 1.60] [--backward] [--budget N] [--time-step S]
 
 Runs `WholeBodyScenario` (the paper's Fig 4 push at the CoM for 0.05 s, stopped 0.5 s
 after the body comes to rest) once for each push magnitude (in m g; forward, or
@@ -25,7 +25,9 @@ planner or the controller by (a change that moves the outputs at all moves them 
 centimetre level: the closed loop is sensitive). `--budget N` runs the planner with
 `MpcParameters.max_qps_per_tick = N` where this version has it (0: None, the converged
 search every tick; without it, the default: the real-time iteration, 4). Deterministic: no
-timing is judged. Not a test: nothing here passes or fails.
+timing is judged. `--time-step S` runs the plant and the controller every S seconds
+(default WHOLE_BODY_TIME_STEP_S, 2 ms; 0.001 for the 1 ms plant). Not a test: nothing
+here passes or fails.
 """
 
 from __future__ import annotations
@@ -83,7 +85,11 @@ def main(argv=None) -> None:
     ap.add_argument("--budget", type=int, default=None,
                     help="MpcParameters.max_qps_per_tick, where this version has it "
                          "(0: None, the converged search)")
+    ap.add_argument("--time-step", type=float, default=None, metavar="S",
+                    help="the plant's time step and control period (s); default the "
+                         "Diagram's (WHOLE_BODY_TIME_STEP_S)")
     args = ap.parse_args(argv)
+    step = {} if args.time_step is None else {"plant_time_step_s": args.time_step}
     if args.budget is not None and "max_qps_per_tick" not in {
             f.name for f in dataclasses.fields(WholeBodyScenario().mpc)}:
         ap.error("--budget: this version's MpcParameters has no max_qps_per_tick "
@@ -98,7 +104,7 @@ def main(argv=None) -> None:
             scenario = dataclasses.replace(scenario, mpc=dataclasses.replace(
                 scenario.mpc, max_qps_per_tick=args.budget or None))
         start = time.perf_counter()
-        result = simulate_whole_body(scenario, stop_at_rest_s=0.5)
+        result = simulate_whole_body(scenario, stop_at_rest_s=0.5, **step)
         wall = time.perf_counter() - start
         found = checks(result, scenario)
         failed = [c for c in CRITERIA if not found[c][0]]

@@ -1,7 +1,8 @@
 """Real-time factor of the Fig 4 whole-body push recovery, and where the time goes.
 
     DRAKE_ALLOW_NETWORK=none python benchmarks/whole_body_rtf.py [--runs 3]
-        [--duration 3.0] [--compare] [--cprofile 0] [--baseline PACKAGE_DIR]
+        [--duration 3.0] [--compare] [--cprofile 0] [--time-step S]
+        [--baseline PACKAGE_DIR [--baseline-time-step S]]
 
 Runs the paper's Fig 4 scenario on the whole-body humanoid (`WholeBodyScenario()`:
 1.5 m g forward for 0.05 s at the CoM, what `balance-mpc push --model whole_body`
@@ -36,6 +37,11 @@ runs, without Meshcat) `--runs` times and prints:
   load; then their medians side by side: real-time factor, shares, and the wall time
   per simulated second outside the planner (the part that this version's planner
   does not decide), with the ratios.
+
+`--time-step S` runs this version's plant and controller every S seconds (default the
+Diagram's, WHOLE_BODY_TIME_STEP_S = 2 ms); with `--baseline`, `--baseline-time-step S`
+does the same for the baseline's runs, so that `--baseline` this package's own
+directory with `--baseline-time-step 0.001` times the 1 ms plant against the 2 ms one.
 
 The Python systems are measured by wrapping their methods (the callbacks the Diagram
 calls, and their helpers) with a timer that keeps exclusive time: a callback that
@@ -164,13 +170,14 @@ def wrapper_overhead_s() -> float:
     return max(0.0, (wrapped - (time.perf_counter() - start)) / n)
 
 
-def plant_step_s(result, scenario, samples: int = 100, steps: int = 10) -> float:
+def plant_step_s(result, scenario, time_step_s: float, samples: int = 100,
+                 steps: int = 10) -> float:
     """Median wall time of one discrete step of the plant alone (s): a Diagram of just
     the humanoid's MultibodyPlant and its SceneGraph, as MakePushRecoverySimulation
     configures them, advanced `steps` plant steps from each of `samples` logged states
     of `result`, with the torques logged there fixed on its actuation port."""
     builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(HumanoidPlantConfig(), builder)
+    plant, _ = AddMultibodyPlant(HumanoidPlantConfig(time_step_s), builder)
     AddHumanoid(plant, parameters=HumanoidParameters(body=scenario.body))
     plant.Finalize()
     actuation = builder.ExportInput(plant.get_actuation_input_port(), "actuation")
@@ -215,7 +222,7 @@ class Variant:
         self.calls_by_class: Dict[str, int] = {}
         self.calls = 0
 
-    def run(self, scenario, label: str) -> None:
+    def run(self, scenario, label: str, time_step_s=None) -> None:
         timers = ExclusiveTimers()
         make = whole_body.MakePushRecoverySimulation
 
@@ -228,7 +235,7 @@ class Variant:
         try:
             with self.switch(), instrumented(timers):
                 start = time.perf_counter()
-                result = simulate_whole_body(scenario)
+                result = simulate_whole_body(scenario, **_time_step(time_step_s))
                 build = time.perf_counter() - start - result.wall_time_s
         finally:
             whole_body.MakePushRecoverySimulation = make
@@ -254,11 +261,13 @@ class Variant:
 
     def report(self, scenario) -> None:
         last = self.results[-1]
-        step = plant_step_s(last, scenario)
-        steps = round(float(last.times_s[-1]) / HumanoidPlantConfig().time_step)
+        dt = self.simulations[-1].plant.time_step()
+        step = plant_step_s(last, scenario, dt)
+        steps = round(float(last.times_s[-1]) / dt)
         plant_share = step * steps / last.wall_time_s
         rest = statistics.median(self.shares["C++: plant + framework"]) - plant_share
-        print(f"\n[{self.name}] real-time factor, median of {len(self.rtfs)}: "
+        print(f"\n[{self.name}, plant step and control period {dt * 1e3:g} ms] "
+              f"real-time factor, median of {len(self.rtfs)}: "
               f"{statistics.median(self.rtfs):.3f} (min {min(self.rtfs):.3f}, "
               f"max {max(self.rtfs):.3f})")
         print("where the wall time of AdvanceTo goes (median share over the runs):")
@@ -280,6 +289,12 @@ class Variant:
               f"{len(last.planner_ticks)}")
 
 
+def _time_step(time_step_s) -> dict:
+    """simulate_whole_body's keyword for a plant time step, none for the default (so
+    that a baseline package from before the option still runs)."""
+    return {} if time_step_s is None else {"plant_time_step_s": time_step_s}
+
+
 def _child_summary(variant: Variant) -> dict:
     """What a `--json-out` child reports of its runs: per run, the real-time factor,
     the wall and simulated times and the shares."""
@@ -290,6 +305,7 @@ def _child_summary(variant: Variant) -> dict:
             "tick_ms": [r.controller_tick_time_s * 1e3 for r in variant.results],
             "qp_ms": [r.qp_solve_time_s * 1e3 for r in variant.results],
             "verdict": [r.verdict for r in variant.results],
+            "time_step_s": [sim.plant.time_step() for sim in variant.simulations],
             "package": os.path.dirname(os.path.dirname(os.path.abspath(
                 whole_body.__file__)))}
 
@@ -303,6 +319,8 @@ def _against_baseline(args) -> None:
     for run in range(args.runs):
         for label in labels:
             env = dict(os.environ)
+            step = args.baseline_time_step if label == "baseline" else args.time_step
+            step_args = [] if step is None else ["--time-step", str(step)]
             if label == "baseline":
                 env["PYTHONPATH"] = os.pathsep.join(
                     [os.path.abspath(args.baseline)]
@@ -310,13 +328,14 @@ def _against_baseline(args) -> None:
             with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
                 out = f.name
             subprocess.run([sys.executable, os.path.abspath(__file__), "--runs", "1",
-                            "--json-out", out] + extra, env=env, check=True,
+                            "--json-out", out] + extra + step_args, env=env, check=True,
                            stdout=subprocess.DEVNULL)
             with open(out) as f:
                 summary = json.load(f)
             os.unlink(out)
             runs[label].append(summary)
-            print(f"run {run + 1} [{label}: {summary['package']}]: real-time factor "
+            print(f"run {run + 1} [{label}: {summary['package']}, "
+                  f"{summary['time_step_s'][0] * 1e3:g} ms]: real-time factor "
                   f"{summary['rtf'][0]:.3f}; {summary['verdict'][0]}", flush=True)
 
     def median(label, get):
@@ -362,6 +381,12 @@ def main(argv=None) -> None:
     parser.add_argument("--baseline", metavar="PACKAGE_DIR", default=None,
                         help="a directory holding another balance_mpc package: time it "
                              "against this one, runs alternated (child processes)")
+    parser.add_argument("--time-step", type=float, default=None, metavar="S",
+                        help="the plant's time step and control period (s); default "
+                             "the Diagram's (WHOLE_BODY_TIME_STEP_S)")
+    parser.add_argument("--baseline-time-step", type=float, default=None, metavar="S",
+                        help="with --baseline: the baseline's plant time step (s); "
+                             "default its Diagram's")
     parser.add_argument("--json-out", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.baseline is not None:
@@ -376,7 +401,7 @@ def main(argv=None) -> None:
                                    solver_chain_only))
     for run in range(args.runs):
         for variant in variants:
-            variant.run(scenario, f"run {run + 1} [{variant.name}]")
+            variant.run(scenario, f"run {run + 1} [{variant.name}]", args.time_step)
     if args.json_out is not None:
         with open(args.json_out, "w") as f:
             json.dump(_child_summary(variants[-1]), f)
@@ -391,7 +416,7 @@ def main(argv=None) -> None:
     if args.cprofile > 0:
         profile = cProfile.Profile()
         profile.enable()
-        simulate_whole_body(scenario)
+        simulate_whole_body(scenario, **_time_step(args.time_step))
         profile.disable()
         print(f"\ncProfile of one more run, the {args.cprofile} costliest functions by "
               f"own time:")

@@ -148,6 +148,9 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
         "simulated_s": simulated,
         "wall_s": result.wall_time_s,
         "real_time_factor": simulated / result.wall_time_s if result.wall_time_s else None,
+        # The whole body's plant time step and control period (s).
+        "plant_time_step_s": getattr(result, "plant_time_step_s", None),
+        "controller_period_s": getattr(result, "controller_period_s", None),
         "planner_statuses": sorted({r.status for r in result.planner_ticks}),
         "verdict": result.verdict,
         # How closely the simulated robot followed the plan (whole body only).

@@ -1,6 +1,6 @@
 """Push recovery of the whole-body humanoid: the planner's plan realised in Drake.
 
-    PushSource --spatial_forces--> MultibodyPlant (1 ms, SAP) --state--+--------------+
+    PushSource --spatial_forces--> MultibodyPlant (2 ms, SAP) --state--+--------------+
                                         ^ actuation   | contact_results |              |
                                         |             v                 v              |
     WholeBodyController <-- refs --  BalanceMpcPlanner <-- HumanoidStateEstimator      |
@@ -70,18 +70,24 @@ pi/2 (see PlannerBody)."""
 WHOLE_BODY_PLANNER_HIP_TORQUE_NM = 80.0
 """The planner's hip torque bound tau_max of (14) for the whole body (N m); the
 actuators keep Table I's 190 N m (see PlannerBody)."""
-CONTROLLER_PERIOD_S = 1e-3
-"""The whole-body controller's default period (s): one QP every plant step, the rate
-the tests and WholeBodyScenario's sweep are measured at. A multiple of the plant step is an
-option (`controller_period_s`), not validated: at 2 ms (torques held over two plant
-steps, the update half a plant step after a plant step) the Fig 4 push is still
-recovered on Python 3.11 / drake 1.51.1, but the trunk tracks the plan worse (0.063
-rad RMS against 0.034 at 1 ms; the tests ask < 0.05), the CoM too (0.97 cm against
-0.53) and the grouping step falls short (0.34 m against 0.41). Also measured and not
-kept: the QP at 2 ms with an inverse-dynamics update between (the QP's
-accelerations and ground forces held, the torques recomputed from M, h and J_c at
-the new state, 1 ms): Fig 4 slid 1.0 cm (3.11) and 1.5 cm (3.12 / drake 1.58), 1.4 m g
-1.1 cm (the tests ask < 1 cm)."""
+WHOLE_BODY_TIME_STEP_S = 2e-3
+"""The whole-body plant's default time step (s), which is also the controller's
+default period: one QP per plant step, its update half a plant step after each step,
+so that the torques a step applies were computed from the state the step before made.
+
+2 ms and not Drake's usual 1 ms for speed: with the 1 kHz Python controller the Fig 4
+run stayed below real time (a real-time factor of 0.72 on a quiet machine, the
+controller 0.47 of the wall time, the plant's discrete update 0.13), and at 2 ms it
+runs 1.7 times as fast, faster than real time (benchmarks/whole_body_rtf.py). Measured
+on the 95 pushes of benchmarks/whole_body_robustness.py (the 11 around Fig 4, 1.31 to
+1.61 m g forward and backward; Python 3.11, drake 1.51.1): at 1 ms 87 are recovered
+and 77 meet every criterion the Fig 4 tests ask, at 2 ms 91 and 69 (the bigger
+forward pushes overshoot the trunk bound more: the stance hip saturates holding the
+bent trunk through the grouping step). `plant_time_step_s=1e-3` (MakePushRecovery-
+Simulation, simulate_whole_body, the benchmarks' `--time-step 0.001`) gives the 1 ms
+plant and controller back. A controller period of two steps of a 1 ms plant (torques
+held over two steps) was tried before and tracked the trunk worse (0.063 rad RMS on
+Fig 4, against 0.015 with this 2 ms plant)."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
 
@@ -327,7 +333,8 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
                                    WholeBodyControllerParameters] = None,
                                log_period_s: float = LOG_PERIOD_S,
                                planner_body: Optional[BodyParameters] = None,
-                               controller_period_s: float = CONTROLLER_PERIOD_S
+                               plant_time_step_s: float = WHOLE_BODY_TIME_STEP_S,
+                               controller_period_s: Optional[float] = None
                                ) -> WholeBodySimulation:
     """Builds the whole-body push-recovery Diagram for `scenario`.
 
@@ -339,26 +346,35 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         log_period_s: the loggers' period (s).
         planner_body: the body the planner plans for; None means
             PlannerBody(scenario.body). The plant is always built from scenario.body.
+        plant_time_step_s: the plant's time step (s), > 0 (HumanoidPlantConfig).
         controller_period_s: the controller's period (s), a whole number of plant
-            steps (1 ms); its torques are held between its updates, which come half a
-            plant step after a plant step.
+            steps; None means one plant step. Its torques are held between its
+            updates, which come half a plant step after a plant step.
 
     Returns:
         The Diagram and handles. Its default context stands the humanoid still
         (StandingPosition: CoM above mid-foot, 0.067 m in front of the ankles).
     """
+    require(isinstance(plant_time_step_s, (int, float))
+            and not isinstance(plant_time_step_s, bool)
+            and math.isfinite(plant_time_step_s) and plant_time_step_s > 0,
+            "plant_time_step_s", plant_time_step_s, "a finite number of seconds > 0")
     b = scenario.body
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(HumanoidPlantConfig(), builder)
+    plant, scene_graph = AddMultibodyPlant(HumanoidPlantConfig(plant_time_step_s), builder)
     plant.set_name("plant")
     AddHumanoid(plant, parameters=HumanoidParameters(body=b))
     plant.Finalize()
     plant_step = plant.time_step()
-    steps_per_tick = round(controller_period_s / plant_step)
-    require(steps_per_tick >= 1
+    if controller_period_s is None:
+        controller_period_s = plant_step
+    period_ok = isinstance(controller_period_s, (int, float)) \
+        and not isinstance(controller_period_s, bool) and math.isfinite(controller_period_s)
+    steps_per_tick = round(controller_period_s / plant_step) if period_ok else 0
+    require(period_ok and steps_per_tick >= 1
             and abs(steps_per_tick * plant_step - controller_period_s) < 1e-12,
             "controller_period_s", controller_period_s,
-            f"a whole number of plant steps ({plant_step} s)")
+            f"a whole number of plant steps ({plant_step} s), or None for one")
     q0 = InitialPositions(plant, b)
     plant.SetDefaultPositions(q0)
     context = plant.CreateDefaultContext()
@@ -511,6 +527,9 @@ class WholeBodyResult:
         sole_heights: (k, 2) height of the lower of the heel and toe of each sole (m).
         unplanned_lifts: measured swings of a foot the plan had on the ground all the
             while (a stance foot thrown off the ground), not counted in `steps`.
+        plant_time_step_s: the plant's time step (s).
+        controller_period_s: the controller's period (s).
+        controller_ticks: how many times the controller solved its QP.
     """
 
     times_s: np.ndarray
@@ -548,6 +567,9 @@ class WholeBodyResult:
     state: np.ndarray
     sole_heights: np.ndarray
     unplanned_lifts: List[StepRecord]
+    plant_time_step_s: float = math.nan
+    controller_period_s: float = math.nan
+    controller_ticks: int = 0
 
 
 class _FallMonitor:
@@ -776,7 +798,8 @@ def simulate_whole_body(scenario: Scenario, *,
                             WholeBodyControllerParameters] = None,
                         log_period_s: float = LOG_PERIOD_S,
                         planner_body: Optional[BodyParameters] = None,
-                        controller_period_s: float = CONTROLLER_PERIOD_S
+                        plant_time_step_s: float = WHOLE_BODY_TIME_STEP_S,
+                        controller_period_s: Optional[float] = None
                         ) -> WholeBodyResult:
     """Runs the whole-body simulation of `scenario` to its end, a fall, or rest.
 
@@ -791,8 +814,9 @@ def simulate_whole_body(scenario: Scenario, *,
         log_period_s: the loggers' period (s).
         planner_body: the body the planner plans for; None means
             PlannerBody(scenario.body).
+        plant_time_step_s: the plant's time step (s) (see MakePushRecoverySimulation).
         controller_period_s: the controller's period (s), a whole number of plant
-            steps (see MakePushRecoverySimulation).
+            steps; None means one plant step (see MakePushRecoverySimulation).
 
     Returns:
         The WholeBodyResult. A fall ends the run early and is reported in it.
@@ -801,6 +825,7 @@ def simulate_whole_body(scenario: Scenario, *,
                                      controller_parameters=controller_parameters,
                                      log_period_s=log_period_s,
                                      planner_body=planner_body,
+                                     plant_time_step_s=plant_time_step_s,
                                      controller_period_s=controller_period_s)
     simulator = Simulator(sim.diagram)
     root = simulator.get_mutable_context()
@@ -867,4 +892,8 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
         else math.nan,
         qp_failures=sim.controller.failures,
         real_time_factor=sim_time / wall if wall > 0 else math.inf,
-        state=state, sole_heights=sole_heights, unplanned_lifts=unplanned)
+        state=state, sole_heights=sole_heights, unplanned_lifts=unplanned,
+        plant_time_step_s=float(sim.plant.time_step()),
+        controller_period_s=float(
+            sim.controller.GetUniquePeriodicDiscreteUpdateAttribute().period_sec()),
+        controller_ticks=len(ticks))

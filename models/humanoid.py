@@ -183,7 +183,8 @@ def HumanoidPlantConfig(time_step_s: float = 1e-3) -> MultibodyPlantConfig:
 
     A discrete plant stepped every `time_step_s` (s) with Drake's SAP contact solver
     (whose implicit joint PD controllers and joint limits stay stable at 1 ms) and point
-    contact (the feet touch the ground through spheres).
+    contact (the feet touch the ground through spheres). The push-recovery Diagram
+    (diagrams/whole_body.py) steps it every 2 ms (WHOLE_BODY_TIME_STEP_S), for speed.
 
     Args:
         time_step_s: the plant's time step (s), > 0.

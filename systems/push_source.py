@@ -49,7 +49,8 @@ class PushSource(LeafSystem):
     it. A discrete MultibodyPlant samples its inputs once per step, at the step's start
     time: a step starting in [start, start + duration) applies the whole force for the
     whole step, so the impulse is exactly f_W duration when start and duration are
-    multiples of the plant's time step (the 1 ms plant and the default push: 50 steps),
+    multiples of the plant's time step (the default push on a 1 ms plant: 50 steps; on
+    the push-recovery Diagram's 2 ms plant: 25),
     and within one step's worth otherwise.
 
     Application point. `p_BoBq_B` (m) is the point Bq in body B's frame. By default it

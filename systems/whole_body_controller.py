@@ -1,7 +1,8 @@
 """`WholeBodyController`: the plan realised by the humanoid's joint torques.
 
-Every control period (1 ms by default) one quadratic program (task-space inverse
-dynamics) is solved from the plant's measured state. Its decision variables are
+Every control period (1 ms by default; the push-recovery Diagram runs it once per step
+of its 2 ms plant, whole_body.WHOLE_BODY_TIME_STEP_S) one quadratic program
+(task-space inverse dynamics) is solved from the plant's measured state. Its decision variables are
 
 - the generalized accelerations vdot (nv),
 - the ground forces f at the heel and the toe of each sole (x and z each; the inner
@@ -67,7 +68,7 @@ The QP (a few dozen variables) is solved first by an active-set check warm-start
 from the last tick's active set: the KKT system with the working set's rows at their
 bounds is solved densely and the working set corrected a few times; the answer is
 taken only when it satisfies the QP's optimality conditions, so it is the exact
-minimiser (the active set rarely changes between ticks 1 ms apart, and this is then
+minimiser (the active set rarely changes between ticks 1-2 ms apart, and this is then
 one linear solve). Otherwise a persistent `osqp.OSQP` workspace set up once with a
 fixed sparsity pattern and updated in place each tick, warm-started, answers if it
 converges to an accurate, polished solution (the task weights span nine orders of
@@ -283,7 +284,7 @@ class _QpWorkspace:
        Its answer is taken only when it satisfies the QP's optimality conditions
        (KKT) to tolerance: primal feasibility, multipliers of the right sign and the
        linear system solved accurately, so it is the QP's exact minimiser. Between
-       two ticks 1 ms apart the active set rarely changes, so this is usually one
+       two ticks 1-2 ms apart the active set rarely changes, so this is usually one
        linear solve;
     2. a persistent OSQP workspace, warm-started, accepted when solved and polished;
     3. Drake's Clarabel on a MathematicalProgram of the same problem.
@@ -734,7 +735,7 @@ class WholeBodyController(LeafSystem):
         """One control tick: solves the QP from the inputs now and holds its torques
         until the next tick.
 
-        It runs at every plant step (1 kHz): the constant parts of the QP's bounds are
+        It runs at every plant step (500 Hz to 1 kHz): the constant parts of the QP's bounds are
         templates built once (`_build_qp`), each product and index that two places
         need is computed once, and a value is only computed in a different way when
         the result is the same floating-point number (rows copied by a slice rather

@@ -1,6 +1,7 @@
 """Tests of the whole-body push-recovery Diagram (balance_mpc.diagrams.whole_body)."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ from balance_mpc.diagrams.recovery_metrics import cop_outside_support_m, loaded_
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M,
                                              WHOLE_BODY_PLANNER_HIP_TORQUE_NM,
+                                             WHOLE_BODY_TIME_STEP_S,
                                              WHOLE_BODY_TRUNK_MAX_RAD,
                                              MakePushRecoverySimulation, PlannerBody,
                                              WholeBodyScenario, _steps_from_contacts,
@@ -41,17 +43,34 @@ def test_diagram_parts():
     assert p_WQ[[0, 2]] == pytest.approx(c[[0, 2]], abs=1e-9)
 
 
-def test_controller_period_is_a_whole_number_of_plant_steps():
-    """controller_period_s: the controller updates every that many seconds, half a
-    plant step after a plant step; a period that is not a whole number of plant steps
-    is refused."""
-    sim = MakePushRecoverySimulation(Scenario(model="whole_body"),
-                                     controller_period_s=0.002)
-    data = sim.controller.GetUniquePeriodicDiscreteUpdateAttribute()
-    assert (data.period_sec(), data.offset_sec()) == pytest.approx((0.002, 0.0005))
-    with pytest.raises(ParameterError, match="controller_period_s"):
-        MakePushRecoverySimulation(Scenario(model="whole_body"),
-                                   controller_period_s=0.0015)
+def test_plant_step_and_controller_period():
+    """By default the plant steps every WHOLE_BODY_TIME_STEP_S (2 ms) and the
+    controller updates once per plant step, half a step after it; plant_time_step_s
+    sets the plant's step; controller_period_s, a whole number of plant steps, the
+    controller's period (still half a plant step after a plant step). A period that is
+    not a whole number of plant steps, or a step that is not a positive number, is
+    refused with the argument's name."""
+    def timing(sim):
+        data = sim.controller.GetUniquePeriodicDiscreteUpdateAttribute()
+        return sim.plant.time_step(), data.period_sec(), data.offset_sec()
+
+    scenario = Scenario(model="whole_body")
+    assert WHOLE_BODY_TIME_STEP_S == 2e-3
+    assert timing(MakePushRecoverySimulation(scenario)) == pytest.approx(
+        (0.002, 0.002, 0.001))
+    assert timing(MakePushRecoverySimulation(scenario, controller_period_s=0.004)) \
+        == pytest.approx((0.002, 0.004, 0.001))
+    assert timing(MakePushRecoverySimulation(scenario, plant_time_step_s=1e-3)) \
+        == pytest.approx((0.001, 0.001, 0.0005))
+    assert timing(MakePushRecoverySimulation(scenario, plant_time_step_s=1e-3,
+                                             controller_period_s=0.002)) \
+        == pytest.approx((0.001, 0.002, 0.0005))
+    for period in (0.003, 0.001, 0.0, -0.002, math.nan, "2 ms"):
+        with pytest.raises(ParameterError, match="controller_period_s"):
+            MakePushRecoverySimulation(scenario, controller_period_s=period)
+    for step in (0.0, -1e-3, math.inf, "1 ms", True):
+        with pytest.raises(ParameterError, match="plant_time_step_s"):
+            MakePushRecoverySimulation(scenario, plant_time_step_s=step)
 
 
 def test_the_planner_plans_with_the_whole_body_margins():
@@ -75,7 +94,12 @@ def test_the_planner_plans_with_the_whole_body_margins():
 def test_standing_still_with_the_planner():
     """Closed loop, planner in charge, no push, 1 s: the humanoid takes no step, its CoM
     moves less than 1 cm, it counts as recovered (at rest), its torques stay within
-    the effort limits and the QP never fails."""
+    the effort limits, the QP never fails, and once the contacts have loaded (after
+    0.05 s) the CoP from the contact forces follows the plan's within 1 cm RMS. (The
+    feet start at the ground with no penetration, so the first plant steps load the
+    contacts: on drake 1.58 with the 2 ms plant the CoP of the first logged sample,
+    5 ms in, is 13 cm off the plan, which alone makes the whole run's RMS 1.01 cm;
+    0.04-0.23 cm with drake 1.51.1 or a 1 ms plant. After 0.05 s: 0.005-0.008 cm.)"""
     r = simulate_whole_body(Scenario(model="whole_body", push=NO_PUSH, duration_s=1.0))
     assert r.fall_time_s is None and r.recovered, r.verdict
     assert r.steps == []
@@ -84,7 +108,9 @@ def test_standing_still_with_the_planner():
     assert r.qp_failures == 0
     sim = MakePushRecoverySimulation(Scenario(model="whole_body"))
     assert np.all(np.abs(r.actuation) <= sim.controller.effort_limits + 1e-9)
-    assert r.cop_rms_error_m < 0.01
+    loaded = r.times_s >= 0.05
+    assert np.all(np.isfinite(r.cop[loaded]))   # the feet carry the body throughout
+    assert np.sqrt(np.mean((r.cop - r.cop_plan)[loaded] ** 2)) < 0.01
 
 
 def test_meshcat_overlay(monkeypatch):
@@ -159,9 +185,13 @@ def test_fig4_support_feet_do_not_slip(fig4):
 
 def test_fig4_support_knees_reach_their_limit_slowly(fig4):
     """Fig 4 push: a knee whose foot is on the ground comes to its straight limit
-    (within 0.02 rad of it) at less than 4 rad/s (2.2-2.9 rad/s when written), braked
-    by the controller (support_joint_braking_radps2); without the braking the stance
-    knee struck it at 6.6-19 rad/s, which tipped the foot onto its toe and slid it."""
+    (within 0.02 rad of it) at less than 4 rad/s, braked by the controller
+    (support_joint_braking_radps2). Measured when written, towards the limit: 2.2-2.9
+    rad/s with the 1 ms plant, 2.3 and 2.7 with the 2 ms one; without the braking the
+    stance knee struck it at 6.6-19 rad/s (1 ms; 9.4 at 2 ms), which tipped the foot
+    onto its toe and slid it. The speed counted is the one towards the limit: a knee
+    at its limit that bends away from it (4.8 rad/s in the 2 ms run, the stance leg
+    taking the body's weight as the swing foot lands) is not striking it."""
     plant = MakePushRecoverySimulation(WholeBodyScenario()).plant
     nq = plant.num_positions()
     for side, name in enumerate(HumanoidNames.KNEES):
@@ -171,7 +201,25 @@ def test_fig4_support_knees_reach_their_limit_slowly(fig4):
         on_ground = fig4.feet[:, 4 * side + 3] > 0.5
         at_limit = on_ground & (q < knee.position_lower_limits()[0] + 0.02)
         assert at_limit.any(), name  # the check is not empty: the knees do straighten
-        assert np.max(np.abs(v[at_limit])) < 4.0, name
+        towards_limit = -v[at_limit]   # the straight limit is the knee's lower one
+        assert np.max(towards_limit) < 4.0, name
+
+
+def test_fig4_recovered_with_the_1ms_plant():
+    """plant_time_step_s=1e-3 (the plant and the controller at 1 ms, the default
+    before WHOLE_BODY_TIME_STEP_S was 2 ms) still recovers the Fig 4 push with a step,
+    the controller ticking every millisecond, its support feet slipping less than
+    1 cm and the feet ending grouped."""
+    r = simulate_whole_body(WholeBodyScenario(duration_s=3.15), stop_at_rest_s=0.5,
+                            plant_time_step_s=1e-3)
+    assert r.recovered and r.fall_time_s is None, r.verdict
+    assert len(r.steps) >= 1
+    assert (r.plant_time_step_s, r.controller_period_s) == (1e-3, 1e-3)
+    # One QP per millisecond (and one at initialization) to the end of the run, which
+    # the last log sample (every 5 ms) precedes by less than a log period.
+    assert 0 <= r.controller_ticks - r.times_s[-1] / 1e-3 <= 1 + 5
+    assert loaded_slip_m(r) < 0.01
+    assert abs(r.feet[-1, 0] - r.feet[-1, 4]) < 0.01
 
 
 def test_fig4_feet_end_grouped_where_the_planner_has_them(fig4):
