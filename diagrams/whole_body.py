@@ -79,11 +79,11 @@ so that the torques a step applies were computed from the state the step before 
 run stayed below real time (a real-time factor of 0.72 on a quiet machine, the
 controller 0.47 of the wall time, the plant's discrete update 0.13), and at 2 ms it
 runs 1.7 times as fast, faster than real time (benchmarks/whole_body_rtf.py). Measured
-on the 95 pushes of benchmarks/whole_body_robustness.py (the 11 around Fig 4, 1.31 to
-1.61 m g forward and backward; Python 3.11, drake 1.51.1): at 1 ms 87 are recovered
-and 77 meet every criterion the Fig 4 tests ask, at 2 ms 91 and 69 (the bigger
-forward pushes overshoot the trunk bound more: the stance hip saturates holding the
-bent trunk through the grouping step). `plant_time_step_s=1e-3` (MakePushRecovery-
+on the 95 pushes of benchmarks/whole_body_robustness.py (its 11 of 1.40-1.60 m g
+forward, and 1.30-1.61 m g forward and backward; Python 3.11, drake 1.51.1): at 1 ms
+87 are recovered and 77 meet every criterion the Fig 4 tests ask, at 2 ms 91 and 69
+(the bigger forward pushes overshoot the trunk bound more: the stance hip saturates
+holding the bent trunk through the grouping step). `plant_time_step_s=1e-3` (MakePushRecovery-
 Simulation, simulate_whole_body, the benchmarks' `--time-step 0.001`) gives the 1 ms
 plant and controller back. A controller period of two steps of a 1 ms plant (torques
 held over two steps) was tried before and tracked the trunk worse (0.063 rad RMS on
@@ -361,7 +361,8 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
             "plant_time_step_s", plant_time_step_s, "a finite number of seconds > 0")
     b = scenario.body
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(HumanoidPlantConfig(plant_time_step_s), builder)
+    plant, scene_graph = AddMultibodyPlant(HumanoidPlantConfig(plant_time_step_s),
+                                           builder)
     plant.set_name("plant")
     AddHumanoid(plant, parameters=HumanoidParameters(body=b))
     plant.Finalize()
@@ -369,7 +370,8 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     if controller_period_s is None:
         controller_period_s = plant_step
     period_ok = isinstance(controller_period_s, (int, float)) \
-        and not isinstance(controller_period_s, bool) and math.isfinite(controller_period_s)
+        and not isinstance(controller_period_s, bool) \
+        and math.isfinite(controller_period_s)
     steps_per_tick = round(controller_period_s / plant_step) if period_ok else 0
     require(period_ok and steps_per_tick >= 1
             and abs(steps_per_tick * plant_step - controller_period_s) < 1e-12,

@@ -174,8 +174,8 @@ class BalanceMpcPlanner(LeafSystem):
 class _PlanTable:
     """A BalancePlan's nodes and jerks as lists of Python floats, so that the reference
     ports evaluate the plan at a time without numpy's per-call overhead (they run at
-    every controller tick, 500 Hz to 1 kHz; numpy's searchsorted and clip on the few-dozen nodes
-    cost more than the arithmetic).
+    every controller tick, 500 Hz to 1 kHz; numpy's searchsorted and clip on the
+    few-dozen nodes cost more than the arithmetic).
 
     `com_at` and `trunk_at` return what BalancePlan.com_at and .trunk_at return, bit for
     bit: the same lookup (`plan.node_interval`) and motion (`plan.propagate`), on

@@ -2,7 +2,8 @@
 
 Every control period (1 ms by default; the push-recovery Diagram runs it once per step
 of its 2 ms plant, whole_body.WHOLE_BODY_TIME_STEP_S) one quadratic program
-(task-space inverse dynamics) is solved from the plant's measured state. Its decision variables are
+(task-space inverse dynamics) is solved from the plant's measured state. Its decision
+variables are
 
 - the generalized accelerations vdot (nv),
 - the ground forces f at the heel and the toe of each sole (x and z each; the inner
@@ -735,8 +736,8 @@ class WholeBodyController(LeafSystem):
         """One control tick: solves the QP from the inputs now and holds its torques
         until the next tick.
 
-        It runs at every plant step (500 Hz to 1 kHz): the constant parts of the QP's bounds are
-        templates built once (`_build_qp`), each product and index that two places
+        It runs at every plant step (500 Hz to 1 kHz): the constant parts of the QP's
+        bounds are templates built once (`_build_qp`), each product and index that two places
         need is computed once, and a value is only computed in a different way when
         the result is the same floating-point number (rows copied by a slice rather
         than one by one; the matrices that enter a product are still taken by the
