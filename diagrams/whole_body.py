@@ -46,7 +46,7 @@ from balance_mpc.diagrams.reduced_model import (REST_TRUNK_RATE_RADPS, StepRecor
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
                                          HumanoidPlantConfig, StandingPosition)
-from balance_mpc.models.errors import SolverError, require
+from balance_mpc.models.errors import SolverError, finite_number, require
 from balance_mpc.models.parameters import BodyParameters, MpcParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
@@ -83,11 +83,11 @@ on the 95 pushes of benchmarks/whole_body_robustness.py (its 11 of 1.40-1.60 m g
 forward, and 1.30-1.61 m g forward and backward; Python 3.11, drake 1.51.1): at 1 ms
 87 are recovered and 77 meet every criterion the Fig 4 tests ask, at 2 ms 91 and 69
 (the bigger forward pushes overshoot the trunk bound more: the stance hip saturates
-holding the bent trunk through the grouping step). `plant_time_step_s=1e-3` (MakePushRecovery-
-Simulation, simulate_whole_body, the benchmarks' `--time-step 0.001`) gives the 1 ms
-plant and controller back. A controller period of two steps of a 1 ms plant (torques
-held over two steps) was tried before and tracked the trunk worse (0.063 rad RMS on
-Fig 4, against 0.015 with this 2 ms plant)."""
+holding the bent trunk through the grouping step). `plant_time_step_s=1e-3`
+(MakePushRecoverySimulation, simulate_whole_body; the benchmarks' `--time-step 0.001`)
+gives the 1 ms plant and controller back. A controller period of two steps of a 1 ms
+plant (torques held over two steps) was tried before and tracked the trunk worse
+(0.063 rad RMS on Fig 4, against 0.015 with this 2 ms plant)."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
 
@@ -355,9 +355,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         The Diagram and handles. Its default context stands the humanoid still
         (StandingPosition: CoM above mid-foot, 0.067 m in front of the ankles).
     """
-    require(isinstance(plant_time_step_s, (int, float))
-            and not isinstance(plant_time_step_s, bool)
-            and math.isfinite(plant_time_step_s) and plant_time_step_s > 0,
+    require(finite_number(plant_time_step_s) and plant_time_step_s > 0,
             "plant_time_step_s", plant_time_step_s, "a finite number of seconds > 0")
     b = scenario.body
     builder = DiagramBuilder()
@@ -369,9 +367,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     plant_step = plant.time_step()
     if controller_period_s is None:
         controller_period_s = plant_step
-    period_ok = isinstance(controller_period_s, (int, float)) \
-        and not isinstance(controller_period_s, bool) \
-        and math.isfinite(controller_period_s)
+    period_ok = finite_number(controller_period_s)
     steps_per_tick = round(controller_period_s / plant_step) if period_ok else 0
     require(period_ok and steps_per_tick >= 1
             and abs(steps_per_tick * plant_step - controller_period_s) < 1e-12,

@@ -1,5 +1,7 @@
 """The package's exceptions: one base class, specific subclasses."""
 
+import math
+
 
 class BalanceMpcError(Exception):
     """Base class of every error balance_mpc raises on purpose."""
@@ -18,6 +20,12 @@ class ScenarioError(BalanceMpcError, ValueError):
 
 class SolverError(BalanceMpcError, RuntimeError):
     """An optimisation could not be solved where no fallback exists."""
+
+
+def finite_number(x) -> bool:
+    """Whether x is an int or a float (not a bool) and finite: what `require` checks
+    for a number field."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def require(condition: bool, field: str, value, allowed: str) -> None:

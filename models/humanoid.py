@@ -49,6 +49,7 @@ from pydrake.multibody.tree import (
 from pydrake.systems.framework import Context
 
 from balance_mpc.models.errors import require
+from balance_mpc.models.errors import finite_number as _finite
 from balance_mpc.models.parameters import BodyParameters
 
 
@@ -134,10 +135,6 @@ class HumanoidParameters:
             v = getattr(self, f)
             require(_finite(v) and v >= 0, f"HumanoidParameters.{f}", v,
                     "a finite number >= 0")
-
-
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def HumanoidPackageXml() -> str:
@@ -398,4 +395,3 @@ def StandingPosition(plant: MultibodyPlant, *,
     for name in HumanoidNames.ANKLES:
         plant.GetJointByName(name, instance).set_angle(context, -phi)
     return plant.GetPositions(context)
-

@@ -6,7 +6,6 @@ A push (`PushParameters`) is a constant force of `magnitude_body_weights` m g al
 
 from __future__ import annotations
 
-import math
 from typing import Optional, Sequence
 
 import numpy as np
@@ -23,6 +22,7 @@ from pydrake.systems.framework import (
 )
 
 from balance_mpc.models.errors import require
+from balance_mpc.models.errors import finite_number as _finite
 from balance_mpc.models.humanoid import HumanoidNames
 from balance_mpc.models.parameters import GRAVITY, PushParameters, replace
 
@@ -171,10 +171,6 @@ class PushSource(LeafSystem):
         return EventStatus.DidNothing()
 
 
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-
-
 def _ResolveBody(plant: MultibodyPlant, body_index: Optional[BodyIndex]) -> BodyIndex:
     if body_index is None:
         require(plant.HasBodyNamed(HumanoidNames.TRUNK), "body_index", body_index,
@@ -195,4 +191,3 @@ def _DefaultApplicationPoint(plant: MultibodyPlant, body_index: BodyIndex,
     p_WCcm = plant.CalcCenterOfMassPositionInWorld(context, [body.model_instance()])
     p_WQ = np.array([p_WCcm[0], p_WCcm[1], p_WCcm[2] if height_m is None else height_m])
     return body.EvalPoseInWorld(context).inverse() @ p_WQ
-

@@ -17,6 +17,7 @@ from pydrake.systems.framework import (BasicVector, Context, InputPort, LeafSyst
                                        OutputPort, ValueProducer)
 
 from balance_mpc.models.errors import ParameterError, require
+from balance_mpc.models.errors import finite_number as _finite
 from balance_mpc.models.humanoid import HumanoidNames
 
 
@@ -240,7 +241,3 @@ class HumanoidStateEstimator(LeafSystem):
         plant_context = self._PlantContext(context)
         p = self._plant.CalcCenterOfMassPositionInWorld(plant_context, [self._instance])
         output.SetFromVector([p[2]])
-
-
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)

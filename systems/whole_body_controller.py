@@ -102,6 +102,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram
 from pydrake.systems.framework import Context, InputPort, LeafSystem, OutputPort
 
 from balance_mpc.models.errors import require
+from balance_mpc.models.errors import finite_number as _finite
 from balance_mpc.models.humanoid import HumanoidNames, StandingPosition
 from balance_mpc.models.parameters import BodyParameters
 
@@ -114,10 +115,6 @@ _INF = 1e20
 # A joint closer than this to its limit is not braked: the joint-limit rows hold it
 # there (joint_limit_margin_rad), and v^2 / (2 d) would grow without bound (rad).
 _BRAKING_MIN_DISTANCE_RAD = 0.01
-
-
-def _finite(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
 @dataclass
@@ -173,7 +170,8 @@ class WholeBodyControllerParameters:
             limit at 2.5 rad/s and jerked that foot off its heel (a 2 cm slide).
         support_joint_braking_radps2: a_b, the deceleration by which a support leg's
             joint must be able to stop before its limit (rad/s^2); 0 turns the braking
-            off. 200 is measured, not derived: on the 95 pushes of the whole-body
+            off. 200 is measured, not derived (with the 1 ms plant of before
+            WHOLE_BODY_TIME_STEP_S): on the 95 pushes of the whole-body
             robustness sweep (1.3-1.6 m g, forward and backward; see the README) it
             raised the pushes that meet every Fig 4 criterion from 46 to 58 with the
             converged search and kept them at 58 with the real-time iteration, by
@@ -181,7 +179,8 @@ class WholeBodyControllerParameters:
             feet left 1-2 cm apart (69 -> 63 and 72 -> 63 grouped); 100 recovered
             more pushes (91 and 92 of 95, against 87 and 88) but met every criterion
             on fewer (52, 49). On the Fig 4 push the support knees come to their
-            limit at 2.2-3.2 rad/s (6.6-19 rad/s without), with either search.
+            limit at 2.2-3.2 rad/s (6.6-19 rad/s without), with either search; with
+            the 2 ms plant at 2.2-2.7 rad/s (9.4 without).
         support_joint_braking_weight: the braking task's weight.
     """
 
@@ -737,9 +736,9 @@ class WholeBodyController(LeafSystem):
         until the next tick.
 
         It runs at every plant step (500 Hz to 1 kHz): the constant parts of the QP's
-        bounds are templates built once (`_build_qp`), each product and index that two places
-        need is computed once, and a value is only computed in a different way when
-        the result is the same floating-point number (rows copied by a slice rather
+        bounds are templates built once (`_build_qp`), each product and index that two
+        places need is computed once, and a value is only computed in a different way
+        when the result is the same floating-point number (rows copied by a slice rather
         than one by one; the matrices that enter a product are still taken by the
         same indexing, so that the product runs the same kernel on the same layout)."""
         start = time.perf_counter()
