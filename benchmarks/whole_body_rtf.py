@@ -69,7 +69,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections import Counter, defaultdict
+from collections import defaultdict
 from typing import Dict, List
 
 import numpy as np
@@ -281,7 +281,7 @@ class Variant:
         print(f"  (timer wrappers: {self.calls} calls in the last run, about "
               f"{overhead * self.calls / last.wall_time_s:.3f} of its wall time, charged "
               f"to the categories)")
-        solvers = Counter(tick.solver for tick in self.simulations[-1].controller.ticks)
+        solvers = last.qp_solvers
         print(f"controller (last run): mean tick {last.controller_tick_time_s * 1e3:.3f} "
               f"ms, of which the QP solve {last.qp_solve_time_s * 1e3:.3f} ms "
               f"({last.qp_solve_time_s / last.controller_tick_time_s:.2f} of a tick); "

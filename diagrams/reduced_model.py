@@ -339,4 +339,4 @@ def simulate_reduced(scenario: Scenario, *,
         push_force=logs["push_force"].data()[0],
         com_reference=logs["com_reference"].data().T, steps=steps, recovered=recovered,
         fall_time_s=monitor.fall_time_s, rest_time_s=rest_time,
-        planner_ticks=list(sim.plan_logger.records), wall_time_s=wall, verdict=verdict)
+        planner_ticks=list(sim.plan_logger.FindRecords(root)), wall_time_s=wall, verdict=verdict)

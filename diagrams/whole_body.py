@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional
 
 import numpy as np
@@ -528,6 +529,8 @@ class WholeBodyResult:
         plant_time_step_s: the plant's time step (s).
         controller_period_s: the controller's period (s).
         controller_ticks: how many times the controller solved its QP.
+        qp_solvers: how many of those ticks each solver answered ("active_set",
+            "osqp", "clarabel", "failed").
     """
 
     times_s: np.ndarray
@@ -568,6 +571,7 @@ class WholeBodyResult:
     plant_time_step_s: float = math.nan
     controller_period_s: float = math.nan
     controller_ticks: int = 0
+    qp_solvers: Dict[str, int] = field(default_factory=dict)
 
 
 class _FallMonitor:
@@ -869,14 +873,14 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
         times, com, trunk, feet, steps, b, scenario.rest_speed_mps, monitor.fall_time_s,
         monitor.reason)
     supported = ground[:, GR_FZ] > 0.1 * b.mass_kg * b.gravity_mps2
-    ticks = sim.controller.ticks
+    ticks = sim.controller.FindTicks(root)
     sim_time = float(root.get_time())
     return WholeBodyResult(
         times_s=times, com=com, com_height=logs["com_height"].data()[0], trunk=trunk,
         cop=cop, hip_torque=hip_torque, feet=feet, ground_force=ground[:, GR_FX],
         push_force=logs["push_force"].data()[0], steps=steps, recovered=recovered,
         fall_time_s=monitor.fall_time_s, rest_time_s=rest_time,
-        planner_ticks=list(sim.plan_logger.records), wall_time_s=wall, verdict=verdict,
+        planner_ticks=list(sim.plan_logger.FindRecords(root)), wall_time_s=wall, verdict=verdict,
         fall_reason=monitor.reason, com_plan=com_plan, trunk_plan=trunk_plan,
         cop_plan=cop_plan, hip_torque_plan=logs["hip_torque_plan"].data()[0],
         feet_plan=feet_plan, ground_normal_force=ground[:, GR_FZ],
@@ -888,10 +892,11 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
         else math.nan,
         controller_tick_time_s=float(np.mean([k.total_time_s for k in ticks])) if ticks
         else math.nan,
-        qp_failures=sim.controller.failures,
+        qp_failures=sum(k.solver == "failed" for k in ticks),
         real_time_factor=sim_time / wall if wall > 0 else math.inf,
         state=state, sole_heights=sole_heights, unplanned_lifts=unplanned,
         plant_time_step_s=float(sim.plant.time_step()),
         controller_period_s=float(
             sim.controller.GetUniquePeriodicDiscreteUpdateAttribute().period_sec()),
-        controller_ticks=len(ticks))
+        controller_ticks=len(ticks),
+        qp_solvers=dict(sorted(Counter(k.solver for k in ticks).items())))

@@ -1,8 +1,9 @@
 """`PlanLogger`: keeps a summary of every plan the planner publishes.
 
 A periodic publish (at the planner's period) reads the `plan` input and appends a
-`PlanRecord`. The records live on the system (like a log sink's buffer), so a
-Simulator run leaves them behind for plots and checks; `Clear()` empties them.
+`PlanRecord`. The records are kept per Context, as Drake's `VectorLogSink` keeps its
+log: `GetRecords(context)` (this system's context) or `FindRecords(root_context)`; two
+Simulators of one Diagram keep two logs. `Clear(context)` empties one.
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ from dataclasses import dataclass
 from typing import List
 
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import Context, EventStatus, InputPort, LeafSystem
+from pydrake.systems.framework import (Context, EventStatus, InputPort, LeafSystem,
+                                       ValueProducer)
 
 from balance_mpc.systems.plan import BalancePlan, PlannedStep, empty_plan
 
@@ -47,20 +49,37 @@ class PlanLogger(LeafSystem):
         self._plan_port = self.DeclareAbstractInputPort(
             "plan", AbstractValue.Make(empty_plan()))
         self.DeclarePeriodicPublishEvent(period_s, 0.0, self._Record)
-        self.records: List[PlanRecord] = []
+        # The log: a cache entry that nothing invalidates, written by the publish event
+        # (what VectorLogSink does), so that it lives in each Context.
+        self._records_entry = self.DeclareCacheEntry(
+            "the plan records", ValueProducer(
+                allocate=lambda: AbstractValue.Make([]), calc=lambda context, value: None),
+            prerequisites_of_calc={self.nothing_ticket()})
 
     def get_plan_input_port(self) -> InputPort:
         return self._plan_port
 
-    def Clear(self) -> None:
-        self.records.clear()
+    def GetRecords(self, context: Context) -> List[PlanRecord]:
+        """The records of this system's `context`, oldest first (the live list)."""
+        self.ValidateContext(context)
+        return self._records_entry.get_mutable_cache_entry_value(
+            context).GetMutableValueOrThrow()
+
+    def FindRecords(self, root_context: Context) -> List[PlanRecord]:
+        """The records of this system in a Diagram's root context."""
+        return self.GetRecords(self.GetMyContextFromRoot(root_context))
+
+    def Clear(self, context: Context) -> None:
+        """Forgets the records of this system's `context`."""
+        self.GetRecords(context).clear()
 
     def _Record(self, context: Context) -> EventStatus:
         plan: BalancePlan = self._plan_port.Eval(context)
-        if self.records and self.records[-1].start_time_s == plan.start_time_s \
-                and self.records[-1].time_s == context.get_time():
+        records = self.GetRecords(context)
+        if records and records[-1].start_time_s == plan.start_time_s \
+                and records[-1].time_s == context.get_time():
             return EventStatus.DidNothing()
-        self.records.append(PlanRecord(context.get_time(), plan.start_time_s, plan.status,
-                                       plan.cost, plan.solve_time_s, list(plan.steps),
-                                       plan.message))
+        records.append(PlanRecord(context.get_time(), plan.start_time_s, plan.status,
+                                  plan.cost, plan.solve_time_s, list(plan.steps),
+                                  plan.message))
         return EventStatus.Succeeded()

@@ -95,8 +95,6 @@ class HumanoidStateEstimator(LeafSystem):
         self._instance = model_instance
         self._force_threshold_N = float(contact_force_threshold_N)
         self._height_threshold_m = float(sole_height_threshold_m)
-        self._plant_context = plant.CreateDefaultContext()
-        self._last_state = None
 
         self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK, model_instance)
         self._ankles = [plant.GetJointByName(name, model_instance).frame_on_child()
@@ -112,6 +110,13 @@ class HumanoidStateEstimator(LeafSystem):
                                                        plant.num_multibody_states())
         self._contact_results_port = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults()))
+        # The plant's context at the input state, per Context and made once per state:
+        # every output's kinematics read it.
+        self._plant_context_entry = self.DeclareCacheEntry(
+            "the plant context at the input state", ValueProducer(
+                allocate=lambda: AbstractValue.Make(plant.CreateDefaultContext()),
+                calc=self._CalcPlantContext),
+            prerequisites_of_calc={self.input_port_ticket(self._state_port.get_index())})
         # The contact results' sums that com_state and feet_state read, made once per
         # contact results (one pass over the contacts for both).
         self._contact_sums_entry = self.DeclareCacheEntry(
@@ -153,13 +158,13 @@ class HumanoidStateEstimator(LeafSystem):
         """The `com_height` output port: [z] of the CoM (m)."""
         return self._com_height_port
 
+    def _CalcPlantContext(self, context: Context, value: AbstractValue) -> None:
+        self._plant.SetPositionsAndVelocities(value.get_mutable_value(),
+                                              self._state_port.Eval(context))
+
     def _PlantContext(self, context: Context) -> Context:
-        """The internal plant context at this system's input state."""
-        state = self._state_port.Eval(context)
-        if self._last_state is None or not np.array_equal(state, self._last_state):
-            self._plant.SetPositionsAndVelocities(self._plant_context, state)
-            self._last_state = np.array(state)
-        return self._plant_context
+        """The plant's context at this system's input state (a cache entry)."""
+        return self._plant_context_entry.Eval(context)
 
     def _ContactResults(self, context: Context) -> Optional[ContactResults]:
         if not self._contact_results_port.HasValue(context):

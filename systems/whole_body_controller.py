@@ -99,7 +99,9 @@ from scipy.linalg.lapack import dgesv as _dgesv
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
-from pydrake.systems.framework import Context, InputPort, LeafSystem, OutputPort
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import (Context, InputPort, LeafSystem, OutputPort,
+                                       ValueProducer)
 
 from balance_mpc.models.errors import require
 from balance_mpc.models.errors import finite_number as _finite
@@ -611,8 +613,12 @@ class WholeBodyController(LeafSystem):
         self._actuation_port = self.DeclareStateOutputPort("actuation", self._torque_index)
 
         self._build_qp()
-        self.ticks: List[QpTick] = []
-        self.failures = 0
+        # The tick records: a cache entry that nothing invalidates, appended to by the
+        # update (what Drake's VectorLogSink does), so that they live in each Context.
+        self._ticks_entry = self.DeclareCacheEntry(
+            "the controller's tick records", ValueProducer(
+                allocate=lambda: AbstractValue.Make([]), calc=lambda context, value: None),
+            prerequisites_of_calc={self.nothing_ticket()})
 
     # ---- ports ------------------------------------------------------------------------
     def get_state_input_port(self) -> InputPort:
@@ -659,10 +665,21 @@ class WholeBodyController(LeafSystem):
         return self._h_target - self._p.com_height_trunk_drop * self._trunk_drop_m * (
             1.0 - math.cos(trunk_pitch_rad))
 
-    def Clear(self) -> None:
-        """Forgets the tick records, the failures and the warm start."""
-        self.ticks.clear()
-        self.failures = 0
+    def GetTicks(self, context: Context) -> List[QpTick]:
+        """The tick records (QpTick) of this system's `context`, oldest first; a tick
+        whose QP failed (and kept the last torques) has solver "failed"."""
+        self.ValidateContext(context)
+        return self._ticks_entry.get_mutable_cache_entry_value(
+            context).GetMutableValueOrThrow()
+
+    def FindTicks(self, root_context: Context) -> List[QpTick]:
+        """The tick records of this system in a Diagram's root context."""
+        return self.GetTicks(self.GetMyContextFromRoot(root_context))
+
+    def Clear(self, context: Context) -> None:
+        """Forgets the tick records of `context` and the QP's warm start (a solver
+        cache: the answers do not depend on it)."""
+        self.GetTicks(context).clear()
         self._qp.reset()
 
     # ---- the QP -----------------------------------------------------------------------
@@ -919,14 +936,12 @@ class WholeBodyController(LeafSystem):
         else:
             u = context.get_discrete_state(self._torque_index).get_value().copy()
             joint_accelerations = np.full(self._nu, np.nan)
-            self.failures += 1
             _log.warning("t = %.3f s: the whole-body QP failed (%s); keeping the last "
                          "torques", context.get_time(), status)
         saturated = bool((np.abs(u) >= self._saturation).any())
-        self.ticks.append(QpTick(context.get_time(), solve_time,
-                                 time.perf_counter() - start, solver, status, supports,
-                                 cop, saturated, alpha_qp, braked_names,
-                                 joint_accelerations))
+        self.GetTicks(context).append(QpTick(
+            context.get_time(), solve_time, time.perf_counter() - start, solver, status,
+            supports, cop, saturated, alpha_qp, braked_names, joint_accelerations))
         discrete_state.set_value(self._torque_index, u)
 
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from pydrake.systems.analysis import Simulator
 
 from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation, simulate_reduced
 from balance_mpc.diagrams.scenario import Scenario
@@ -23,6 +24,31 @@ def test_builder_returns_named_parts():
              ("planner", "lip_flywheel", "swing_feet", "push", "plan_logger")}
     assert names == {"planner", "lip_flywheel", "swing_feet", "push", "plan_logger"}
     assert {"com", "trunk", "cop", "feet", "ground_force"} <= set(sim.loggers)
+
+
+def test_two_simulators_keep_their_own_plan_records():
+    """Run records live in the Context, not on the system: two Simulators of one
+    Diagram, advanced to different times and interleaved, each log only their own
+    ticks (one a planner period, from t = 0 to the time advanced to, within a
+    period), and the shorter log is the longer one's beginning."""
+    sim = MakeReducedModelSimulation(Scenario())
+    period = Scenario().mpc.period_s
+    a, b = Simulator(sim.diagram), Simulator(sim.diagram)
+    a.AdvanceTo(0.2)
+    b.AdvanceTo(0.4)
+    a.AdvanceTo(0.3)
+    records_a = sim.plan_logger.FindRecords(a.get_context())
+    records_b = sim.plan_logger.FindRecords(b.get_context())
+    times_a = [r.time_s for r in records_a]
+    times_b = [r.time_s for r in records_b]
+    for times, end in ((times_a, 0.3), (times_b, 0.4)):
+        assert times == pytest.approx(period * np.arange(len(times)))
+        assert end - period - 1e-9 <= times[-1] <= end + 1e-9
+    assert [(r.start_time_s, r.status) for r in records_a] == \
+        [(r.start_time_s, r.status) for r in records_b[:len(records_a)]]
+    sim.plan_logger.Clear(sim.plan_logger.GetMyContextFromRoot(a.get_context()))
+    assert not sim.plan_logger.FindRecords(a.get_context())
+    assert len(sim.plan_logger.FindRecords(b.get_context())) == len(times_b)
 
 
 def test_momentum_balance_across_the_push(fig4):

@@ -72,13 +72,29 @@ def test_static_stance_realises_the_planned_cop(standing):
     plant, q0, controller, context = standing
     state = np.r_[q0, np.zeros(plant.num_velocities())]
     for z in (0.02, X_COM, 0.15):
-        controller.Clear()
+        controller.Clear(context)
         xddot = G / BODY.com_height_m * (X_COM - z)
         Fix(controller, context, state, com=(X_COM, 0.0, xddot), cop=z)
-        tick = controller.ticks[-1]
+        tick = controller.GetTicks(context)[-1]
         assert tick.solver in ("active_set", "osqp", "clarabel")
         assert tick.supports == (True, True)
         assert tick.cop_m == pytest.approx(z, abs=5e-3)
+
+
+def test_tick_records_live_in_each_context(standing):
+    """Two contexts of one controller keep their own tick records: ticks evaluated in
+    one leave the other's log as it was, and Clear empties only its own."""
+    plant, q0, controller, context = standing
+    state = np.r_[q0, np.zeros(plant.num_velocities())]
+    other = controller.CreateDefaultContext()
+    controller.Clear(context)
+    Fix(controller, context, state)
+    Fix(controller, context, state)
+    Fix(controller, other, state)
+    assert len(controller.GetTicks(context)) == 2
+    assert len(controller.GetTicks(other)) == 1
+    controller.Clear(context)
+    assert not controller.GetTicks(context) and len(controller.GetTicks(other)) == 1
 
 
 def test_swing_foot_carries_no_force(standing):
@@ -86,11 +102,11 @@ def test_swing_foot_carries_no_force(standing):
     sole (between its heel and toe) and marks only the left foot as a support."""
     plant, q0, controller, context = standing
     state = np.r_[q0, np.zeros(plant.num_velocities())]
-    controller.Clear()
+    controller.Clear(context)
     right_up = ON_GROUND[:4] + [0.0, 0.0, 0.0, 0.0]
     Fix(controller, context, state, cop=0.05, feet_state=right_up,
         feet_pose=FLAT_FEET[:3] + [0.0, ANKLE_HEIGHT_M + 0.02, 0.0])
-    tick = controller.ticks[-1]
+    tick = controller.GetTicks(context)[-1]
     assert tick.supports == (True, False)
     assert BODY.heel_from_ankle_m - 1e-6 <= tick.cop_m <= BODY.toe_from_ankle_m + 1e-6
 
@@ -101,7 +117,7 @@ def test_torques_respect_the_effort_limits(standing):
     the limit (so the limits, not the task, shape the answer)."""
     plant, q0, controller, context = standing
     state = np.r_[q0, np.zeros(plant.num_velocities())]
-    controller.Clear()
+    controller.Clear(context)
     u = Fix(controller, context, state, com=(X_COM + 0.2, 2.0, 20.0),
             trunk=(0.5, 5.0, 200.0), cop=0.2)
     limits = controller.effort_limits
@@ -109,7 +125,7 @@ def test_torques_respect_the_effort_limits(standing):
     assert limits[hips] == pytest.approx([BODY.hip_torque_max_Nm] * 2)
     assert np.all(np.abs(u) <= limits + 1e-9)
     assert np.any(np.abs(u) >= limits - 1e-6)
-    assert controller.ticks[-1].saturated
+    assert controller.GetTicks(context)[-1].saturated
 
 
 def test_standing_still_for_one_second():
@@ -146,9 +162,10 @@ def test_standing_still_for_one_second():
     assert np.max(np.linalg.norm(com - com[0], axis=1)) < 0.01
     u = u_log.FindLog(root).data().T
     assert np.all(np.abs(u) <= controller.effort_limits + 1e-9)
-    cops = np.array([t.cop_m for t in controller.ticks])
+    ticks = controller.FindTicks(root)
+    cops = np.array([t.cop_m for t in ticks])
     assert np.max(np.abs(cops - X_COM)) < 0.01
-    assert controller.failures == 0
+    assert not any(t.solver == "failed" for t in ticks)
 
 
 def test_bad_arguments():
@@ -199,18 +216,18 @@ def test_trunk_pitch_barrier_brakes_before_the_limit(standing):
     state = np.r_[q0, np.zeros(plant.num_velocities())]
     state[i_q] -= theta
     state[plant.num_positions() + i_v] = -4.0
-    controller.Clear()
+    controller.Clear(context)
     Fix(controller, context, state, trunk=(theta, 4.0, 5.0))
     d = np.pi / 2 - p.trunk_limit_margin_rad - theta
     bound = (np.sqrt(2 * p.trunk_limit_deceleration_radps2 * d) - 4.0) \
         / p.trunk_limit_time_constant_s
-    alpha = controller.ticks[-1].trunk_acceleration_radps2
+    alpha = controller.GetTicks(context)[-1].trunk_acceleration_radps2
     assert bound < 0 and alpha < 0
     assert alpha <= bound + 1.0
     state = np.r_[q0, np.zeros(plant.num_velocities())]
-    controller.Clear()
+    controller.Clear(context)
     Fix(controller, context, state, trunk=(0.0, 0.0, 2.0))
-    assert controller.ticks[-1].trunk_acceleration_radps2 == pytest.approx(2.0, abs=0.3)
+    assert controller.GetTicks(context)[-1].trunk_acceleration_radps2 == pytest.approx(2.0, abs=0.3)
 
 
 def _cost(P, q, x):
@@ -250,11 +267,11 @@ def test_active_set_answers_are_the_qp_minimisers(standing):
 
     workspace.solve = recording_solve
     for case in cases:
-        controller.Clear()
+        controller.Clear(context)
         answers = {}
         for _ in range(3):  # the first tick seeds the active set, the later use it
             answers["chain"] = Fix(controller, context, **case)
-        tick = controller.ticks[-1]
+        tick = controller.GetTicks(context)[-1]
         assert tick.solver == "active_set", tick
         P, q, A, l, u = last_problem
         x = workspace.solve_active_set(P, q, A, l, u)
@@ -266,11 +283,11 @@ def test_active_set_answers_are_the_qp_minimisers(standing):
         original = workspace.solve_active_set
         workspace.solve_active_set = lambda *args: None
         try:
-            controller.Clear()
+            controller.Clear(context)
             without = Fix(controller, context, **case)
         finally:
             workspace.solve_active_set = original
-        assert controller.ticks[-1].solver in ("osqp", "clarabel")
+        assert controller.GetTicks(context)[-1].solver in ("osqp", "clarabel")
         assert answers["chain"] == pytest.approx(without, abs=1e-3)
 
 
@@ -323,7 +340,7 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     state = np.r_[q, np.zeros(plant.num_velocities())]
     workspace.solve = recording_solve
     try:
-        controller.Clear()
+        controller.Clear(context)
         Fix(controller, context, state, feet_state=ON_GROUND[:4] + [0.0] * 4,
             feet_pose=FLAT_FEET[:3] + [0.0, ANKLE_HEIGHT_M + 0.02, 0.0])
     finally:
@@ -380,9 +397,9 @@ def test_a_support_knee_is_braked_before_its_limit(standing):
     unbraked_context = unbraked.CreateDefaultContext()
 
     def knee_acceleration(c, ctx, **inputs):
-        c.Clear()
+        c.Clear(ctx)
         Fix(c, ctx, state, **inputs)
-        return c.ticks[-1].joint_accelerations_radps2[i], c.ticks[-1].braked
+        return c.GetTicks(ctx)[-1].joint_accelerations_radps2[i], c.GetTicks(ctx)[-1].braked
 
     with_braking, braked = knee_acceleration(controller, context)
     without, braked_off = knee_acceleration(unbraked, unbraked_context)
