@@ -20,7 +20,10 @@ Input ports:
 
 Output ports:
     plan (AbstractValue of BalancePlan): the horizon's CoM, trunk and CoP trajectories,
-        the planned footsteps with their touch-down times, and the solver status.
+        the planned footsteps with their touch-down times, and the status: "ok",
+        "kept_last_plan" or "unrecoverable" (`BalanceMpcCore.plan`); in a default
+        context, before the first tick, "not_started" (a plan that holds the initial
+        state, never solved: cost NaN).
     com_reference (3): the plan's CoM [x, xdot, xddot] at the current time.
     trunk_reference (3): the plan's trunk [theta, thetadot, thetaddot] now.
     cop_reference (1): the plan's CoP x now (m), from (8).
@@ -52,7 +55,8 @@ class BalanceMpcPlanner(LeafSystem):
         body: body parameters (Table I); defaults to BodyParameters().
         weights: cost weights (Table I); defaults to CostWeights().
         mpc: horizon, period and gait options; defaults to MpcParameters().
-        initial_com_m: CoM x used for the default plan before the first tick (m).
+        initial_com_m: CoM x used for the default plan before the first tick (m),
+            whose status is "not_started".
         initial_feet_m: [left, right] ankle x for that default plan (m).
     """
 
@@ -139,8 +143,7 @@ class BalanceMpcPlanner(LeafSystem):
         last = self.GetPlan(context)
         plan, gait = self.core.plan(
             t, self._com_port.Eval(context), self._trunk_port.Eval(context),
-            self._feet_port.Eval(context), self.GetGait(context),
-            last if last.status != "not_started" else None)
+            self._feet_port.Eval(context), self.GetGait(context), last)
         state.get_mutable_abstract_state(self._plan_index).set_value(plan)
         state.get_mutable_abstract_state(self._gait_index).set_value(gait)
         return EventStatus.Succeeded()

@@ -25,9 +25,12 @@
    ticks), each evaluation a warm-started OSQP solve of the QP for those durations.
    `systems/step_timing_reference.py` solves the same nonlinear problem with Ipopt,
    for checking.
-5. A tick whose QP cannot be solved keeps the last good plan, flags it and logs a line;
-   when no schedule is feasible (checked with a second solver) the state is reported as
-   unrecoverable.
+5. A tick whose QP cannot be solved keeps the last solved plan ("kept_last_plan"),
+   flags it and logs a line. It is "unrecoverable" instead when a bound that holds for
+   every schedule (`reach_lost`) shows the CoM leaving the legs' reach before a foot can
+   land, the tick's QPs agreeing (an OSQP failure re-checked by Clarabel as far as the
+   budget allows); or when there
+   is no solved plan to keep (a plan that was never solved, cost NaN, is never kept).
 
 With a budget the QP workspaces are one per zero pattern (`QpSolverCache`), and those
 a push tick starts with are set up when the core is made.
@@ -53,7 +56,8 @@ from balance_mpc.systems.duration_search import (ResumableSearch, bracketed_swee
                                                  cold_scan, cold_search, drive)
 from balance_mpc.systems.mpc_problem import LANDING_FREEZE_S, MeasuredState, MpcProblem, Qp
 from balance_mpc.systems.mpc_schedule import Schedule, build_schedule
-from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
+from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN,
+                                      STATUS_NOT_STARTED, STATUS_OK,
                                       STATUS_UNRECOVERABLE, BalancePlan, PlannedStep)
 from balance_mpc.systems.qp_solver import QpSolution, QpSolverCache
 
@@ -63,6 +67,7 @@ DOUBLE_SUPPORT = -1
 _INFEASIBLE_COST = 1e9
 _WARM_BRACKET_S = 0.04  # half-width of the warm duration search around the last optimum
 _TRUNK_PRECHECK_MARGIN_RAD = 1e-4  # see BalanceMpcCore.trunk_bound_unreachable
+_REACH_MARGIN_M = 1e-4  # see BalanceMpcCore.reach_lost
 
 
 @dataclass(frozen=True)
@@ -344,6 +349,67 @@ class BalanceMpcCore:
                 return (f"trunk bound unreachable: from theta = {th0:.3f} rad at "
                         f"{w0:.2f} rad/s, theta reaches {reached:.3f} rad at best "
                         f"(bound {bound:.3f} rad, |theta''| <= {a:.1f} rad/s^2)")
+        return ""
+
+    def reach_lost(self, state: MeasuredState, gait: GaitState, t: float) -> str:
+        """Why no schedule keeps the CoM within the legs' reach (15) until a foot can
+        land, or "" when that is not certain: a bound that holds for every schedule.
+
+        Until the earliest touch-down any schedule allows (D1's lower bound, from
+        `duration_bounds`) the nodes k T (k >= 1) are on every schedule's grid and the
+        feet on the ground are the measured ones: the stance foot in a swing; from
+        double support either foot (a step may lift either), so the farther one.
+        There the CoP (8), z = c - kc c'' - kt theta'', is at most the front foot's
+        toe Z (17) and theta'' at most a = tau_max / j (14), so
+
+            c''_k >= (c_k - Z - kt a) / kc  at every such node k.
+
+        The jerk is constant between nodes, so c_k grows with every earlier c''_j and
+        with c''_k itself (by dt^2 / 6 < kc): taking the bound as an equality node by
+        node gives the least c_k any motion reaches. If that is farther than l_max
+        ahead of the grounded foot at such a node, (15) fails whatever the steps and
+        durations (likewise backwards, with the heel). The trunk angle bound (13) is
+        left out, which only weakens the test; the margin is 1e-4 m.
+
+        Args:
+            state: the measured state of the tick.
+            gait: the gait at time t (advanced).
+            t: time (s).
+
+        Returns:
+            A sentence saying where the CoM goes, or "".
+        """
+        b, m = self.body, self.mpc
+        kc, kt = cop_coefficients(b)
+        a = b.hip_torque_max_Nm / b.trunk_inertia_kgm2 if m.hip_strategy else 0.0
+        feet = np.asarray(state.feet, float)[:, 0]
+        T = m.period_s
+        if gait.swing_foot != DOUBLE_SUPPORT:
+            grounded = feet[[1 - gait.swing_foot]]
+            (lo1, _), _ = self.duration_bounds(gait, t)
+            landing = min(lo1, max(1e-3, gait.touchdown_time_s - t))
+        else:
+            grounded = feet
+            landing = m.min_step_duration_s if m.stepping else m.horizon_intervals * T
+        nodes = min(m.horizon_intervals, int(math.floor(landing / T + 1e-6)))
+        if nodes < 1 or T * T >= 6.0 * kc:
+            return ""
+        for sign in (1.0, -1.0):
+            # sign +1: forwards, against the toes; -1: backwards, against the heel.
+            edge = grounded.max() if sign > 0 else grounded.min()
+            z = edge + (b.toe_from_ankle_m if sign > 0 else b.heel_from_ankle_m)
+            z += sign * kt * a
+            reach = edge + sign * b.leg_reach_max_m
+            c, v, acc = (float(x) for x in state.com)
+            for k in range(1, nodes + 1):
+                jerk = ((c + v * T + acc * T**2 / 2 - z) / kc - acc) / (T - T**3 / (6 * kc))
+                c, v, acc = (c + v * T + acc * T**2 / 2 + jerk * T**3 / 6,
+                             v + acc * T + jerk * T**2 / 2, acc + jerk * T)
+                if sign * (c - reach) > _REACH_MARGIN_M:
+                    return (f"the CoM leaves the legs' reach: from c = "
+                            f"{float(state.com[0]):.3f} m at {float(state.com[1]):.2f} m/s "
+                            f"it is at {c:.3f} m at best after {k * T:.2f} s, before a foot "
+                            f"can land (reach {reach:.3f} m)")
         return ""
 
     def recheck(self, cand: Candidate) -> Candidate:
@@ -715,10 +781,15 @@ class BalanceMpcCore:
             trunk: [theta, theta', theta''] (rad, rad/s, rad/s^2).
             feet: 8 values, [x, x', x'', in_contact] for LEFT then RIGHT (m, m/s, m/s^2).
             gait: the gait state of the previous tick.
-            last_plan: the previous plan, kept when this tick fails.
+            last_plan: the previous plan, kept when this tick fails and it was solved
+                (finite cost) and reaches past t.
 
         Returns:
-            (plan, gait state to keep).
+            (plan, gait state to keep). The plan's status is "ok" when this tick
+            solved a schedule. Otherwise it is "unrecoverable" when `reach_lost`
+            proves every schedule infeasible or no solved plan covers t (the plan
+            is then the last solved one if it covers t, else a resting plan), and
+            "kept_last_plan" (the last solved plan) otherwise.
         """
         self.check_inputs(t, com, trunk, feet)
         with self.tick():
@@ -739,15 +810,21 @@ class BalanceMpcCore:
         message = ""
         elapsed = time.perf_counter() - start
         if chosen is None or not chosen.solution.success:
-            status = STATUS_UNRECOVERABLE
             why = chosen.solution.status if chosen is not None else "no feasible schedule"
             message = f"t = {t:.3f} s: no schedule is feasible ({why})"
-            if last_plan is not None and last_plan.end_time_s > t:
+            # Only a plan that was solved is kept (the default plan before the first
+            # tick, and the resting plan of an unrecoverable tick, have cost NaN).
+            keep = last_plan if last_plan is not None and math.isfinite(
+                last_plan.cost) and last_plan.end_time_s > t else None
+            lost = self.reach_lost(state, gait, t)
+            status = STATUS_UNRECOVERABLE
+            if lost:
+                message += f"; {lost}"
+            elif keep is not None:
                 status = STATUS_KEPT_LAST_PLAN
                 message += "; keeping the last good plan"
             _log.warning("planner: %s", message)
-            base = last_plan if last_plan is not None else self.resting_plan(t, com, trunk,
-                                                                             f[:, 0])
+            base = keep if keep is not None else self.resting_plan(t, com, trunk, f[:, 0])
             return (dataclasses.replace(base, status=status, message=message,
                                         solve_time_s=elapsed), gait)
         plan = self.assemble_plan(t, chosen, state)
@@ -1003,8 +1080,11 @@ class BalanceMpcCore:
                                              float(state.feet[1, 0])],
                            status=STATUS_OK, cost=float(cand.solution.cost))
 
-    def resting_plan(self, t: float, com, trunk, feet_x) -> BalancePlan:
-        """A plan that holds the current state (used before any plan could be made)."""
+    def resting_plan(self, t: float, com, trunk, feet_x,
+                     status: str = STATUS_NOT_STARTED) -> BalancePlan:
+        """A plan that holds the current state, never solved (cost NaN): the plan
+        before the first tick (status "not_started") and the base of an unrecoverable
+        tick's plan when no solved plan covers its time."""
         n = self.mpc.horizon_intervals
         times = t + self.mpc.period_s * np.arange(n + 1)
         c = integrate(np.asarray(com, float), np.zeros(n), np.diff(times))
@@ -1014,4 +1094,4 @@ class BalanceMpcCore:
         lo = np.full(n + 1, min(feet_x) + self.body.heel_from_ankle_m)
         hi = np.full(n + 1, max(feet_x) + self.body.toe_from_ankle_m)
         return BalancePlan(t, times, c, th, np.zeros(n), np.zeros(n), cop, lo, hi, [],
-                           [float(feet_x[0]), float(feet_x[1])])
+                           [float(feet_x[0]), float(feet_x[1])], status=status)

@@ -8,7 +8,8 @@ from pydrake.systems.framework import DiagramBuilder
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
-from balance_mpc.systems.plan import BalancePlan, STATUS_OK
+from balance_mpc.systems.plan import (STATUS_NOT_STARTED, STATUS_OK, STATUS_UNRECOVERABLE,
+                                      BalancePlan)
 from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
 
 B = BodyParameters()
@@ -76,6 +77,36 @@ def test_nan_in_a_port_is_a_clear_error():
     ctx = fixed_context(p, [X0, 0, 0], trunk=[np.nan, 0, 0])
     with pytest.raises(ParameterError, match="trunk_state"):
         initialize(p, ctx)
+
+
+def test_plan_before_the_first_tick_is_not_started():
+    """The plan of a default context, before the initialisation update (the first
+    tick, at t = 0) has run, says so: status "not_started", cost NaN, never "ok"."""
+    p = BalanceMpcPlanner(initial_com_m=X0)
+    for plan in (p.GetPlan(p.CreateDefaultContext()),
+                 p.get_plan_output_port().Eval(p.CreateDefaultContext())):
+        assert plan.status == STATUS_NOT_STARTED and np.isnan(plan.cost)
+
+
+@pytest.mark.parametrize("budget", [4, None])
+def test_hopeless_state_is_unrecoverable_on_its_first_tick(budget):
+    """With the CoM at 3 m/s over feet together (no schedule is feasible) the planner
+    says "unrecoverable" from its first tick at t = 0 and at every tick after, with
+    the real-time iteration's budget (4 QPs a tick) and with the converged search;
+    no plan it holds that was never solved (cost NaN) says "ok"."""
+    p = BalanceMpcPlanner(mpc=MpcParameters(max_qps_per_tick=budget), initial_com_m=X0)
+    ctx = fixed_context(p, [X0, 3.0, 0])
+    sim = Simulator(p, ctx)
+    sim.Initialize()
+    seen = []
+    for t in (0.0, 0.05, 0.10, 0.15):
+        if t > 0:
+            sim.AdvanceTo(t + 1e-6)
+        plan = p.GetPlan(ctx)
+        seen.append((plan.status, plan.cost))
+        assert plan.status == STATUS_UNRECOVERABLE, (t, plan.status, plan.message)
+        assert "no schedule is feasible" in plan.message
+    assert all(status != STATUS_OK for status, cost in seen if np.isnan(cost))
 
 
 def test_bad_parameters_are_refused_at_construction():

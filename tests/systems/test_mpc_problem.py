@@ -161,17 +161,24 @@ def test_nan_input_names_the_port():
 
 
 def test_unsolvable_tick_keeps_the_last_plan(caplog):
-    """A state no plan can save (the CoM 1 m ahead of the feet, at 3 m/s) does not
-    raise: it keeps the last good plan, flags it and logs a line; with no plan to
-    keep, it is reported unrecoverable."""
+    """A tick that finds no feasible schedule (standing only, the CoM at 1 m/s) while
+    no bound proves every schedule infeasible does not raise: it keeps the last good
+    plan, flags it and logs a line; with no solved plan to keep (none, or one that was
+    never solved: cost NaN) it is reported unrecoverable. A state that the reach
+    bound proves hopeless (the CoM 1 m ahead of the feet, at 3 m/s) is unrecoverable
+    at once, even with a good plan to keep, which it carries."""
     c = core(stepping=False)
     good, gait = c.plan(0.0, [X0, 0.1, 0.0], np.zeros(3), FEET, GaitState())
     with caplog.at_level(logging.WARNING, logger="balance_mpc.planner"):
-        kept, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, good)
+        kept, _ = c.plan(0.05, [X0, 1.0, 0.0], np.zeros(3), FEET, gait, good)
     assert kept.status == STATUS_KEPT_LAST_PLAN and kept.start_time_s == 0.0
     assert "keeping the last good plan" in caplog.text
-    lost, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, None)
-    assert lost.status == STATUS_UNRECOVERABLE
+    for last in (None, c.resting_plan(0.0, [X0, 0, 0], np.zeros(3), [0.0, 0.0])):
+        lost, _ = c.plan(0.05, [X0, 1.0, 0.0], np.zeros(3), FEET, gait, last)
+        assert lost.status == STATUS_UNRECOVERABLE and np.isnan(lost.cost)
+    hopeless, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, good)
+    assert hopeless.status == STATUS_UNRECOVERABLE and hopeless.start_time_s == 0.0
+    assert "legs' reach" in hopeless.message
 
 
 def test_bad_parameters_refused_at_construction():
@@ -340,23 +347,66 @@ def test_trunk_precheck_is_off_without_the_hip_strategy():
 
 
 def test_unsolvable_tick_within_the_budget(caplog):
-    """The real-time iteration (`max_qps_per_tick`, stepping allowed) on a state no plan
-    can save (the CoM 1 m ahead of the feet, at 3 m/s) stays within its budget of QP
-    solves (Clarabel counted), keeps the last good plan and logs it; with no plan to
-    keep it reports the state unrecoverable (checked by Clarabel)."""
+    """The real-time iteration (`max_qps_per_tick`, stepping allowed) on a state it
+    finds no plan for (the CoM at 2 m/s over feet together) stays within its budget
+    of QP solves (Clarabel counted), keeps the last good plan and logs it; with no
+    plan to keep it reports the state unrecoverable (checked by Clarabel). A state
+    the reach bound proves hopeless (the CoM 1 m ahead of the feet, at 3 m/s) is
+    unrecoverable on that tick, within the budget, with a good plan to keep."""
     from balance_mpc.models.parameters import CLARABEL_QP_COST
     budget = 4
     c = core(max_qps_per_tick=budget)
     good, gait = c.plan(0.0, [X0, 0.1, 0.0], np.zeros(3), FEET, GaitState())
     assert good.status == STATUS_OK
     with caplog.at_level(logging.WARNING, logger="balance_mpc.planner"):
-        kept, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, good)
+        kept, _ = c.plan(0.05, [X0, 2.0, 0.0], np.zeros(3), FEET, gait, good)
     assert c.stats.qp_solves + CLARABEL_QP_COST * c.stats.clarabel_solves <= budget
     assert kept.status == STATUS_KEPT_LAST_PLAN and kept.start_time_s == 0.0
     assert "keeping the last good plan" in caplog.text
-    lost, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, None)
+    lost, _ = c.plan(0.05, [X0, 2.0, 0.0], np.zeros(3), FEET, gait, None)
     assert c.stats.budget_used <= budget and c.stats.clarabel_solves >= 1
     assert lost.status == STATUS_UNRECOVERABLE
+    hopeless, _ = c.plan(0.05, [1.0, 3.0, 0.0], np.zeros(3), FEET, gait, good)
+    assert c.stats.budget_used <= budget
+    assert hopeless.status == STATUS_UNRECOVERABLE and "legs' reach" in hopeless.message
+
+
+@pytest.mark.parametrize("swing", [False, True])
+def test_reach_bound_only_where_every_schedule_fails(swing):
+    """`reach_lost` (no schedule keeps the CoM within reach until a foot can land)
+    holds only where the converged search, every schedule it tries re-checked by
+    Clarabel, finds no feasible plan, on sweeps of CoM speeds from double support
+    (0..3.6 m/s) and in a swing 0.05 s old (0..6 m/s, where a foot may land after
+    0.1 s); from double support it holds from the issue's state (the CoM at 3 m/s
+    over feet together) on. The least CoM motion it takes is, at its
+    nodes, the capture-point solution with the CoP on the toe's bound (closed form,
+    within 2 cm over 0.15 s: c'' piecewise linear against the exact exponential)."""
+    c = converged_core()
+    gait, t = GaitState(), 0.0
+    if swing:
+        gait = GaitState(swing_foot=RIGHT, liftoff_time_s=0.0, touchdown_time_s=0.3)
+        t = 0.05
+    lost_from = None
+    for v in np.arange(0.0, 6.01 if swing else 3.61, 0.3):
+        state = standing_state(v)
+        why = c.reach_lost(state, gait, t)
+        if why:
+            lost_from = v if lost_from is None else lost_from
+            plan, _ = c.plan(t, state.com, state.trunk, FEET, gait, None)
+            assert plan.status == STATUS_UNRECOVERABLE and "legs' reach" in plan.message
+        else:
+            assert lost_from is None, v   # monotone in the speed
+    assert lost_from is not None and (swing or lost_from <= 3.0)
+    if not swing:
+        assert c.reach_lost(standing_state(3.0), gait, 0.0)
+        from balance_mpc.models.lip_flywheel import cop_coefficients
+        kc, kt = cop_coefficients(B)
+        z = B.toe_from_ankle_m + kt * B.hip_torque_max_Nm / B.trunk_inertia_kgm2
+        w, tt = 1.0 / np.sqrt(kc), 0.15
+        exact = z + (X0 - z) * np.cosh(w * tt) + 3.0 / w * np.sinh(w * tt)
+        reached = float(c.reach_lost(standing_state(3.0), gait, 0.0).split(
+            "it is at ")[1].split(" m")[0])
+        assert reached == pytest.approx(exact, abs=0.02)
 
 
 def _record_schedules(c):
