@@ -16,7 +16,11 @@ Input ports:
     com_state (3): CoM [x, xdot, xddot] (m, m/s, m/s^2).
     trunk_state (3): trunk [theta, thetadot, thetaddot] (rad, rad/s, rad/s^2).
     feet_state (8): [x, xdot, xddot, in_contact] of the left then the right ankle
-        (m, m/s, m/s^2, 1 or 0).
+        (m, m/s, m/s^2, 1 or 0). A foot with in_contact < 0.5 is in the air and
+        carries no CoP: while the other is on the ground it is planned as the swing
+        in progress, from the first tick that sees it in the air, and lands where and
+        when the plan says (`BalanceMpcCore.read_contacts`). With both in the air the
+        flags are not used.
 
 Output ports:
     plan (AbstractValue of BalancePlan): the horizon's CoM, trunk and CoP trajectories,

@@ -32,6 +32,9 @@
    budget allows); or when there
    is no solved plan to keep (a plan that was never solved, cost NaN, is never kept).
 
+Before step 1 the feet_state's in_contact flags are read (`read_contacts`): a foot in
+the air is not support.
+
 With a budget the QP workspaces are one per zero pattern (`QpSolverCache`), and those
 a push tick starts with are set up when the core is made.
 """
@@ -373,7 +376,7 @@ class BalanceMpcCore:
 
         Args:
             state: the measured state of the tick.
-            gait: the gait at time t (advanced).
+            gait: the gait at time t (advanced, its contacts read).
             t: time (s).
 
         Returns:
@@ -771,6 +774,46 @@ class BalanceMpcCore:
                                            search=None)
         return gait
 
+    def read_contacts(self, gait: GaitState, t: float, feet: np.ndarray) -> GaitState:
+        """The gait with the feet_state's in_contact flags read: a foot flagged in the
+        air (in_contact < 0.5) is not support.
+
+        A foot the gait has on the ground but the flags have in the air while the
+        other foot is on the ground (a foot the user's controller holds up) becomes
+        the swing in progress, lifted off now unless it was already swinging: the
+        plan carries the CoP on the other foot and has this one land (when and where
+        is optimised as for any swing; its start is the measured [x, x', x'']). A foot
+        that has just landed by the gait's clock (within `LANDING_FREEZE_S` of its
+        touch-down) and is still flagged in the air is landing, as planned. Flags that
+        agree with the gait change nothing; a foot flagged on the ground that the gait
+        has in the air follows the gait (it lands at its planned time), and with both
+        feet flagged in the air (a flight phase, outside the model) the flags are not
+        used.
+
+        Args:
+            gait: the gait at time t (advanced).
+            t: time (s).
+            feet: (2, 4) [x, x', x'', in_contact] of LEFT and RIGHT.
+
+        Returns:
+            The gait to plan with.
+        """
+        airborne = [bool(feet[k, 3] < 0.5) for k in (LEFT, RIGHT)]
+        if airborne[LEFT] == airborne[RIGHT]:
+            return gait
+        foot = LEFT if airborne[LEFT] else RIGHT
+        if gait.swing_foot == foot:
+            return gait
+        landed_last = gait.swing_foot == DOUBLE_SUPPORT and foot != gait.next_swing_foot \
+            and gait.touchdown_time_s > gait.liftoff_time_s  # a swing has landed
+        if landed_last and 0.0 <= t - gait.touchdown_time_s < LANDING_FREEZE_S:
+            return gait  # the foot that landed last, at its touch-down
+        d = self.mpc.step_duration_s
+        return dataclasses.replace(
+            gait, swing_foot=foot, liftoff_time_s=t, touchdown_time_s=t + d,
+            target_m=float(feet[foot, 0]), durations_s=(d, gait.durations_s[1]),
+            keep_stepping=False, next_target_m=0.0, grouping=False, search=None)
+
     def plan(self, t: float, com, trunk, feet, gait: GaitState,
              last_plan: Optional[BalancePlan] = None) -> Tuple[BalancePlan, GaitState]:
         """One tick.
@@ -800,7 +843,7 @@ class BalanceMpcCore:
         com = np.asarray(com, float)
         trunk = np.asarray(trunk, float)
         f = np.asarray(feet, float).reshape(2, 4)
-        gait = self.advance_gait(gait, t)
+        gait = self.read_contacts(self.advance_gait(gait, t), t, f)
         in_swing = gait.swing_foot != DOUBLE_SUPPORT
         state = MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
                               swing_target_m=gait.target_m if in_swing else None)

@@ -8,8 +8,8 @@ from pydrake.systems.framework import DiagramBuilder
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
-from balance_mpc.systems.plan import (STATUS_NOT_STARTED, STATUS_OK, STATUS_UNRECOVERABLE,
-                                      BalancePlan)
+from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_NOT_STARTED, STATUS_OK,
+                                      STATUS_UNRECOVERABLE, BalancePlan)
 from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
 
 B = BodyParameters()
@@ -107,6 +107,52 @@ def test_hopeless_state_is_unrecoverable_on_its_first_tick(budget):
         assert plan.status == STATUS_UNRECOVERABLE, (t, plan.status, plan.message)
         assert "no schedule is feasible" in plan.message
     assert all(status != STATUS_OK for status, cost in seen if np.isnan(cost))
+
+
+@pytest.mark.parametrize("budget", [4, None])
+@pytest.mark.parametrize("lifted", [LEFT, RIGHT])
+def test_a_foot_flagged_in_the_air_is_not_support(lifted, budget):
+    """feet_state's in_contact: with both feet at x = 0 and one flagged in the air
+    (in_contact = 0), the body at rest, the plan has that foot's swing in progress
+    (lifted off by now) and landing within the horizon, the other foot does not lift
+    off before it lands, and at every node up to that touch-down the plan's support
+    is the grounded foot's sole alone and the CoP lies on it (the whole horizon
+    checked, both search modes, either foot)."""
+    p = BalanceMpcPlanner(mpc=MpcParameters(max_qps_per_tick=budget), initial_com_m=X0)
+    feet = np.array([0, 0, 0, 1.0, 0, 0, 0, 1.0])
+    feet[4 * lifted + 3] = 0.0
+    ctx = fixed_context(p, [X0, 0, 0], feet=feet)
+    initialize(p, ctx)
+    plan = p.get_plan_output_port().Eval(ctx)
+    assert plan.status == STATUS_OK
+    assert plan.steps and plan.steps[0].foot == lifted, plan.steps
+    first = plan.steps[0]
+    assert first.liftoff_time_s <= 0.0 < first.touchdown_time_s < plan.end_time_s
+    assert all(s.liftoff_time_s >= first.touchdown_time_s - 1e-9 for s in plan.steps[1:])
+    other = 1 - lifted
+    heel, toe = p.body.heel_from_ankle_m, p.body.toe_from_ankle_m
+    airborne = plan.node_times_s <= first.touchdown_time_s + 1e-9
+    assert airborne.sum() >= 3
+    x = feet[4 * other]
+    np.testing.assert_allclose(plan.support_min[airborne], x + heel, atol=1e-6)
+    np.testing.assert_allclose(plan.support_max[airborne], x + toe, atol=1e-6)
+    assert np.all(plan.cop[airborne] >= x + heel - 1e-4)
+    assert np.all(plan.cop[airborne] <= x + toe + 1e-4)
+
+
+def test_a_held_foot_keeps_its_swing_from_tick_to_tick():
+    """A foot held in the air over several ticks is one swing: its lift-off stays at
+    the first tick that saw it in the air, and its planned touch-down is later than
+    the tick."""
+    p = BalanceMpcPlanner(initial_com_m=X0)
+    ctx = fixed_context(p, [X0, 0, 0], feet=(0, 0, 0, 0, 0, 0, 0, 1))
+    sim = Simulator(p, ctx)
+    sim.Initialize()
+    for t in (0.05, 0.10):
+        sim.AdvanceTo(t + 1e-6)
+        plan = p.GetPlan(ctx)
+        assert plan.steps[0].foot == LEFT and plan.steps[0].liftoff_time_s == 0.0
+        assert plan.steps[0].touchdown_time_s > t
 
 
 def test_bad_parameters_are_refused_at_construction():

@@ -602,3 +602,32 @@ def test_feet_a_centimetre_and_a_half_apart_are_grouped(budget):
             assert gait.target_m == pytest.approx(x_front, abs=1e-9)
         else:
             assert gait.swing_foot < 0 and not gait.grouping
+
+
+def test_contact_flags_that_agree_with_the_gait_change_nothing():
+    """`read_contacts` returns the gait unchanged when the feet_state's in_contact
+    flags agree with it (both feet down in double support, the swing foot up in a
+    swing), when the foot that has just landed by the gait's clock is still flagged
+    up (within LANDING_FREEZE_S of its touch-down), and when both are flagged up
+    (not used); a foot the gait has down but flagged up becomes the swing in
+    progress, lifted off now, starting where it is measured."""
+    from balance_mpc.systems.mpc_problem import LANDING_FREEZE_S
+    c = core()
+
+    def flags(left, right, x=(0.0, 0.0)):
+        return np.array([[x[0], 0, 0, left], [x[1], 0, 0, right]], float)
+
+    ds = GaitState()
+    swing = GaitState(swing_foot=RIGHT, liftoff_time_s=0.0, touchdown_time_s=0.3)
+    landed = c.advance_gait(swing, 0.3)
+    assert landed.swing_foot == DOUBLE_SUPPORT
+    assert c.read_contacts(ds, 0.1, flags(1, 1)) is ds
+    assert c.read_contacts(swing, 0.1, flags(1, 0)) is swing
+    assert c.read_contacts(landed, 0.3, flags(1, 0)) is landed
+    assert c.read_contacts(landed, 0.3 + 0.5 * LANDING_FREEZE_S, flags(1, 0)) is landed
+    assert c.read_contacts(ds, 0.1, flags(0, 0)) is ds
+    held = c.read_contacts(landed, 0.3 + 2 * LANDING_FREEZE_S, flags(1, 0))
+    assert held.swing_foot == RIGHT and held.liftoff_time_s == 0.3 + 2 * LANDING_FREEZE_S
+    up = c.read_contacts(ds, 0.1, flags(0, 1, x=(0.05, 0.0)))
+    assert up.swing_foot == LEFT and up.liftoff_time_s == 0.1 and up.target_m == 0.05
+    assert up.touchdown_time_s > 0.1 and up.search is None
