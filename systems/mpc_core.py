@@ -29,8 +29,8 @@
    flags it and logs a line. It is "unrecoverable" instead when a bound that holds for
    every schedule (`reach_lost`) shows the CoM leaving the legs' reach before a foot can
    land, the tick's QPs agreeing (an OSQP failure re-checked by Clarabel as far as the
-   budget allows); or when there
-   is no solved plan to keep (a plan that was never solved, cost NaN, is never kept).
+   budget allows); or when there is no solved plan to keep (a plan that was never
+   solved, cost NaN, is never kept).
 
 Before step 1 the feet_state's in_contact flags are read (`read_contacts`): a foot in
 the air is not support.
@@ -866,6 +866,8 @@ class BalanceMpcCore:
             elif keep is not None:
                 status = STATUS_KEPT_LAST_PLAN
                 message += "; keeping the last good plan"
+            else:
+                message += "; no solved plan to keep"
             _log.warning("planner: %s", message)
             base = keep if keep is not None else self.resting_plan(t, com, trunk, f[:, 0])
             return (dataclasses.replace(base, status=status, message=message,
