@@ -29,7 +29,7 @@
    flags it and logs a line. It is "unrecoverable" instead when a bound that holds for
    every schedule (`reach_lost`) shows the CoM leaving the legs' reach before a foot can
    land, the tick's QPs agreeing (an OSQP failure re-checked by Clarabel as far as the
-   budget allows); or when there is no solved plan to keep (a plan that was never
+   budget allows); or when no solved plan covers its time (a plan that was never
    solved, cost NaN, is never kept).
 
 Before step 1 the feet_state's in_contact flags are read (`read_contacts`): a foot in
@@ -824,15 +824,15 @@ class BalanceMpcCore:
             trunk: [theta, theta', theta''] (rad, rad/s, rad/s^2).
             feet: 8 values, [x, x', x'', in_contact] for LEFT then RIGHT (m, m/s, m/s^2).
             gait: the gait state of the previous tick.
-            last_plan: the previous plan, kept when this tick fails and it was solved
-                (finite cost) and reaches past t.
+            last_plan: the previous plan, kept when this tick fails if it was
+                solved (finite cost).
 
         Returns:
             (plan, gait state to keep). The plan's status is "ok" when this tick
             solved a schedule. Otherwise it is "unrecoverable" when `reach_lost`
-            proves every schedule infeasible or no solved plan covers t (the plan
-            is then the last solved one if it covers t, else a resting plan), and
-            "kept_last_plan" (the last solved plan) otherwise.
+            proves every schedule infeasible or no solved plan covers t, and
+            "kept_last_plan" otherwise; a failed tick's plan is the last solved one
+            (even past its end), else a resting plan.
         """
         self.check_inputs(t, com, trunk, feet)
         with self.tick():
@@ -857,19 +857,20 @@ class BalanceMpcCore:
             message = f"t = {t:.3f} s: no schedule is feasible ({why})"
             # Only a plan that was solved is kept (the default plan before the first
             # tick, and the resting plan of an unrecoverable tick, have cost NaN).
-            keep = last_plan if last_plan is not None and math.isfinite(
-                last_plan.cost) and last_plan.end_time_s > t else None
+            solved = last_plan if last_plan is not None and math.isfinite(
+                last_plan.cost) else None
             lost = self.reach_lost(state, gait, t)
             status = STATUS_UNRECOVERABLE
             if lost:
                 message += f"; {lost}"
-            elif keep is not None:
+            elif solved is not None and solved.end_time_s > t:
                 status = STATUS_KEPT_LAST_PLAN
                 message += "; keeping the last good plan"
             else:
-                message += "; no solved plan to keep"
+                message += "; no solved plan covers this time"
             _log.warning("planner: %s", message)
-            base = keep if keep is not None else self.resting_plan(t, com, trunk, f[:, 0])
+            base = solved if solved is not None else self.resting_plan(t, com, trunk,
+                                                                       f[:, 0])
             return (dataclasses.replace(base, status=status, message=message,
                                         solve_time_s=elapsed), gait)
         plan = self.assemble_plan(t, chosen, state)
