@@ -5,6 +5,7 @@
                      [--duration S] [--model reduced|whole_body] [--humanoid-replay]
                      [--meshcat]
     balance-mpc figures --out DIR
+    balance-mpc map --out DIR [--spec FILE] [--workers N] [--engine local|dask]
 
 `push` runs one push-recovery simulation (default: the paper's Fig 4 push, 1.5 m g
 forward for 0.05 s at the CoM, on the whole-body humanoid in Drake's contact physics;
@@ -12,7 +13,9 @@ forward for 0.05 s at the CoM, on the whole-body humanoid in Drake's contact phy
 summary.json, verdict.txt, log.csv, recovery.png (Fig 5-style plots) and replay.html
 (a self-contained Meshcat replay). Its exit status is 0 for a recovery and 1 for a
 fall. `figures` regenerates the paper's Figures 1, 2, 3 and 5 as PNG files with
-DIR/figures.json.
+DIR/figures.json. `map` runs a recovery map (diagrams/recovery_map.py; default spec
+diagrams/maps/default.yaml) and writes its rows, thresholds, plots and per-row scenarios
+into DIR.
 """
 
 from __future__ import annotations
@@ -212,6 +215,21 @@ def _scenario_from_args(args) -> Scenario:
     return dataclasses.replace(sc, **changes)
 
 
+def run_map_command(args) -> int:
+    """`balance-mpc map`: loads the spec, runs the map, prints its thresholds."""
+    from balance_mpc.diagrams.map_spec import default_map_spec_path, load_map_spec
+    from balance_mpc.diagrams.recovery_map import print_progress, run_map
+    spec = load_map_spec(args.spec or default_map_spec_path())
+    result = run_map(spec, output_dir=args.out, workers=args.workers, engine=args.engine,
+                     progress=None if args.quiet else print_progress)
+    for t in result.thresholds:
+        print(f"{t['criterion']:17s} {t['model']} {t['strategy']} {t['direction_deg']:g} deg: "
+              f"T = {t['threshold_mps']} m/s, band {t['band_mps']} m/s"
+              + ("" if t["no_holes"] else " (holes)"))
+    print(f"wrote {args.out}/rows.csv, rows.json, thresholds.json, map.png, scenarios/")
+    return 0
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point; returns the exit status (0: recovered / done, 1: fell, 2: error)."""
     parser = argparse.ArgumentParser(
@@ -243,6 +261,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     f = sub.add_parser("figures", help="regenerate the paper's Figures 1, 2, 3, 5")
     f.add_argument("--out", required=True, help="output folder")
+    m = sub.add_parser("map", help="run a recovery map: thresholds per push direction")
+    m.add_argument("--out", required=True, help="output folder")
+    m.add_argument("--spec", help="map spec YAML file (default: diagrams/maps/default.yaml)")
+    m.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    m.add_argument("--engine", choices=["local", "dask"], default="local",
+                   help="local worker processes, or a Dask LocalCluster (map-cluster extra)")
+    m.add_argument("--quiet", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.ERROR, format="%(name)s: %(message)s")
     try:
@@ -264,6 +289,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             if live is not None and sys.stdin is not None and sys.stdin.isatty():
                 input("press Enter to close the live Meshcat ")
             return 0 if summary["recovered"] else 1
+        if args.command == "map":
+            return run_map_command(args)
         from balance_mpc.diagrams.figures import write_figures
         data = write_figures(args.out, progress=lambda s: print(s, file=sys.stderr))
         for k in ("fig1", "fig2", "fig3", "fig5"):

@@ -1,0 +1,215 @@
+"""Recovery maps: the spec, the thresholds, the files, the engines and the replay."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from balance_mpc.diagrams import cli
+from balance_mpc.diagrams.map_outcome import foot_moves, loaded_path_m
+from balance_mpc.diagrams.map_runs import (GROUP_FIELDS, bisection_round, expand_grid,
+                                           perturbation, run_one, scenario_for_run)
+from balance_mpc.diagrams.map_spec import (BisectionSpec, MapSpec, PerturbationSpec,
+                                           default_map_spec_path, dump_map_spec,
+                                           load_map_spec)
+from balance_mpc.diagrams.recovery_map import run_map, thresholds
+from balance_mpc.diagrams.scenario import load_scenario
+from balance_mpc.models.errors import ScenarioError
+
+MAPS = os.path.join(os.path.dirname(default_map_spec_path()))
+
+
+@pytest.mark.parametrize("text, named", [
+    ("directions_deg: [90.0]", "directions_deg"),
+    ("models: [humanoid]", "models"),
+    ("bisection: {low_mps: 2.0, high_mps: 1.0}", "BisectionSpec.high_mps"),
+    ("magnitudes_mps: [0.5]\nbisection: {low_mps: 0.1}", "magnitudes_mps"),
+    ("perturbation: {count: 1.5}", "perturbation.count"),
+    ("perturbation: {push_scale_fraction: 2.0}", "PerturbationSpec.push_scale_fraction"),
+    ("weights: [{alpha3: fast}]", "weights[0].alpha3"),
+    ("weights: [{alpha1: -1.0}]", "CostWeights.alpha1"),
+    ("criteria: {slip_max_m: -0.01}", "Criteria.slip_max_m"),
+    ("onsets: [walking]", "onsets"),
+    ("strategies: [jump]", "strategies"),
+    ("magnitude: [0.5]", "magnitude"),
+])
+def test_spec_errors_name_the_key(text, named):
+    """A bad map spec raises ScenarioError naming the offending key."""
+    with pytest.raises(ScenarioError, match=named.replace("[", r"\[").replace("]", r"\]")):
+        load_map_spec(data=text)
+
+
+def test_spec_round_trips_and_shipped_specs_load():
+    """dump_map_spec reads back to an equal spec; the shipped specs load."""
+    spec = MapSpec(models=["reduced", "whole_body"], bisection=BisectionSpec(0.1, 1.0, 0.05),
+                   perturbation=PerturbationSpec(count=2))
+    assert load_map_spec(data=dump_map_spec(spec)) == spec
+    for name in sorted(os.listdir(MAPS)):
+        assert isinstance(load_map_spec(os.path.join(MAPS, name)), MapSpec)
+
+
+def _rows(outcomes, direction=0.0):
+    """Synthetic rows: outcomes is {magnitude: [recovered per seed]}."""
+    rows = []
+    for m, oks in outcomes.items():
+        for seed, ok in enumerate(oks):
+            rows.append({"model": "reduced", "strategy": "step", "weights_index": 0,
+                         "direction_deg": direction, "onset": "standing",
+                         "push_duration_s": 0.05, "delta_v_mps": m, "seed": seed - 1,
+                         "recovered": ok, "recovered_verdict": True})
+    return rows
+
+
+def test_threshold_band_and_holes_on_synthetic_rows():
+    """T is the largest magnitude up to which every run recovers; the band reaches the
+    largest magnitude any run recovers at; no holes means a band of at most 0.05 m/s."""
+    clean = thresholds(_rows({0.2: [True], 0.4: [True], 0.6: [False], 0.8: [False]}))
+    assert clean[0]["threshold_mps"] == 0.4 and clean[0]["band_mps"] == 0.0
+    assert clean[0]["no_holes"] and not clean[0]["above_grid"]
+    holes = thresholds(_rows({0.2: [True, True], 0.4: [True, False], 0.5: [False, False],
+                              0.6: [True, False], 0.8: [False, False]}, 180.0))
+    assert holes[0]["threshold_mps"] == 0.2 and holes[0]["upper_mps"] == 0.6
+    assert abs(holes[0]["band_mps"] - 0.4) < 1e-12 and not holes[0]["no_holes"]
+    none = thresholds(_rows({0.2: [False], 0.4: [False]}))
+    assert none[0]["threshold_mps"] is None and none[0]["no_holes"]
+    narrow = thresholds(_rows({0.40: [True], 0.42: [False], 0.44: [True], 0.46: [False]}))
+    assert narrow[0]["no_holes"] and abs(narrow[0]["band_mps"] - 0.04) < 1e-12
+    assert thresholds(_rows({0.2: [True], 0.4: [True]}))[0]["above_grid"]
+
+
+def test_bisection_finds_a_step_threshold_to_its_tolerance():
+    """On outcomes that recover below 0.537 m/s, the bisection's rounds bracket 0.537
+    within the tolerance, with every seed run at every magnitude it tries, and stop."""
+    spec = MapSpec(directions_deg=[0.0, 180.0], bisection=BisectionSpec(0.1, 1.5, 0.02),
+                   perturbation=PerturbationSpec(count=1))
+    limit = {0.0: 0.537, 180.0: 0.3}
+    rows, state, points = [], None, None
+    state, points = bisection_round(spec, None, rows)
+    rounds = 0
+    while points:
+        for g, m in points:
+            for seed in (-1, 0):
+                rows.append({**dict(zip(GROUP_FIELDS, g)), "delta_v_mps": m, "seed": seed,
+                             "recovered": m < limit[g[3]], "recovered_verdict": True})
+        state, points = bisection_round(spec, state, rows)
+        rounds += 1
+    assert rounds < 12
+    for t in thresholds(rows):
+        lim = limit[t["direction_deg"]]
+        assert t["threshold_mps"] < lim and lim - t["threshold_mps"] <= 0.02
+        assert t["band_mps"] == 0.0
+
+
+def test_perturbations_are_seeded_and_within_their_ranges():
+    """Perturbation k is the same on every call and stays within the spec's ranges."""
+    p = PerturbationSpec(seed=3, count=20)
+    draws = [perturbation(p, k) for k in range(20)]
+    assert draws == [perturbation(p, k) for k in range(20)]
+    assert all(abs(d["push_scale"] - 1) <= p.push_scale_fraction for d in draws)
+    assert all(abs(d["push_start_offset_s"]) <= p.push_start_s for d in draws)
+    assert len({d["push_scale"] for d in draws}) == 20
+    runs = expand_grid(MapSpec(magnitudes_mps=[0.5], directions_deg=[0.0], perturbation=p))
+    assert len(runs) == 21 and runs[0].seed == -1 and runs[0].push_scale == 1.0
+    sc = scenario_for_run(runs[1])
+    assert abs(sc.push.start_time_s - (0.1 + draws[0]["push_start_offset_s"])) < 1e-12
+
+
+def test_a_run_delta_v_is_impulse_over_mass():
+    """The scenario of a run pushes with impulse / mass = Delta-v, along the direction."""
+    run = expand_grid(MapSpec(magnitudes_mps=[0.6], directions_deg=[180.0]))[0]
+    sc = scenario_for_run(run)
+    f = sc.push.force_N(sc.body.mass_kg, sc.body.gravity_mps2)
+    assert abs(f[0] * sc.push.duration_s / sc.body.mass_kg + 0.6) < 1e-12
+    assert f[1] == 0.0 and f[2] == 0.0
+
+
+def test_foot_moves_and_loaded_path_on_synthetic_feet():
+    """An unloaded foot's 1.6 cm slide is a step whatever its height, a 5 mm one is not;
+    the loaded path sums |dx| only while the foot carries load."""
+    t = np.arange(8) * 0.01
+    x = np.zeros((8, 2))
+    x[:, 1] = [0, 0, 0.005, 0.005, 0.02, 0.02, 0.021, 0.023]
+    loads = np.full((8, 2), 400.0)
+    loads[2:4, 1] = 0.0   # unloaded while it moves 5 mm: not a step
+    loads[4:6, 1] = 10.0  # unloaded again (10 N < 37 N): from x = 0.005 to 0.021, a step
+    loads[3, 1] = 400.0
+    moves = foot_moves(t, x, loads, None, 37.0, 0.01)
+    assert len(moves) == 1 and moves[0]["foot"] == 1
+    assert abs(moves[0]["length_m"] - 0.016) < 1e-12
+    assert abs(loaded_path_m(x, loads, 37.0) - 0.002) < 1e-12
+
+
+def test_one_vs_two_workers_give_byte_identical_files(tmp_path):
+    """A small reduced-model map's rows.csv, rows.json and thresholds.json are the same
+    bytes run in this process and on two spawned worker processes."""
+    spec = load_map_spec(os.path.join(MAPS, "ci_reduced.yaml"))
+    run_map(spec, output_dir=str(tmp_path / "w1"), workers=1, progress=None)
+    run_map(spec, output_dir=str(tmp_path / "w2"), workers=2, progress=None)
+    for name in ("rows.csv", "rows.json", "thresholds.json"):
+        assert (tmp_path / "w1" / name).read_bytes() == (tmp_path / "w2" / name).read_bytes()
+    rows = json.loads((tmp_path / "w1" / "rows.json").read_text())
+    assert [r["index"] for r in rows] == list(range(4))
+    assert {r["delta_v_mps"]: r["recovered"] for r in rows if r["direction_deg"] == 0} \
+        == {0.4: True, 1.8: False}
+    # The reduced model's feet are the plan's: contact criteria do not apply.
+    assert rows[0]["ok_slip"] is None and rows[0]["slip_m"] is None
+
+
+def _replay(tmp_path, row, scenario_file):
+    out = tmp_path / f"replay_{row['index']}"
+    cli.main(["push", "--scenario", str(scenario_file), "--out", str(out), "--quiet"])
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_map_command_and_replay_of_a_reduced_row(tmp_path, capsys):
+    """`balance-mpc map` on the CI spec writes its files; a row's scenario file replays
+    under `balance-mpc push --scenario` to the same verdict and the same steps."""
+    out = tmp_path / "map"
+    assert cli.main(["map", "--out", str(out), "--spec",
+                     os.path.join(MAPS, "ci_reduced.yaml"), "--quiet"]) == 0
+    for name in ("rows.csv", "rows.json", "thresholds.json", "map.png", "spec.yaml",
+                 "timing.json", "scenarios/run_0003.yaml"):
+        assert (out / name).is_file()
+    rows = json.loads((out / "rows.json").read_text())
+    for row in (rows[0], rows[1]):
+        f = out / "scenarios" / f"run_{row['index']:04d}.yaml"
+        assert load_scenario(str(f)).model == "reduced"
+        summary = _replay(tmp_path, row, f)
+        assert summary["recovered"] == row["recovered_verdict"]
+        assert summary["verdict"] == row["verdict"]
+        assert len(summary["steps"]) == row["planned_steps"]
+
+
+def test_bad_spec_exits_2_with_one_line(tmp_path, capsys):
+    """A bad spec file: exit status 2 and one error line naming the key."""
+    f = tmp_path / "bad.yaml"
+    f.write_text("directions_deg: [45.0]\n")
+    assert cli.main(["map", "--out", str(tmp_path / "o"), "--spec", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "directions_deg" in err[0]
+
+
+def test_whole_body_row_outcome_and_replay(tmp_path):
+    """A whole-body run at the Fig 4 push (0.736 m/s forward) does not fall, reports
+    every criterion, and its scenario file replays to the same verdict and steps."""
+    spec = MapSpec(models=["whole_body"], directions_deg=[0.0], magnitudes_mps=[0.736])
+    result = run_map(spec, output_dir=str(tmp_path / "map"), progress=None)
+    row = result.rows[0]
+    assert not row["fell"] and row["recovered_verdict"]
+    assert all(row[f"ok_{c}"] is not None for c in ("lift", "slip", "soles_only",
+                                                     "tracking", "cop", "controller"))
+    assert row["com_rms_m"] < 0.01
+    summary = _replay(tmp_path, row, tmp_path / "map" / "scenarios" / "run_0000.yaml")
+    assert summary["recovered"] == row["recovered_verdict"]
+    assert summary["verdict"] == row["verdict"]
+    assert len(summary["steps"]) == row["planned_steps"]
+    assert yaml.safe_load((tmp_path / "map" / "scenarios" / "run_0000.yaml")
+                          .read_text())["model"] == "whole_body"
+
+
+def test_run_one_is_plain_data():
+    """A row holds only plain values (what a worker process sends back)."""
+    row = run_one(expand_grid(MapSpec(magnitudes_mps=[0.3], directions_deg=[0.0]))[0])
+    assert all(v is None or isinstance(v, (bool, int, float, str)) for v in row.values())
