@@ -222,9 +222,11 @@ def run_map_command(args) -> int:
     spec = load_map_spec(args.spec or default_map_spec_path())
     result = run_map(spec, output_dir=args.out, workers=args.workers, engine=args.engine,
                      progress=None if args.quiet else print_progress)
+    def mps(x) -> str:
+        return "none" if x is None else f"{x:.3f}"
     for t in result.thresholds:
-        print(f"{t['criterion']:17s} {t['model']} {t['strategy']} {t['direction_deg']:g} deg: "
-              f"T = {t['threshold_mps']} m/s, band {t['band_mps']} m/s"
+        print(f"{t['criterion']:17s} {t['model']} {t['strategy']} {t['direction_deg']:g} deg:"
+              f" T = {mps(t['threshold_mps'])} m/s, band {mps(t['band_mps'])} m/s"
               + ("" if t["no_holes"] else " (holes)"))
     print(f"wrote {args.out}/rows.csv, rows.json, thresholds.json, map.png, scenarios/")
     return 0

@@ -47,7 +47,7 @@ def plot_map(rows: Sequence[Dict[str, object]], found: Sequence[Dict[str, object
     ax_t.set_ylabel("threshold T: Delta-v (m/s)")
     ax_t.set_title("T (filled: all criteria, open: no fall + at rest); bar: band")
     ax_t.grid(alpha=0.3)
-    if settings:
+    if ax_t.get_legend_handles_labels()[0]:
         ax_t.legend(fontsize=7)
     lines: List[tuple] = []
     for r in rows:

@@ -19,8 +19,8 @@ from balance_mpc.diagrams.map_outcome import run_outcome
 from balance_mpc.diagrams.map_spec import (Criteria, MapSpec, PerturbationSpec,
                                            bisection_of)
 from balance_mpc.diagrams.scenario import Scenario
-from balance_mpc.models.parameters import (BodyParameters, CostWeights, MpcParameters,
-                                           PushParameters)
+from balance_mpc.models.parameters import (BodyParameters, CostWeights,
+                                           PlantPerturbation, PushParameters)
 
 MAGNITUDE_DIGITS = 6
 """Magnitudes (m/s) are rounded to this many decimals, so that bisection midpoints are
@@ -47,6 +47,8 @@ class MapRun:
         push_start_s: when the push starts (s).
         push_height_offset_m: the application point's height above the CoM (m).
         initial_com_velocity_mps: the CoM velocity at t = 0 (m/s).
+        plant: the PlantPerturbation fields as (name, value) pairs (whole body; the
+            nominal ones on the reduced model).
         criteria: the Criteria fields as (name, value) pairs.
     """
 
@@ -64,6 +66,7 @@ class MapRun:
     push_start_s: float
     push_height_offset_m: float
     initial_com_velocity_mps: float
+    plant: Tuple
     criteria: Tuple
 
     def group(self) -> Tuple:
@@ -76,19 +79,29 @@ GROUP_FIELDS = ("model", "strategy", "weights_index", "direction_deg", "onset",
                 "push_duration_s")
 
 
+NOMINAL = {"push_scale": 1.0, "push_start_offset_s": 0.0, "push_height_offset_m": 0.0,
+           "initial_com_velocity_mps": 0.0, "mass_fraction": 0.0,
+           "trunk_com_fraction": 0.0, "sensing_delay_ticks": 0, "ground_friction": 1.0}
+"""The draws of a nominal run."""
+
+
 def perturbation(p: PerturbationSpec, k: int) -> Dict[str, float]:
-    """Perturbation k of `p`: draws from numpy's Generator seeded with [p.seed, k]."""
+    """Perturbation k of `p`: draws from numpy's Generator seeded with [p.seed, k] (the
+    whole-body ones are drawn for every model and used on the whole body only)."""
     rng = np.random.default_rng([p.seed, k])
-    u = rng.uniform(-1.0, 1.0, size=4)
+    u = rng.uniform(-1.0, 1.0, size=7)
     return {"push_scale": 1.0 + p.push_scale_fraction * float(u[0]),
             "push_start_offset_s": p.push_start_s * float(u[1]),
             "push_height_offset_m": p.push_height_m * float(u[2]),
-            "initial_com_velocity_mps": p.initial_com_velocity_mps * float(u[3])}
+            "initial_com_velocity_mps": p.initial_com_velocity_mps * float(u[3]),
+            "mass_fraction": p.mass_fraction * float(u[4]),
+            "trunk_com_fraction": p.trunk_com_fraction * float(u[5]),
+            "sensing_delay_ticks": int(rng.integers(0, p.sensing_delay_ticks + 1)),
+            "ground_friction": 1.0 + p.ground_friction_fraction * float(u[6])}
 
 
 def _seeds(p: PerturbationSpec) -> List[Tuple[int, Dict[str, float]]]:
-    nominal = {"push_scale": 1.0, "push_start_offset_s": 0.0, "push_height_offset_m": 0.0,
-               "initial_com_velocity_mps": 0.0}
+    nominal = NOMINAL
     return [(-1, nominal)] + [(k, perturbation(p, k)) for k in range(p.count)]
 
 
@@ -110,6 +123,9 @@ def make_runs(spec: MapSpec, points: Sequence[Tuple[Tuple, float]],
     for (model, strategy, w, direction, onset, duration), dv in points:
         weights = dataclasses.astuple(spec.weights[w])
         for seed, d in _seeds(spec.perturbation):
+            plant = tuple((k, d[k] if model == "whole_body" else NOMINAL[k]) for k in (
+                "mass_fraction", "trunk_com_fraction", "sensing_delay_ticks",
+                "ground_friction"))
             runs.append(MapRun(
                 index=first_index + len(runs), model=model, strategy=strategy,
                 weights_index=w, weights=weights, direction_deg=direction, onset=onset,
@@ -117,7 +133,8 @@ def make_runs(spec: MapSpec, points: Sequence[Tuple[Tuple, float]],
                 seed=seed, push_scale=d["push_scale"],
                 push_start_s=spec.push_start_s + d["push_start_offset_s"],
                 push_height_offset_m=d["push_height_offset_m"],
-                initial_com_velocity_mps=d["initial_com_velocity_mps"], criteria=crit))
+                initial_com_velocity_mps=d["initial_com_velocity_mps"], plant=plant,
+                criteria=crit))
     return runs
 
 
@@ -150,7 +167,8 @@ def scenario_for_run(run: MapRun) -> Scenario:
         duration_s=run.push_start_s + run.push_duration_s + criteria.rest_within_s)
     if run.model == "whole_body":
         from balance_mpc.diagrams.whole_body import WholeBodyScenario
-        sc = WholeBodyScenario(**fields)
+        sc = WholeBodyScenario(plant_perturbation=PlantPerturbation(**dict(run.plant)),
+                               **fields)
     else:
         sc = Scenario(model="reduced", **fields)
     if run.strategy != "step":
@@ -176,6 +194,8 @@ def run_inputs(run: MapRun) -> Dict[str, object]:
         "push_start_s": run.push_start_s,
         "push_height_offset_m": run.push_height_offset_m,
         "initial_com_velocity_mps": run.initial_com_velocity_mps,
+        # The plant's perturbation: n/a on the reduced model.
+        **{f"plant_{k}": v if run.model == "whole_body" else None for k, v in run.plant},
     }
 
 

@@ -80,6 +80,13 @@ class PerturbationSpec:
             CoM height (m), 0 <= x <= 0.3 (the whole body; the reduced model has no
             application point).
         initial_com_velocity_mps: an initial CoM velocity U(-x, x) (m/s), x >= 0.
+        mass_fraction: the whole body's masses scaled by 1 + U(-x, x), x <= 0.1
+            (PlantPerturbation; the controller keeps the nominal model).
+        trunk_com_fraction: the trunk's CoM offset scaled by 1 + U(-x, x), x <= 0.1.
+        sensing_delay_ticks: a sensing delay of 0..x control periods, drawn
+            uniformly, x in {0, 1, 2}.
+        ground_friction_fraction: the ground's friction 1.0 scaled by 1 + U(-x, x),
+            x < 1.
     """
 
     seed: int = 0
@@ -88,14 +95,23 @@ class PerturbationSpec:
     push_start_s: float = 0.02
     push_height_m: float = 0.05
     initial_com_velocity_mps: float = 0.02
+    mass_fraction: float = 0.1
+    trunk_com_fraction: float = 0.1
+    sensing_delay_ticks: int = 2
+    ground_friction_fraction: float = 0.3
 
     def __post_init__(self):
         require(isinstance(self.seed, int) and self.seed >= 0, "PerturbationSpec.seed",
                 self.seed, "an integer >= 0")
         require(isinstance(self.count, int) and self.count >= 0, "PerturbationSpec.count",
                 self.count, "an integer >= 0")
+        require(self.sensing_delay_ticks in (0, 1, 2) and not isinstance(
+            self.sensing_delay_ticks, bool), "PerturbationSpec.sensing_delay_ticks",
+            self.sensing_delay_ticks, "0, 1 or 2")
         for name, high in (("push_scale_fraction", 0.999), ("push_start_s", 0.1),
-                           ("push_height_m", 0.3), ("initial_com_velocity_mps", math.inf)):
+                           ("push_height_m", 0.3), ("initial_com_velocity_mps", math.inf),
+                           ("mass_fraction", 0.1), ("trunk_com_fraction", 0.1),
+                           ("ground_friction_fraction", 0.9)):
             x = getattr(self, name)
             require(finite_number(x) and 0 <= x <= high, f"PerturbationSpec.{name}", x,
                     f"a finite number in [0, {high:g}]")

@@ -23,7 +23,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from balance_mpc.models.errors import ParameterError, ScenarioError, require
 from balance_mpc.models.parameters import (BodyParameters, CostWeights, MpcParameters,
-                                           PushParameters)
+                                           PlantPerturbation, PushParameters)
 
 MODELS = ("reduced", "whole_body")
 
@@ -43,6 +43,8 @@ class Scenario:
         mpc: MPC options.
         duration_s: simulated time (s), > 0.
         rest_speed_mps: CoM speed below which the body counts as at rest (m/s).
+        plant_perturbation: how the simulated whole body differs from the model its
+            controller uses (whole body only: the defaults on the reduced model).
     """
 
     name: str = "fig4"
@@ -54,6 +56,7 @@ class Scenario:
     mpc: MpcParameters = field(default_factory=MpcParameters)
     duration_s: float = 3.0
     rest_speed_mps: float = 0.05
+    plant_perturbation: PlantPerturbation = field(default_factory=PlantPerturbation)
 
     def __post_init__(self):
         require(self.model in MODELS, "Scenario.model", self.model, f"one of {MODELS}")
@@ -66,6 +69,9 @@ class Scenario:
                 "a finite number")
         require(self.rest_speed_mps > 0, "Scenario.rest_speed_mps", self.rest_speed_mps,
                 "> 0")
+        require(self.model == "whole_body" or self.plant_perturbation.is_nominal(),
+                "Scenario.plant_perturbation", self.plant_perturbation,
+                "the defaults on the reduced model (it has no plant to perturb)")
 
 
 def validate(obj, path: str = "") -> None:
@@ -152,5 +158,6 @@ def load_scenario(path: Optional[str] = None, *, data: Optional[str] = None) -> 
         if "unknown to the schema" in msg:
             fields = ", ".join(f.name for f in dataclasses.fields(Scenario))
             msg += (f". Allowed top-level keys: {fields}; nested keys are the fields of "
-                    "PushParameters, BodyParameters, CostWeights and MpcParameters")
+                    "PushParameters, BodyParameters, CostWeights, MpcParameters and "
+                    "PlantPerturbation")
         raise ScenarioError(f"{where}: {msg}") from e

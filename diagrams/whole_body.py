@@ -39,7 +39,8 @@ from pydrake.multibody.plant import AddMultibodyPlant, ContactResults, Multibody
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBuilder,
                                        EventStatus, LeafSystem)
-from pydrake.systems.primitives import Adder, LogVectorOutput, MatrixGain, VectorLogSink
+from pydrake.systems.primitives import (Adder, DiscreteTimeDelay, LogVectorOutput,
+                                        MatrixGain, VectorLogSink)
 
 from balance_mpc.diagrams.reduced_model import (REST_TRUNK_RATE_RADPS, StepRecord,
                                                advance_with_progress, judge_outcome)
@@ -326,6 +327,7 @@ class WholeBodySimulation:
     scenario: Scenario
     initial_positions: np.ndarray
     visualizer: Optional[MeshcatVisualizer] = None
+    sensing_delay: Optional[DiscreteTimeDelay] = None
 
 
 def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
@@ -354,6 +356,9 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     Returns:
         The Diagram and handles. Its default context stands the humanoid still
         (StandingPosition: CoM above mid-foot, 0.067 m in front of the ankles).
+        `scenario.plant_perturbation`'s ground friction and sensing delay are built
+        in (the delay, `sensing_delay`, starts full of the default state); its mass
+        and CoM changes are context parameters, set by ApplyPlantPerturbation.
     """
     require(finite_number(plant_time_step_s) and plant_time_step_s > 0,
             "plant_time_step_s", plant_time_step_s, "a finite number of seconds > 0")
@@ -362,7 +367,9 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     plant, scene_graph = AddMultibodyPlant(HumanoidPlantConfig(plant_time_step_s),
                                            builder)
     plant.set_name("plant")
-    AddHumanoid(plant, parameters=HumanoidParameters(body=b))
+    perturbation = scenario.plant_perturbation
+    AddHumanoid(plant, parameters=HumanoidParameters(
+        body=b, ground_friction=perturbation.ground_friction))
     plant.Finalize()
     plant_step = plant.time_step()
     if controller_period_s is None:
@@ -402,7 +409,17 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     ground = builder.AddNamedSystem("ground_reaction", _GroundReaction(plant))
     plan_logger = builder.AddNamedSystem("plan_logger", PlanLogger(scenario.mpc.period_s))
 
-    builder.Connect(plant.get_state_output_port(), estimator.get_state_input_port())
+    # What the estimator and the controller read: the plant's state, or that state
+    # sensing_delay_ticks control periods ago.
+    sensed_state = plant.get_state_output_port()
+    delay = None
+    if perturbation.sensing_delay_ticks:
+        delay = builder.AddNamedSystem("sensing_delay", DiscreteTimeDelay(
+            controller_period_s, perturbation.sensing_delay_ticks,
+            plant.num_multibody_states()))
+        builder.Connect(plant.get_state_output_port(), delay.get_input_port())
+        sensed_state = delay.get_output_port()
+    builder.Connect(sensed_state, estimator.get_state_input_port())
     builder.Connect(plant.get_contact_results_output_port(),
                     estimator.get_contact_results_input_port())
     builder.Connect(plant.get_contact_results_output_port(),
@@ -428,7 +445,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     builder.Connect(feet.get_feet_state_output_port(), planner.get_feet_state_input_port())
     builder.Connect(planner.get_plan_output_port(), feet.get_plan_input_port())
     builder.Connect(planner.get_plan_output_port(), plan_logger.get_plan_input_port())
-    builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
+    builder.Connect(sensed_state, controller.get_state_input_port())
     builder.Connect(planner.get_com_reference_output_port(),
                     controller.get_com_reference_input_port())
     builder.Connect(planner.get_trunk_reference_output_port(),
@@ -478,7 +495,31 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     diagram.set_name("whole_body_push_recovery")
     return WholeBodySimulation(diagram, plant, scene_graph, planner, feet, controller,
                                estimator, push, ground, plan_logger, loggers, scenario,
-                               q0, visualizer)
+                               q0, visualizer, delay)
+
+
+def ApplyPlantPerturbation(sim: WholeBodySimulation, root: Context) -> None:
+    """Sets the mass and trunk-CoM changes of `sim.scenario.plant_perturbation` in the
+    plant's parameters of `root` (the Diagram's context), and fills the sensing delay
+    with the plant's state in it. The controller and the estimator keep the nominal
+    model: they evaluate the plant on contexts of their own, made from its defaults.
+    """
+    p = sim.scenario.plant_perturbation
+    plant_context = sim.plant.GetMyMutableContextFromRoot(root)
+    instance = sim.plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
+    if p.mass_fraction:
+        for index in sim.plant.GetBodyIndices(instance):
+            body = sim.plant.get_body(index)
+            body.SetMass(plant_context, body.get_mass(plant_context) * (1 + p.mass_fraction))
+    if p.trunk_com_fraction:
+        trunk = sim.plant.GetBodyByName(HumanoidNames.TRUNK)
+        trunk.SetCenterOfMassInBodyFrame(plant_context, (1 + p.trunk_com_fraction)
+                                         * trunk.CalcCenterOfMassInBodyFrame(plant_context))
+    if sim.sensing_delay is not None:
+        x = sim.plant.GetPositionsAndVelocities(plant_context)
+        delay_context = sim.sensing_delay.GetMyMutableContextFromRoot(root)
+        state = delay_context.get_mutable_discrete_state(0)
+        state.SetFromVector(np.tile(x, state.size() // len(x)))
 
 
 @dataclass
@@ -831,6 +872,7 @@ def simulate_whole_body(scenario: Scenario, *,
     sim.plant.SetPositions(plant_context, sim.initial_positions)
     sim.plant.SetVelocities(plant_context, InitialVelocities(
         sim.plant, sim.initial_positions, scenario.initial_com_velocity_mps))
+    ApplyPlantPerturbation(sim, root)
     monitor = _FallMonitor(sim, stop_at_rest_s)
     simulator.set_monitor(monitor)
     if sim.visualizer is not None:

@@ -301,6 +301,47 @@ class PushParameters:
         return self.start_time_s <= t < self.start_time_s + self.duration_s
 
 
+@dataclass
+class PlantPerturbation:
+    """How the simulated whole body differs from the model its planner, controller and
+    state estimator use (they keep the nominal one). The defaults change nothing.
+
+    Attributes:
+        mass_fraction: every body's mass scaled by 1 + x (inertias with it),
+            -0.1 <= x <= 0.1.
+        trunk_com_fraction: the trunk's CoM, measured from the trunk frame (the hips),
+            scaled by 1 + x, -0.1 <= x <= 0.1.
+        sensing_delay_ticks: the plant state that the estimator and the controller read
+            is this many control periods old: 0, 1 or 2 (the contact results are not
+            delayed).
+        ground_friction: the ground's Coulomb friction (HumanoidParameters), > 0;
+            Drake combines it with the feet's 1.0 as 2 a b / (a + b).
+    """
+
+    mass_fraction: float = 0.0
+    trunk_com_fraction: float = 0.0
+    sensing_delay_ticks: int = 0
+    ground_friction: float = 1.0
+
+    def __post_init__(self):
+        for name in ("mass_fraction", "trunk_com_fraction"):
+            x = getattr(self, name)
+            require(_finite(x) and -0.1 <= x <= 0.1, f"PlantPerturbation.{name}", x,
+                    "a number in [-0.1, 0.1]")
+        require(isinstance(self.sensing_delay_ticks, int)
+                and not isinstance(self.sensing_delay_ticks, bool)
+                and self.sensing_delay_ticks in (0, 1, 2),
+                "PlantPerturbation.sensing_delay_ticks", self.sensing_delay_ticks,
+                "0, 1 or 2")
+        require(_finite(self.ground_friction) and self.ground_friction > 0,
+                "PlantPerturbation.ground_friction", self.ground_friction,
+                "a finite number > 0")
+
+    def is_nominal(self) -> bool:
+        """Whether it changes nothing."""
+        return self == PlantPerturbation()
+
+
 def replace(obj, **changes):
     """dataclasses.replace that re-runs validation (a thin, named alias)."""
     return dataclasses.replace(obj, **changes)

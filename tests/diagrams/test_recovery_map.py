@@ -114,6 +114,19 @@ def test_perturbations_are_seeded_and_within_their_ranges():
     assert len(runs) == 21 and runs[0].seed == -1 and runs[0].push_scale == 1.0
     sc = scenario_for_run(runs[1])
     assert abs(sc.push.start_time_s - (0.1 + draws[0]["push_start_offset_s"])) < 1e-12
+    assert all(abs(d["mass_fraction"]) <= 0.1 and abs(d["trunk_com_fraction"]) <= 0.1
+               and d["sensing_delay_ticks"] in (0, 1, 2)
+               and abs(d["ground_friction"] - 1) <= 0.3 for d in draws)
+    assert {d["sensing_delay_ticks"] for d in draws} == {0, 1, 2}
+    # The reduced model has no plant to perturb; the whole body gets the draws.
+    assert sc.plant_perturbation.is_nominal()
+    whole = expand_grid(MapSpec(models=["whole_body"], magnitudes_mps=[0.5],
+                                directions_deg=[0.0], perturbation=p))
+    pp = scenario_for_run(whole[1]).plant_perturbation
+    assert (pp.mass_fraction, pp.trunk_com_fraction, pp.sensing_delay_ticks,
+            pp.ground_friction) == tuple(draws[0][k] for k in (
+                "mass_fraction", "trunk_com_fraction", "sensing_delay_ticks",
+                "ground_friction"))
 
 
 def test_a_run_delta_v_is_impulse_over_mass():
