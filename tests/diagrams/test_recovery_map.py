@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from balance_mpc.diagrams import cli
-from balance_mpc.diagrams.map_outcome import foot_moves, loaded_path_m
+from balance_mpc.diagrams.map_outcome import (contact_point_motion, foot_moves,
+                                              loaded_path_m)
 from balance_mpc.diagrams.map_runs import (GROUP_FIELDS, bisection_round, expand_grid,
                                            perturbation, run_one, scenario_for_run)
 from balance_mpc.diagrams.map_spec import (BisectionSpec, MapSpec, PerturbationSpec,
@@ -151,7 +152,24 @@ def test_foot_moves_and_loaded_path_on_synthetic_feet():
     moves = foot_moves(t, x, loads, None, 37.0, 0.01)
     assert len(moves) == 1 and moves[0]["foot"] == 1
     assert abs(moves[0]["length_m"] - 0.016) < 1e-12
-    assert abs(loaded_path_m(x, loads, 37.0) - 0.002) < 1e-12
+    assert abs(loaded_path_m(np.diff(x, axis=0), loads, 37.0) - 0.002) < 1e-12
+
+
+def test_a_foot_rolling_onto_its_toe_does_not_slip():
+    """A loaded foot whose heel rises about a toe at rest moves its ankle but not its
+    contact point: no slip; the same foot sliding flat 1.5 cm slips 1.5 cm."""
+    k = 6
+    heel, toe = np.zeros((k, 2, 2)), np.zeros((k, 2, 2))
+    toe[:, :, 0] = 0.2
+    heel[:, 0, 1] = np.linspace(0.0, 0.05, k)  # left heel rises, toe stays
+    heel[:, 0, 0] = 0.2 - np.sqrt(0.268**2 - heel[:, 0, 1]**2)
+    slide = np.linspace(0.0, 0.015, k)
+    heel[:, 1, 0] += slide
+    toe[:, 1, 0] += slide
+    loads = np.full((k, 2), 400.0)
+    dx = contact_point_motion(heel, toe)
+    assert np.sum(np.abs(dx[:, 0])) < 1e-12
+    assert abs(loaded_path_m(dx, loads, 37.0) - 0.015) < 1e-12
 
 
 def test_one_vs_two_workers_give_byte_identical_files(tmp_path):
