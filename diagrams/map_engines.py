@@ -15,7 +15,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Dict, List, Optional
 
 from balance_mpc.diagrams.map_runs import MapRun, run_one
-from balance_mpc.models.errors import require
+from balance_mpc.models.errors import ParameterError, require
 
 ENGINES = ("local", "dask")
 
@@ -93,6 +93,12 @@ def make_engine(name: str, workers: int, **options):
     """The engine called `name` (one of ENGINES) with `workers` workers."""
     require(name in ENGINES, "engine", name, f"one of {ENGINES}")
     if name == "dask":
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError as e:
+            raise ParameterError(
+                f"engine = 'dask' is not allowed here: it needs the map-cluster extra "
+                f"(pip install 'balance-mpc[map-cluster]'): {e}") from None
         return DaskEngine(workers, **options)
     require(not options, "engine_options", options, "empty for the local engine")
     return LocalEngine(workers)
