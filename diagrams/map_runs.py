@@ -8,6 +8,7 @@ own); `run_one(run)` builds the run's Scenario, simulates it and returns its row
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -16,8 +17,10 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from balance_mpc.diagrams.map_outcome import run_outcome
-from balance_mpc.diagrams.map_spec import (Criteria, MapSpec, PerturbationSpec,
-                                           bisection_of)
+from balance_mpc.diagrams.map_spec import (ONSET_STANDING, Criteria, MapSpec,
+                                           PerturbationSpec, bisection_of,
+                                           onset_step_fraction)
+from balance_mpc.models.errors import require
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.parameters import (BodyParameters, CostWeights,
                                            PlantPerturbation, PushParameters)
@@ -39,17 +42,21 @@ class MapRun:
         weights: the CostWeights fields as a tuple (alpha1, ..., alpha6; alpha3 may be
             None).
         direction_deg: push direction (deg), 0 forward, 180 backward.
-        onset: when the push arrives ("standing").
+        onset: when the push arrives ("standing" or "step:F", map_spec).
         push_duration_s: how long the push acts (s).
         delta_v_mps: the nominal Delta-v of the push, impulse / mass (m/s).
         seed: -1 for the nominal run, else the perturbation's number k.
         push_scale: the push force's factor (1 nominal).
-        push_start_s: when the push starts (s).
+        push_start_s: when the push starts (s): the first push's for a "step:F"
+            onset, whose map push starts at onset_time_s(run).
         push_height_offset_m: the application point's height above the CoM (m).
         initial_com_velocity_mps: the CoM velocity at t = 0 (m/s).
         plant: the PlantPerturbation fields as (name, value) pairs (whole body; the
             nominal ones on the reduced model).
         criteria: the Criteria fields as (name, value) pairs.
+        first_push: (Delta-v m/s, direction deg, duration s) of the push before a
+            "step:F" onset's.
+        nominal_push_start_s: the spec's push start (s), without the perturbation.
     """
 
     index: int
@@ -68,6 +75,8 @@ class MapRun:
     initial_com_velocity_mps: float
     plant: Tuple
     criteria: Tuple
+    first_push: Tuple = (0.5, 0.0, 0.05)
+    nominal_push_start_s: float = 0.1
 
     def group(self) -> Tuple:
         """The axes a threshold is taken along (all but the magnitude and the seed)."""
@@ -122,6 +131,9 @@ def make_runs(spec: MapSpec, points: Sequence[Tuple[Tuple, float]],
     runs = []
     for (model, strategy, w, direction, onset, duration), dv in points:
         weights = dataclasses.astuple(spec.weights[w])
+        fp = spec.first_push
+        first = (float(fp.delta_v_mps), float(direction if fp.direction_deg is None
+                                              else fp.direction_deg), float(fp.duration_s))
         for seed, d in _seeds(spec.perturbation):
             plant = tuple((k, d[k] if model == "whole_body" else NOMINAL[k]) for k in (
                 "mass_fraction", "trunk_com_fraction", "sensing_delay_ticks",
@@ -134,7 +146,7 @@ def make_runs(spec: MapSpec, points: Sequence[Tuple[Tuple, float]],
                 push_start_s=spec.push_start_s + d["push_start_offset_s"],
                 push_height_offset_m=d["push_height_offset_m"],
                 initial_com_velocity_mps=d["initial_com_velocity_mps"], plant=plant,
-                criteria=crit))
+                criteria=crit, first_push=first, nominal_push_start_s=spec.push_start_s))
     return runs
 
 
@@ -149,22 +161,70 @@ def direction_W(direction_deg: float) -> List[float]:
     return [round(math.cos(a), 12) + 0.0, round(math.sin(a), 12) + 0.0, 0.0]
 
 
-def scenario_for_run(run: MapRun) -> Scenario:
-    """The Scenario of one run (the whole body's as WholeBodyScenario makes it)."""
+def _push(delta_v_mps: float, direction_deg: float, duration_s: float, start_s: float,
+          height_offset_m: float) -> PushParameters:
     body = BodyParameters()
-    g = body.gravity_mps2
+    height = None if height_offset_m == 0.0 else body.com_height_m + height_offset_m
+    return PushParameters(
+        magnitude_body_weights=delta_v_mps / (body.gravity_mps2 * duration_s),
+        duration_s=duration_s, start_time_s=start_s,
+        direction_W=direction_W(direction_deg), height_m=height)
+
+
+@functools.lru_cache(maxsize=64)
+def _first_step(reference: MapRun):
+    """The first step of a standing run (cached: every run of an onset shares it)."""
+    steps = simulate(scenario_for_run(reference)).steps
+    return steps[0] if steps else None
+
+
+def onset_time_s(run: MapRun) -> float:
+    """When the map push of a "step:F" run starts (s): at the fraction F of the first
+    step the body takes after the first push alone (nominal: unperturbed), from its
+    lift-off to its touch-down; the push start for "standing".
+
+    Raises:
+        ParameterError: naming first_push if that push alone takes no step.
+    """
+    fraction = onset_step_fraction(run.onset)
+    if fraction is None:
+        return run.push_start_s
+    reference = dataclasses.replace(
+        run, index=-1, onset=ONSET_STANDING, delta_v_mps=run.first_push[0],
+        direction_deg=run.first_push[1], push_duration_s=run.first_push[2], seed=-1,
+        push_scale=1.0, push_start_s=run.nominal_push_start_s, push_height_offset_m=0.0,
+        initial_com_velocity_mps=0.0, plant=tuple((k, NOMINAL[k]) for k, _ in run.plant))
+    step = _first_step(reference)
+    require(step is not None, "first_push.delta_v_mps", run.first_push[0],
+            f"a push after which the {run.model} model ({run.strategy}) steps, for the "
+            f"onset {run.onset!r}")
+    return round(step.liftoff_time_s + fraction * step.duration_s, MAGNITUDE_DIGITS)
+
+
+def scenario_for_run(run: MapRun) -> Scenario:
+    """The Scenario of one run (the whole body's as WholeBodyScenario makes it). A
+    "step:F" run has the first push as its `push` and the map's push as its one extra
+    push, at onset_time_s(run)."""
+    body = BodyParameters()
     dv = run.delta_v_mps * run.push_scale
-    height = (None if run.push_height_offset_m == 0.0
-              else body.com_height_m + run.push_height_offset_m)
-    push = PushParameters(magnitude_body_weights=dv / (g * run.push_duration_s),
-                          duration_s=run.push_duration_s, start_time_s=run.push_start_s,
-                          direction_W=direction_W(run.direction_deg), height_m=height)
+    first = None
+    if onset_step_fraction(run.onset) is None:
+        push = _push(dv, run.direction_deg, run.push_duration_s, run.push_start_s,
+                     run.push_height_offset_m)
+        extra = []
+    else:
+        first_dv, first_direction, first_duration = run.first_push
+        push = _push(first_dv, first_direction, first_duration, run.push_start_s,
+                     run.push_height_offset_m)
+        extra = [_push(dv, run.direction_deg, run.push_duration_s, onset_time_s(run),
+                       run.push_height_offset_m)]
+    last_end = max(p.start_time_s + p.duration_s for p in [push] + extra)
     criteria = Criteria(**dict(run.criteria))
     fields = dict(
-        name=f"map_run_{run.index}", push=push, body=body,
+        name=f"map_run_{run.index}", push=push, extra_pushes=extra, body=body,
         weights=CostWeights(*run.weights),
         initial_com_velocity_mps=run.initial_com_velocity_mps,
-        duration_s=run.push_start_s + run.push_duration_s + criteria.rest_within_s)
+        duration_s=last_end + criteria.rest_within_s)
     if run.model == "whole_body":
         from balance_mpc.diagrams.whole_body import WholeBodyScenario
         sc = WholeBodyScenario(plant_perturbation=PlantPerturbation(**dict(run.plant)),
@@ -192,6 +252,9 @@ def run_inputs(run: MapRun) -> Dict[str, object]:
         "force_body_weights": dv / (body.gravity_mps2 * run.push_duration_s),
         "impulse_mg_s": dv / body.gravity_mps2,
         "push_start_s": run.push_start_s,
+        # The push before the map's, for a "step:F" onset (n/a when standing).
+        **{f"first_push_{k}": None if run.onset == ONSET_STANDING else v for k, v in zip(
+            ("delta_v_mps", "direction_deg", "duration_s"), run.first_push)},
         "push_height_offset_m": run.push_height_offset_m,
         "initial_com_velocity_mps": run.initial_com_velocity_mps,
         # The plant's perturbation: n/a on the reduced model.
@@ -213,10 +276,10 @@ def run_one(run: MapRun) -> Dict[str, object]:
     inputs of `run_inputs`, then the outcome of `map_outcome.run_outcome`)."""
     scenario = scenario_for_run(run)
     result = simulate(scenario)
-    p = scenario.push
     row = run_inputs(run)
+    row["map_push_start_s"] = scenario.pushes()[-1].start_time_s
     row.update(run_outcome(result, scenario, Criteria(**dict(run.criteria)),
-                           p.start_time_s + p.duration_s))
+                           scenario.last_push_end_s()))
     return row
 
 

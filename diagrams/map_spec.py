@@ -34,8 +34,58 @@ PLANAR_DIRECTIONS_DEG = (0.0, 180.0)
 STRATEGIES = ("step", "ankle_hip", "ankle")
 """What the planner may do: step (its default), the ankle and hip strategies without
 stepping, or the ankle alone (no step, the trunk held upright)."""
-ONSETS = ("standing",)
-"""When a push arrives: "standing" is a push on the body standing still."""
+ONSET_STANDING = "standing"
+ONSET_STEP_PREFIX = "step:"
+"""Onsets: "standing" (a push on the body standing still) or "step:F", F in [0, 1]: the
+map's push arrives as a second push, at the fraction F of the first recovery step that
+`first_push` (alone, from standing) makes the body take, from its lift-off (0) to its
+touch-down (1)."""
+
+
+def onset_step_fraction(onset: str) -> Optional[float]:
+    """F of an onset "step:F", None for "standing".
+
+    Raises:
+        ParameterError: naming `onsets` if `onset` is neither.
+    """
+    if onset == ONSET_STANDING:
+        return None
+    fraction = None
+    if isinstance(onset, str) and onset.startswith(ONSET_STEP_PREFIX):
+        try:
+            fraction = float(onset[len(ONSET_STEP_PREFIX):])
+        except ValueError:
+            fraction = None
+    require(fraction is not None and 0.0 <= fraction <= 1.0, "onsets", onset,
+            '"standing" or "step:F" with F a number in [0, 1] (a second push at the '
+            "fraction F of the first push's first step)")
+    return fraction
+
+
+@dataclass
+class FirstPushSpec:
+    """The push that makes the body step before a "step:F" onset's push arrives.
+
+    Attributes:
+        delta_v_mps: its Delta-v (m/s), > 0.
+        direction_deg: its direction (deg), 0 or 180; None for the map push's.
+        duration_s: how long it acts (s), > 0; it starts at the spec's push_start_s.
+    """
+
+    delta_v_mps: float = 0.5
+    direction_deg: Optional[float] = None
+    duration_s: float = 0.05
+
+    def __post_init__(self):
+        require(finite_number(self.delta_v_mps) and self.delta_v_mps > 0,
+                "FirstPushSpec.delta_v_mps", self.delta_v_mps, "a finite number > 0 (m/s)")
+        require(self.direction_deg is None or (
+            finite_number(self.direction_deg)
+            and float(self.direction_deg) % 360.0 in PLANAR_DIRECTIONS_DEG),
+            "FirstPushSpec.direction_deg", self.direction_deg,
+            f"one of {PLANAR_DIRECTIONS_DEG} (deg), or None for the map push's")
+        require(finite_number(self.duration_s) and self.duration_s > 0,
+                "FirstPushSpec.duration_s", self.duration_s, "a finite number > 0 (s)")
 
 
 @dataclass
@@ -180,7 +230,9 @@ class MapSpec:
         strategies: what the planner may do, each one of STRATEGIES.
         push_durations_s: how long each push acts (s), each > 0.
         push_start_s: when the push starts (s), >= 0.
-        onsets: when the push arrives ("standing").
+        onsets: when the push arrives: "standing", or "step:F" (during the first
+            step after `first_push`; see ONSET_STEP_PREFIX).
+        first_push: the push before a "step:F" onset's.
         weights: the planner weights to map, one entry per setting.
         perturbation: the seeded perturbation axis.
         criteria: the criteria of a recovery.
@@ -195,6 +247,7 @@ class MapSpec:
     push_durations_s: List[float] = field(default_factory=lambda: [0.05])
     push_start_s: float = 0.1
     onsets: List[str] = field(default_factory=lambda: ["standing"])
+    first_push: FirstPushSpec = field(default_factory=FirstPushSpec)
     weights: List[CostWeights] = field(default_factory=lambda: [CostWeights()])
     perturbation: PerturbationSpec = field(default_factory=PerturbationSpec)
     criteria: Criteria = field(default_factory=Criteria)
@@ -221,8 +274,10 @@ class MapSpec:
             "push_durations_s", self.push_durations_s, "a non-empty list of numbers > 0 (s)")
         require(finite_number(self.push_start_s) and self.push_start_s >= 0,
                 "push_start_s", self.push_start_s, "a finite number >= 0 (s)")
-        require(self.onsets and all(o in ONSETS for o in self.onsets), "onsets",
-                self.onsets, f"a non-empty list of {ONSETS}")
+        require(bool(self.onsets), "onsets", self.onsets,
+                'a non-empty list of "standing" and "step:F" entries')
+        for onset in self.onsets:
+            onset_step_fraction(onset)
         require(bool(self.weights), "weights", self.weights,
                 "a non-empty list of CostWeights mappings")
         for k, w in enumerate(self.weights):
@@ -286,7 +341,8 @@ def load_map_spec(path: Optional[str] = None, *, data: Optional[str] = None) -> 
         if "unknown to the schema" in msg:
             fields = ", ".join(f.name for f in dataclasses.fields(MapSpec))
             msg += (f". Allowed top-level keys: {fields}; nested keys are the fields of "
-                    "BisectionSpec, PerturbationSpec, Criteria and CostWeights")
+                    "BisectionSpec, FirstPushSpec, PerturbationSpec, Criteria and "
+                    "CostWeights")
         raise ScenarioError(f"{where}: {msg}") from e
 
 

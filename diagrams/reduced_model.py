@@ -20,7 +20,7 @@ from typing import Callable, Dict, List, Optional
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import Adder, LogVectorOutput, VectorLogSink
 
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.lip_flywheel import capture_point
@@ -69,8 +69,16 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None) -> ReducedSimul
     feet = builder.AddNamedSystem("swing_feet", SwingFootInterpolator(
         (0.0, 0.0), update_period_s=scenario.mpc.period_s / 10))
     push = builder.AddNamedSystem("push", PushSource(scenario.push, b.mass_kg))
+    push_force = push.get_force_output_port()
+    if scenario.extra_pushes:  # the forces of all pushes, summed
+        total = builder.AddNamedSystem("push_sum", Adder(1 + len(scenario.extra_pushes), 3))
+        builder.Connect(push_force, total.get_input_port(0))
+        for k, extra in enumerate(scenario.extra_pushes, 1):
+            source = builder.AddNamedSystem(f"push_{k}", PushSource(extra, b.mass_kg))
+            builder.Connect(source.get_force_output_port(), total.get_input_port(k))
+        push_force = total.get_output_port()
     plan_logger = builder.AddNamedSystem("plan_logger", PlanLogger(scenario.mpc.period_s))
-    builder.Connect(push.get_force_output_port(), plant.get_push_force_input_port())
+    builder.Connect(push_force, plant.get_push_force_input_port())
     builder.Connect(planner.get_cop_reference_output_port(), plant.get_cop_input_port())
     builder.Connect(planner.get_trunk_torque_reference_output_port(),
                     plant.get_trunk_torque_input_port())
@@ -93,7 +101,7 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None) -> ReducedSimul
         "feet": LogVectorOutput(feet.get_feet_state_output_port(), builder, LOG_PERIOD_S),
         "ground_force": LogVectorOutput(plant.get_ground_force_output_port(), builder,
                                         LOG_PERIOD_S),
-        "push_force": LogVectorOutput(push.get_force_output_port(), builder, LOG_PERIOD_S),
+        "push_force": LogVectorOutput(push_force, builder, LOG_PERIOD_S),
     }
     for name, logger in loggers.items():
         logger.set_name(f"log_{name}")

@@ -16,7 +16,7 @@ import math
 import os
 import typing
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import List, Optional
 
 import yaml
 from pydrake.common.yaml import yaml_load_typed
@@ -36,6 +36,8 @@ class Scenario:
         name: a label for outputs.
         model: "reduced" (the paper's LIP + flywheel) or "whole_body" (the humanoid).
         push: the push (force, duration, start, direction).
+        extra_pushes: more pushes, each acting as `push` does, the forces summed
+            (e.g. a second push during a recovery step).
         initial_com_velocity_mps: a CoM velocity at t = 0 (m/s), the paper's
             "post-impact velocity" of Figs 2 and 3; 0 for a push scenario.
         body: body parameters.
@@ -50,6 +52,7 @@ class Scenario:
     name: str = "fig4"
     model: str = "reduced"
     push: PushParameters = field(default_factory=PushParameters)
+    extra_pushes: List[PushParameters] = field(default_factory=list)
     initial_com_velocity_mps: float = 0.0
     body: BodyParameters = field(default_factory=BodyParameters)
     weights: CostWeights = field(default_factory=CostWeights)
@@ -57,6 +60,14 @@ class Scenario:
     duration_s: float = 3.0
     rest_speed_mps: float = 0.05
     plant_perturbation: PlantPerturbation = field(default_factory=PlantPerturbation)
+
+    def pushes(self) -> List[PushParameters]:
+        """Every push: `push`, then `extra_pushes`."""
+        return [self.push] + list(self.extra_pushes)
+
+    def last_push_end_s(self) -> float:
+        """When the last push ends (s)."""
+        return max(p.start_time_s + p.duration_s for p in self.pushes())
 
     def __post_init__(self):
         require(self.model in MODELS, "Scenario.model", self.model, f"one of {MODELS}")
@@ -69,6 +80,14 @@ class Scenario:
                 "a finite number")
         require(self.rest_speed_mps > 0, "Scenario.rest_speed_mps", self.rest_speed_mps,
                 "> 0")
+        require(isinstance(self.extra_pushes, list) and all(
+            isinstance(p, PushParameters) for p in self.extra_pushes),
+            "Scenario.extra_pushes", self.extra_pushes, "a list of PushParameters")
+        for k, p in enumerate(self.extra_pushes):
+            try:
+                validate(p)
+            except ParameterError as e:
+                raise ParameterError(f"extra_pushes[{k}].{e}") from None
         require(self.model == "whole_body" or self.plant_perturbation.is_nominal(),
                 "Scenario.plant_perturbation", self.plant_perturbation,
                 "the defaults on the reduced model (it has no plant to perturb)")

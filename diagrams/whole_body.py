@@ -35,7 +35,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import (Cylinder, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
                               SceneGraph, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import AddMultibodyPlant, ContactResults, MultibodyPlant
+from pydrake.multibody.plant import (AddMultibodyPlant, ContactResults,
+                                    ExternallyAppliedSpatialForceMultiplexer, MultibodyPlant)
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBuilder,
                                        EventStatus, LeafSystem)
@@ -174,18 +175,19 @@ class _GroundReaction(LeafSystem):
 
 class _Overlay(LeafSystem):
     """Draws the CoM, the CoP (a vertical marker standing on the ground beside the
-    feet) and the push (an arrow ending at its application point, while it acts)."""
+    feet) and the push (an arrow ending at its application point, while it acts; the
+    first acting one of `pushes`, applied at the trunk points `p_TQs`)."""
 
-    def __init__(self, meshcat, plant: MultibodyPlant, push: PushSource, p_TQ: np.ndarray,
-                 period_s: float):
+    def __init__(self, meshcat, plant: MultibodyPlant, pushes: List[PushSource],
+                 p_TQs: List[np.ndarray], period_s: float):
         super().__init__()
         self._meshcat = meshcat
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
         self._instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
         self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
-        self._push = push
-        self._p_TQ = np.asarray(p_TQ, float)
+        self._pushes = list(pushes)
+        self._p_TQs = [np.asarray(p, float) for p in p_TQs]
         self._state_port = self.DeclareVectorInputPort("state",
                                                        plant.num_multibody_states())
         self._ground_port = self.DeclareVectorInputPort("ground_reaction", 6)
@@ -210,11 +212,15 @@ class _Overlay(LeafSystem):
         cop = self._ground_port.Eval(context)[GR_COP]
         if math.isfinite(cop):
             m.SetTransform("overlay/cop", RigidTransform([cop, 0.15, 0.06]))
-        f = self._push.force_W(context.get_time())
-        active = bool(np.linalg.norm(f) > 0)
+        t = context.get_time()
+        acting = [(f, p_TQ) for f, p_TQ in ((s.force_W(t), p_TQ) for s, p_TQ in
+                                             zip(self._pushes, self._p_TQs))
+                  if np.linalg.norm(f) > 0]
+        active = bool(acting)
         m.SetProperty("overlay/push", "visible", active)
         if active:
-            p_WQ = self._trunk.EvalPoseInWorld(pc) @ self._p_TQ
+            f, p_TQ = acting[0]
+            p_WQ = self._trunk.EvalPoseInWorld(pc) @ p_TQ
             d = f / np.linalg.norm(f)
             # Cylinder's axis (z) along the push, its far end at the application point.
             R = RotationMatrix.MakeFromOneVector(d, 2)
@@ -390,8 +396,10 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     ankle_height = float(-plant.GetFrameByName(HumanoidNames.SOLES[0])
                          .GetFixedPoseInBodyFrame().translation()[2])
     trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
-    push_height = p_WC[2] if scenario.push.height_m is None else scenario.push.height_m
-    p_TQ = trunk.EvalPoseInWorld(context).inverse() @ np.array([p_WC[0], 0.0, push_height])
+    X_TW = trunk.EvalPoseInWorld(context).inverse()
+    # Each push's application point on the trunk: at the CoM, or at its height.
+    p_TQs = [X_TW @ np.array([p_WC[0], 0.0, p_WC[2] if p.height_m is None else p.height_m])
+             for p in scenario.pushes()]
 
     estimator = builder.AddNamedSystem("estimator", HumanoidStateEstimator(plant))
     planner = builder.AddNamedSystem("planner", BalanceMpcPlanner(
@@ -403,9 +411,20 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         plant, parameters=controller_parameters, nominal_positions=q0,
         update_period_s=controller_period_s, update_offset_s=0.5 * plant_step,
         trunk_pitch_limits_rad=(b.theta_min_rad, b.theta_max_rad)))
-    push = builder.AddNamedSystem("push", PushSource(
-        scenario.push, b.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQ,
-        gravity_mps2=b.gravity_mps2))
+    sources = [builder.AddNamedSystem("push" if k == 0 else f"push_{k}", PushSource(
+        p, b.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQs[k],
+        gravity_mps2=b.gravity_mps2)) for k, p in enumerate(scenario.pushes())]
+    push = sources[0]
+    push_force, push_spatial = (push.get_force_output_port(),
+                                push.get_spatial_forces_output_port())
+    if len(sources) > 1:  # the pushes' forces summed, their spatial forces listed
+        total = builder.AddNamedSystem("push_sum", Adder(len(sources), 3))
+        mux = builder.AddNamedSystem("push_spatial_forces",
+                                     ExternallyAppliedSpatialForceMultiplexer(len(sources)))
+        for k, source in enumerate(sources):
+            builder.Connect(source.get_force_output_port(), total.get_input_port(k))
+            builder.Connect(source.get_spatial_forces_output_port(), mux.get_input_port(k))
+        push_force, push_spatial = total.get_output_port(), mux.get_output_port()
     ground = builder.AddNamedSystem("ground_reaction", _GroundReaction(plant))
     plan_logger = builder.AddNamedSystem("plan_logger", PlanLogger(scenario.mpc.period_s))
 
@@ -459,8 +478,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
                     feet.get_measured_feet_state_input_port())
     builder.Connect(controller.get_actuation_output_port(),
                     plant.get_actuation_input_port())
-    builder.Connect(push.get_spatial_forces_output_port(),
-                    plant.get_applied_spatial_force_input_port())
+    builder.Connect(push_spatial, plant.get_applied_spatial_force_input_port())
 
     log_ports = {
         "com": estimator.get_com_state_output_port(),
@@ -474,7 +492,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         "hip_torque_plan": planner.get_trunk_torque_reference_output_port(),
         "ground_reaction": ground.get_ground_reaction_output_port(),
         "actuation": controller.get_actuation_output_port(),
-        "push_force": push.get_force_output_port(),
+        "push_force": push_force,
         "state": plant.get_state_output_port(),
     }
     loggers = {}
@@ -486,7 +504,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
                                                     MeshcatVisualizerParams())
-        overlay = builder.AddNamedSystem("overlay", _Overlay(meshcat, plant, push, p_TQ,
+        overlay = builder.AddNamedSystem("overlay", _Overlay(meshcat, plant, sources, p_TQs,
                                                              1 / 32))
         builder.Connect(plant.get_state_output_port(), overlay.get_state_input_port())
         builder.Connect(ground.get_ground_reaction_output_port(),
@@ -636,9 +654,8 @@ class _FallMonitor:
         self._instance = self._trunk.model_instance()
         self._stop_at_rest_s = stop_at_rest_s
         self._rest_since: Optional[float] = None
-        p = sim.scenario.push
-        pushed = p.magnitude_body_weights > 0
-        self._quiet_after_s = p.start_time_s + p.duration_s if pushed else 0.0
+        pushed = any(p.magnitude_body_weights > 0 for p in sim.scenario.pushes())
+        self._quiet_after_s = sim.scenario.last_push_end_s() if pushed else 0.0
 
     def __call__(self, root_context) -> EventStatus:
         s = self.sim

@@ -33,6 +33,8 @@ MAPS = os.path.join(os.path.dirname(default_map_spec_path()))
     ("weights: [{alpha1: -1.0}]", "CostWeights.alpha1"),
     ("criteria: {slip_max_m: -0.01}", "Criteria.slip_max_m"),
     ("onsets: [walking]", "onsets"),
+    ("onsets: ['step:1.5']", "onsets"),
+    ("first_push: {delta_v_mps: 0.0}", "FirstPushSpec.delta_v_mps"),
     ("strategies: [jump]", "strategies"),
     ("magnitude: [0.5]", "magnitude"),
 ])
@@ -244,3 +246,48 @@ def test_run_one_is_plain_data():
     """A row holds only plain values (what a worker process sends back)."""
     row = run_one(expand_grid(MapSpec(magnitudes_mps=[0.3], directions_deg=[0.0]))[0])
     assert all(v is None or isinstance(v, (bool, int, float, str)) for v in row.values())
+
+
+def test_two_pushes_back_to_back_act_as_one_push_of_both_durations():
+    """Scenario.extra_pushes add their forces: 1 m g for 0.05 s from 0.1 s and again
+    from 0.15 s move the reduced model's CoM as 1 m g for 0.1 s does (within 1 um)."""
+    from balance_mpc.diagrams.reduced_model import simulate_reduced
+    from balance_mpc.diagrams.scenario import Scenario
+    from balance_mpc.models.parameters import PushParameters
+    one = simulate_reduced(Scenario(duration_s=1.0, push=PushParameters(
+        magnitude_body_weights=1.0, duration_s=0.1)))
+    two = simulate_reduced(Scenario(duration_s=1.0, push=PushParameters(
+        magnitude_body_weights=1.0, duration_s=0.05), extra_pushes=[PushParameters(
+            magnitude_body_weights=1.0, duration_s=0.05, start_time_s=0.15)]))
+    assert np.array_equal(one.times_s, two.times_s)
+    np.testing.assert_allclose(two.com[:, :2], one.com[:, :2], atol=1e-6)
+    assert np.max(two.push_force) > 0 and len(two.steps) == len(one.steps) > 0
+
+
+def test_a_step_onset_pushes_again_during_the_first_step_and_replays(tmp_path):
+    """An onset "step:0.5" gives a run two pushes: the first push, and the map's push
+    at the middle of the first step that the first push alone makes the body take; its
+    scenario file replays to the same verdict. A first push that takes no step is
+    refused naming first_push."""
+    from balance_mpc.diagrams.map_runs import simulate
+    from balance_mpc.diagrams.recovery_map import scenario_yaml
+    spec = load_map_spec(data="directions_deg: [0.0]\nmagnitudes_mps: [0.6]\n"
+                              "onsets: ['step:0.5']\nfirst_push: {delta_v_mps: 0.5}")
+    run = expand_grid(spec)[0]
+    sc = scenario_for_run(run)
+    assert len(sc.pushes()) == 2 and sc.push.start_time_s == 0.1
+    alone = simulate(scenario_for_run(expand_grid(MapSpec(
+        directions_deg=[0.0], magnitudes_mps=[0.5]))[0]))
+    step = alone.steps[0]
+    assert abs(sc.extra_pushes[0].start_time_s
+               - (step.liftoff_time_s + 0.5 * step.duration_s)) < 1e-6
+    assert step.liftoff_time_s < sc.extra_pushes[0].start_time_s < step.touchdown_time_s
+    row = run_one(run)
+    f = tmp_path / "run.yaml"
+    f.write_text(scenario_yaml(run))
+    assert simulate(load_scenario(str(f))).verdict == row["verdict"]
+    assert row["map_push_start_s"] == sc.extra_pushes[0].start_time_s
+    still = load_map_spec(data="directions_deg: [0.0]\nmagnitudes_mps: [0.6]\n"
+                               "onsets: ['step:0.5']\nfirst_push: {delta_v_mps: 0.1}")
+    with pytest.raises(Exception, match="first_push.delta_v_mps"):
+        scenario_for_run(expand_grid(still)[0])
