@@ -123,9 +123,10 @@ def groups(spec: MapSpec) -> List[Tuple]:
 
 
 def make_runs(spec: MapSpec, points: Sequence[Tuple[Tuple, float]],
-              first_index: int = 0) -> List[MapRun]:
-    """The runs of (group, magnitude) points, each with every seed, indexed from
-    `first_index` in the order given."""
+              first_index: int = 0, seeds: str = "all") -> List[MapRun]:
+    """The runs of (group, magnitude) points, indexed from `first_index` in the order
+    given, each with every seed ("all"), the nominal run only ("nominal") or the
+    perturbed runs only ("perturbed")."""
     crit = tuple(dataclasses.astuple(spec.criteria))
     crit = tuple(zip([f.name for f in dataclasses.fields(Criteria)], crit))
     runs = []
@@ -135,6 +136,8 @@ def make_runs(spec: MapSpec, points: Sequence[Tuple[Tuple, float]],
         first = (float(fp.delta_v_mps), float(direction if fp.direction_deg is None
                                               else fp.direction_deg), float(fp.duration_s))
         for seed, d in _seeds(spec.perturbation):
+            if (seeds == "nominal" and seed >= 0) or (seeds == "perturbed" and seed < 0):
+                continue
             plant = tuple((k, d[k] if model == "whole_body" else NOMINAL[k]) for k in (
                 "mass_fraction", "trunk_com_fraction", "sensing_delay_ticks",
                 "ground_friction"))
@@ -150,9 +153,34 @@ def make_runs(spec: MapSpec, points: Sequence[Tuple[Tuple, float]],
     return runs
 
 
-def expand_grid(spec: MapSpec) -> List[MapRun]:
-    """All runs of a grid map: every group at every magnitude, with every seed."""
-    return make_runs(spec, [(g, m) for g in groups(spec) for m in spec.magnitudes_mps])
+def expand_grid(spec: MapSpec, seeds: str = "all") -> List[MapRun]:
+    """All runs of a grid map: every group at every magnitude, with `seeds` (see
+    make_runs)."""
+    return make_runs(spec, [(g, m) for g in groups(spec) for m in spec.magnitudes_mps],
+                     seeds=seeds)
+
+
+def near_threshold_points(spec: MapSpec, rows: Sequence[Dict[str, object]]
+                          ) -> List[Tuple[Tuple, float]]:
+    """The (group, magnitude) points at which a map concentrating its perturbations
+    near the threshold runs them: per group (in the map's order), the magnitudes of
+    `rows` (the nominal runs) within spec.perturbation.near_threshold_mps of the
+    group's nominal threshold, ascending; around the lowest magnitude when even that
+    is not recovered."""
+    window = spec.perturbation.near_threshold_mps
+    ok = _recovered_by_magnitude(rows)
+    points = []
+    for g in groups(spec):
+        if g not in ok:
+            continue
+        magnitudes = sorted(ok[g])
+        threshold = magnitudes[0]
+        for m in magnitudes:
+            if not ok[g][m]:
+                break
+            threshold = m
+        points += [(g, m) for m in magnitudes if abs(m - threshold) <= window + 1e-9]
+    return points
 
 
 def direction_W(direction_deg: float) -> List[float]:

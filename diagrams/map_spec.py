@@ -124,6 +124,9 @@ class PerturbationSpec:
     Attributes:
         seed: the map's seed, >= 0.
         count: perturbed runs per nominal run, >= 0.
+        near_threshold_mps: None runs the perturbed runs beside every nominal run;
+            a number d >= 0 runs the nominal map first, then the perturbed runs only at
+            the magnitudes run within d of each group's nominal threshold (m/s).
         push_scale_fraction: the push force scaled by 1 + U(-x, x), 0 <= x < 1.
         push_start_s: the push's start moved by U(-x, x) (s), 0 <= x <= 0.1.
         push_height_m: the push's application point moved up by U(-x, x) from the
@@ -141,6 +144,7 @@ class PerturbationSpec:
 
     seed: int = 0
     count: int = 0
+    near_threshold_mps: Optional[float] = None
     push_scale_fraction: float = 0.05
     push_start_s: float = 0.02
     push_height_m: float = 0.05
@@ -155,6 +159,10 @@ class PerturbationSpec:
                 self.seed, "an integer >= 0")
         require(isinstance(self.count, int) and self.count >= 0, "PerturbationSpec.count",
                 self.count, "an integer >= 0")
+        require(self.near_threshold_mps is None or (
+            finite_number(self.near_threshold_mps) and self.near_threshold_mps >= 0),
+            "PerturbationSpec.near_threshold_mps", self.near_threshold_mps,
+            "None, or a finite number >= 0 (m/s)")
         require(self.sensing_delay_ticks in (0, 1, 2) and not isinstance(
             self.sensing_delay_ticks, bool), "PerturbationSpec.sensing_delay_ticks",
             self.sensing_delay_ticks, "0, 1 or 2")

@@ -32,7 +32,8 @@ from typing import Callable, Dict, List, Optional, Sequence
 import yaml
 
 from balance_mpc.diagrams.map_runs import (GROUP_FIELDS, MapRun, bisection_round,
-                                           expand_grid, make_runs, scenario_for_run)
+                                           expand_grid, make_runs, near_threshold_points,
+                                           scenario_for_run)
 from balance_mpc.diagrams.map_spec import MapSpec, bisection_of, dump_map_spec
 from balance_mpc.models.errors import require
 
@@ -195,15 +196,24 @@ def run_map(spec: MapSpec, *, output_dir: Optional[str] = None, workers: int = 1
             runs.extend(new)
             rows.extend(ev.run(new, tick))
 
+        # Perturbations near the threshold: the nominal map first, then the
+        # perturbed runs at the magnitudes near each group's nominal threshold.
+        near = spec.perturbation.count > 0 and \
+            spec.perturbation.near_threshold_mps is not None
+        seeds = "nominal" if near else "all"
         if bisection_of(spec) is None:
-            grid = expand_grid(spec)
+            grid = expand_grid(spec, seeds=seeds)
             evaluate(grid, len(grid))
         else:
             brackets, points = bisection_round(spec, None, rows)
             while points:
-                new = make_runs(spec, points, first_index=len(runs))
+                new = make_runs(spec, points, first_index=len(runs), seeds=seeds)
                 evaluate(new, len(new))
                 brackets, points = bisection_round(spec, brackets, rows)
+        if near:
+            new = make_runs(spec, near_threshold_points(spec, rows), first_index=len(runs),
+                            seeds="perturbed")
+            evaluate(new, len(new))
     found = thresholds(rows) + thresholds(rows, key="recovered_verdict")
     result = MapResult(spec, runs, rows, found, time.perf_counter() - start, workers,
                        engine)

@@ -291,3 +291,22 @@ def test_a_step_onset_pushes_again_during_the_first_step_and_replays(tmp_path):
                                "onsets: ['step:0.5']\nfirst_push: {delta_v_mps: 0.1}")
     with pytest.raises(Exception, match="first_push.delta_v_mps"):
         scenario_for_run(expand_grid(still)[0])
+
+
+def test_perturbations_concentrate_near_the_nominal_threshold():
+    """With near_threshold_mps the perturbed runs go to the magnitudes within that
+    distance of each group's nominal threshold only (the lowest magnitude when none
+    recovers), and run_map runs them after the nominal map."""
+    from balance_mpc.diagrams.map_runs import near_threshold_points
+    spec = MapSpec(directions_deg=[0.0, 180.0], magnitudes_mps=[0.2, 0.4, 0.5, 0.6, 0.8],
+                   perturbation=PerturbationSpec(count=2, near_threshold_mps=0.1))
+    rows = _rows({0.2: [True], 0.4: [True], 0.5: [True], 0.6: [False], 0.8: [True]}) + \
+        _rows({0.2: [False], 0.4: [False], 0.5: [False], 0.6: [False], 0.8: [False]}, 180.0)
+    points = near_threshold_points(spec, rows)
+    assert [(g[3], m) for g, m in points] == [(0.0, 0.4), (0.0, 0.5), (0.0, 0.6),
+                                              (180.0, 0.2)]
+    small = MapSpec(directions_deg=[0.0], magnitudes_mps=[0.3, 0.6, 1.8],
+                    perturbation=PerturbationSpec(count=1, near_threshold_mps=0.0))
+    result = run_map(small, progress=None)
+    assert [(r["seed"], r["delta_v_mps"]) for r in result.rows] == [
+        (-1, 0.3), (-1, 0.6), (-1, 1.8), (0, 0.6)]
