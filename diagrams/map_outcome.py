@@ -203,7 +203,8 @@ def run_outcome(result, scenario: Scenario, criteria: Criteria,
     still = bool(np.all(np.abs(result.feet[-1, [1, 5]]) < c.still_speed_mps))
     apart = float(abs(feet_x[-1, 0] - feet_x[-1, 1]))
     lo, hi = _trunk_bounds(scenario)
-    peak_fwd, peak_back = float(np.max(result.trunk[:, 0])), float(np.min(result.trunk[:, 0]))
+    pitch = result.trunk[:, 0]
+    peak_fwd, peak_back = float(np.max(pitch)), float(np.min(pitch))
     out = {
         "fell": fell,
         "fall_time_s": result.fall_time_s,

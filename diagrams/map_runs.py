@@ -235,7 +235,6 @@ def scenario_for_run(run: MapRun) -> Scenario:
     push, at onset_time_s(run)."""
     body = BodyParameters()
     dv = run.delta_v_mps * run.push_scale
-    first = None
     if onset_step_fraction(run.onset) is None:
         push = _push(dv, run.direction_deg, run.push_duration_s, run.push_start_s,
                      run.push_height_offset_m)
@@ -343,7 +342,8 @@ def bisection_round(spec: MapSpec, brackets: Optional[Dict[Tuple, Bracket]],
     """
     b = bisection_of(spec)
     if brackets is None:
-        low, high = (round(b.low_mps, MAGNITUDE_DIGITS), round(b.high_mps, MAGNITUDE_DIGITS))
+        low = round(b.low_mps, MAGNITUDE_DIGITS)
+        high = round(b.high_mps, MAGNITUDE_DIGITS)
         brackets = {g: Bracket(low, high) for g in groups(spec)}
         return brackets, [(g, m) for g in brackets for m in (low, high)]
     ok = _recovered_by_magnitude(rows)

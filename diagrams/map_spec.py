@@ -109,7 +109,8 @@ class BisectionSpec:
                 "BisectionSpec.high_mps", self.high_mps, f"a finite number > low_mps "
                 f"({self.low_mps})")
         require(finite_number(self.tolerance_mps) and self.tolerance_mps > 0,
-                "BisectionSpec.tolerance_mps", self.tolerance_mps, "a finite number > 0 (m/s)")
+                "BisectionSpec.tolerance_mps", self.tolerance_mps,
+                "a finite number > 0 (m/s)")
 
 
 @dataclass
@@ -279,7 +280,8 @@ class MapSpec:
                 "strategies", self.strategies, f"a non-empty list of {STRATEGIES}")
         require(self.push_durations_s and all(
             finite_number(d) and d > 0 for d in self.push_durations_s),
-            "push_durations_s", self.push_durations_s, "a non-empty list of numbers > 0 (s)")
+            "push_durations_s", self.push_durations_s,
+            "a non-empty list of numbers > 0 (s)")
         require(finite_number(self.push_start_s) and self.push_start_s >= 0,
                 "push_start_s", self.push_start_s, "a finite number >= 0 (s)")
         require(bool(self.onsets), "onsets", self.onsets,
@@ -327,13 +329,14 @@ def load_map_spec(path: Optional[str] = None, *, data: Optional[str] = None) -> 
     except yaml.YAMLError as e:
         raise ScenarioError(f"{where}: not valid YAML: {e}") from e
     if not isinstance(parsed, dict):
-        raise ScenarioError(f"{where}: a map spec must be a mapping of keys, got {parsed!r}")
+        raise ScenarioError(f"{where}: a map spec must be a mapping of keys, "
+                            f"got {parsed!r}")
     problem = _type_problem(MapSpec, parsed, "")
     if not problem and isinstance(parsed.get("weights"), list):
         for k, w in enumerate(parsed["weights"]):
-            problem = (_type_problem(CostWeights, w, f"weights[{k}].") if isinstance(w, dict)
-                       else f"'weights[{k}]' must be a mapping of CostWeights fields, "
-                            f"got {w!r}")
+            problem = (_type_problem(CostWeights, w, f"weights[{k}].")
+                       if isinstance(w, dict) else
+                       f"'weights[{k}]' must be a mapping of CostWeights fields, got {w!r}")
             if problem:
                 break
     if problem:

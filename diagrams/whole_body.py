@@ -36,7 +36,8 @@ from pydrake.geometry import (Cylinder, MeshcatVisualizer, MeshcatVisualizerPara
                               SceneGraph, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import (AddMultibodyPlant, ContactResults,
-                                    ExternallyAppliedSpatialForceMultiplexer, MultibodyPlant)
+                                    ExternallyAppliedSpatialForceMultiplexer,
+                                    MultibodyPlant)
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBuilder,
                                        EventStatus, LeafSystem)
@@ -528,7 +529,8 @@ def ApplyPlantPerturbation(sim: WholeBodySimulation, root: Context) -> None:
     if p.mass_fraction:
         for index in sim.plant.GetBodyIndices(instance):
             body = sim.plant.get_body(index)
-            body.SetMass(plant_context, body.get_mass(plant_context) * (1 + p.mass_fraction))
+            body.SetMass(plant_context,
+                         body.get_mass(plant_context) * (1 + p.mass_fraction))
     if p.trunk_com_fraction:
         trunk = sim.plant.GetBodyByName(HumanoidNames.TRUNK)
         trunk.SetCenterOfMassInBodyFrame(plant_context, (1 + p.trunk_com_fraction)

@@ -46,7 +46,8 @@ def test_spec_errors_name_the_key(text, named):
 
 def test_spec_round_trips_and_shipped_specs_load():
     """dump_map_spec reads back to an equal spec; the shipped specs load."""
-    spec = MapSpec(models=["reduced", "whole_body"], bisection=BisectionSpec(0.1, 1.0, 0.05),
+    spec = MapSpec(models=["reduced", "whole_body"],
+                   bisection=BisectionSpec(0.1, 1.0, 0.05),
                    perturbation=PerturbationSpec(count=2))
     assert load_map_spec(data=dump_map_spec(spec)) == spec
     for name in sorted(os.listdir(MAPS)):
@@ -181,7 +182,8 @@ def test_one_vs_two_workers_give_byte_identical_files(tmp_path):
     run_map(spec, output_dir=str(tmp_path / "w1"), workers=1, progress=None)
     run_map(spec, output_dir=str(tmp_path / "w2"), workers=2, progress=None)
     for name in ("rows.csv", "rows.json", "thresholds.json"):
-        assert (tmp_path / "w1" / name).read_bytes() == (tmp_path / "w2" / name).read_bytes()
+        assert (tmp_path / "w1" / name).read_bytes() == \
+            (tmp_path / "w2" / name).read_bytes()
     rows = json.loads((tmp_path / "w1" / "rows.json").read_text())
     assert [r["index"] for r in rows] == list(range(4))
     assert {r["delta_v_mps"]: r["recovered"] for r in rows if r["direction_deg"] == 0} \
