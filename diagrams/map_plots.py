@@ -30,20 +30,23 @@ def plot_map(rows: Sequence[Dict[str, object]], found: Sequence[Dict[str, object
         s = _label(d)
         if s not in settings:
             settings.append(s)
+    labelled = set()
     for d in found:
         k = settings.index(_label(d))
-        x = d["direction_deg"] + 8 * (k - (len(settings) - 1) / 2)
         full = d["criterion"] == "recovered"
+        x = d["direction_deg"] + 12 * (k - (len(settings) - 1) / 2) + (0 if full else 5)
         color = f"C{k}"
         if d["threshold_mps"] is not None:
-            ax_t.plot(x, d["threshold_mps"], "o", color=color,
+            ax_t.plot(x, d["threshold_mps"], "o", color=color, ms=8,
                       mfc=color if full else "none",
-                      label=(settings[k] if full else None))
+                      label=None if k in labelled else settings[k])
+            labelled.add(k)
             if full and d["band_mps"]:
-                ax_t.bar(x, d["band_mps"], bottom=d["threshold_mps"], width=5,
+                ax_t.bar(x, d["band_mps"], bottom=d["threshold_mps"], width=8,
                          color=color, alpha=0.3)
     ax_t.set_xticks([0, 180], ["forward (0)", "backward (180)"])
     ax_t.set_xlim(-60, 240)
+    ax_t.set_ylim(bottom=0.0)
     ax_t.set_ylabel("threshold T: Delta-v (m/s)")
     ax_t.set_title("T (filled: all criteria, open: no fall + at rest); bar: band")
     ax_t.grid(alpha=0.3)
