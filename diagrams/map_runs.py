@@ -20,8 +20,8 @@ from balance_mpc.diagrams.map_outcome import run_outcome
 from balance_mpc.diagrams.map_spec import (ONSET_STANDING, Criteria, MapSpec,
                                            PerturbationSpec, bisection_of,
                                            onset_step_fraction)
-from balance_mpc.models.errors import require
 from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.errors import require
 from balance_mpc.models.parameters import (BodyParameters, CostWeights,
                                            PlantPerturbation, PushParameters)
 
@@ -78,14 +78,10 @@ class MapRun:
     first_push: Tuple = (0.5, 0.0, 0.05)
     nominal_push_start_s: float = 0.1
 
-    def group(self) -> Tuple:
-        """The axes a threshold is taken along (all but the magnitude and the seed)."""
-        return (self.model, self.strategy, self.weights_index, self.direction_deg,
-                self.onset, self.push_duration_s)
-
 
 GROUP_FIELDS = ("model", "strategy", "weights_index", "direction_deg", "onset",
                 "push_duration_s")
+"""The axes a threshold is taken along: all but the magnitude and the seed."""
 
 
 NOMINAL = {"push_scale": 1.0, "push_start_offset_s": 0.0, "push_height_offset_m": 0.0,
@@ -110,8 +106,7 @@ def perturbation(p: PerturbationSpec, k: int) -> Dict[str, float]:
 
 
 def _seeds(p: PerturbationSpec) -> List[Tuple[int, Dict[str, float]]]:
-    nominal = NOMINAL
-    return [(-1, nominal)] + [(k, perturbation(p, k)) for k in range(p.count)]
+    return [(-1, NOMINAL)] + [(k, perturbation(p, k)) for k in range(p.count)]
 
 
 def groups(spec: MapSpec) -> List[Tuple]:
