@@ -36,11 +36,14 @@ from pydrake.common.value import AbstractValue
 from pydrake.geometry import (Cylinder, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
                               SceneGraph, Sphere)
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import AddMultibodyPlant, ContactResults, MultibodyPlant
+from pydrake.multibody.plant import (AddMultibodyPlant, ContactResults,
+                                    ExternallyAppliedSpatialForceMultiplexer,
+                                    MultibodyPlant)
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBuilder,
                                        EventStatus, LeafSystem)
-from pydrake.systems.primitives import Adder, LogVectorOutput, MatrixGain, VectorLogSink
+from pydrake.systems.primitives import (Adder, DiscreteTimeDelay, LogVectorOutput,
+                                        MatrixGain, VectorLogSink)
 
 from balance_mpc.diagrams.reduced_model import (REST_TRUNK_RATE_RADPS, StepRecord,
                                                advance_with_progress, judge_outcome)
@@ -174,18 +177,19 @@ class _GroundReaction(LeafSystem):
 
 class _Overlay(LeafSystem):
     """Draws the CoM, the CoP (a vertical marker standing on the ground beside the
-    feet) and the push (an arrow ending at its application point, while it acts)."""
+    feet) and the push (an arrow ending at its application point, while it acts; the
+    first acting one of `pushes`, applied at the trunk points `p_TQs`)."""
 
-    def __init__(self, meshcat, plant: MultibodyPlant, push: PushSource, p_TQ: np.ndarray,
-                 period_s: float):
+    def __init__(self, meshcat, plant: MultibodyPlant, pushes: List[PushSource],
+                 p_TQs: List[np.ndarray], period_s: float):
         super().__init__()
         self._meshcat = meshcat
         self._plant = plant
         self._plant_context = plant.CreateDefaultContext()
         self._instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
         self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
-        self._push = push
-        self._p_TQ = np.asarray(p_TQ, float)
+        self._pushes = list(pushes)
+        self._p_TQs = [np.asarray(p, float) for p in p_TQs]
         self._state_port = self.DeclareVectorInputPort("state",
                                                        plant.num_multibody_states())
         self._ground_port = self.DeclareVectorInputPort("ground_reaction", 6)
@@ -210,11 +214,15 @@ class _Overlay(LeafSystem):
         cop = self._ground_port.Eval(context)[GR_COP]
         if math.isfinite(cop):
             m.SetTransform("overlay/cop", RigidTransform([cop, 0.15, 0.06]))
-        f = self._push.force_W(context.get_time())
-        active = bool(np.linalg.norm(f) > 0)
+        t = context.get_time()
+        acting = [(f, p_TQ) for f, p_TQ in ((s.force_W(t), p_TQ) for s, p_TQ in
+                                             zip(self._pushes, self._p_TQs))
+                  if np.linalg.norm(f) > 0]
+        active = bool(acting)
         m.SetProperty("overlay/push", "visible", active)
         if active:
-            p_WQ = self._trunk.EvalPoseInWorld(pc) @ self._p_TQ
+            f, p_TQ = acting[0]
+            p_WQ = self._trunk.EvalPoseInWorld(pc) @ p_TQ
             d = f / np.linalg.norm(f)
             # Cylinder's axis (z) along the push, its far end at the application point.
             R = RotationMatrix.MakeFromOneVector(d, 2)
@@ -327,6 +335,7 @@ class WholeBodySimulation:
     scenario: Scenario
     initial_positions: np.ndarray
     visualizer: Optional[MeshcatVisualizer] = None
+    sensing_delay: Optional[DiscreteTimeDelay] = None
 
 
 def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
@@ -355,6 +364,9 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     Returns:
         The Diagram and handles. Its default context stands the humanoid still
         (StandingPosition: CoM above mid-foot, 0.067 m in front of the ankles).
+        `scenario.plant_perturbation`'s ground friction and sensing delay are built
+        in (the delay, `sensing_delay`, starts full of the default state); its mass
+        and CoM changes are context parameters, set by ApplyPlantPerturbation.
     """
     require(finite_number(plant_time_step_s) and plant_time_step_s > 0,
             "plant_time_step_s", plant_time_step_s, "a finite number of seconds > 0")
@@ -363,7 +375,9 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     plant, scene_graph = AddMultibodyPlant(HumanoidPlantConfig(plant_time_step_s),
                                            builder)
     plant.set_name("plant")
-    AddHumanoid(plant, parameters=HumanoidParameters(body=b))
+    perturbation = scenario.plant_perturbation
+    AddHumanoid(plant, parameters=HumanoidParameters(
+        body=b, ground_friction=perturbation.ground_friction))
     plant.Finalize()
     plant_step = plant.time_step()
     if controller_period_s is None:
@@ -384,8 +398,10 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     ankle_height = float(-plant.GetFrameByName(HumanoidNames.SOLES[0])
                          .GetFixedPoseInBodyFrame().translation()[2])
     trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
-    push_height = p_WC[2] if scenario.push.height_m is None else scenario.push.height_m
-    p_TQ = trunk.EvalPoseInWorld(context).inverse() @ np.array([p_WC[0], 0.0, push_height])
+    X_TW = trunk.EvalPoseInWorld(context).inverse()
+    # Each push's application point on the trunk: at the CoM, or at its height.
+    p_TQs = [X_TW @ np.array([p_WC[0], 0.0, p_WC[2] if p.height_m is None else p.height_m])
+             for p in scenario.pushes()]
 
     estimator = builder.AddNamedSystem("estimator", HumanoidStateEstimator(plant))
     planner = builder.AddNamedSystem("planner", BalanceMpcPlanner(
@@ -397,13 +413,34 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         plant, parameters=controller_parameters, nominal_positions=q0,
         update_period_s=controller_period_s, update_offset_s=0.5 * plant_step,
         trunk_pitch_limits_rad=(b.theta_min_rad, b.theta_max_rad)))
-    push = builder.AddNamedSystem("push", PushSource(
-        scenario.push, b.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQ,
-        gravity_mps2=b.gravity_mps2))
+    sources = [builder.AddNamedSystem("push" if k == 0 else f"push_{k}", PushSource(
+        p, b.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQs[k],
+        gravity_mps2=b.gravity_mps2)) for k, p in enumerate(scenario.pushes())]
+    push = sources[0]
+    push_force, push_spatial = (push.get_force_output_port(),
+                                push.get_spatial_forces_output_port())
+    if len(sources) > 1:  # the pushes' forces summed, their spatial forces listed
+        total = builder.AddNamedSystem("push_sum", Adder(len(sources), 3))
+        mux = builder.AddNamedSystem("push_spatial_forces",
+                                     ExternallyAppliedSpatialForceMultiplexer(len(sources)))
+        for k, source in enumerate(sources):
+            builder.Connect(source.get_force_output_port(), total.get_input_port(k))
+            builder.Connect(source.get_spatial_forces_output_port(), mux.get_input_port(k))
+        push_force, push_spatial = total.get_output_port(), mux.get_output_port()
     ground = builder.AddNamedSystem("ground_reaction", _GroundReaction(plant))
     plan_logger = builder.AddNamedSystem("plan_logger", PlanLogger(scenario.mpc.period_s))
 
-    builder.Connect(plant.get_state_output_port(), estimator.get_state_input_port())
+    # What the estimator and the controller read: the plant's state, or that state
+    # sensing_delay_ticks control periods ago.
+    sensed_state = plant.get_state_output_port()
+    delay = None
+    if perturbation.sensing_delay_ticks:
+        delay = builder.AddNamedSystem("sensing_delay", DiscreteTimeDelay(
+            controller_period_s, perturbation.sensing_delay_ticks,
+            plant.num_multibody_states()))
+        builder.Connect(plant.get_state_output_port(), delay.get_input_port())
+        sensed_state = delay.get_output_port()
+    builder.Connect(sensed_state, estimator.get_state_input_port())
     builder.Connect(plant.get_contact_results_output_port(),
                     estimator.get_contact_results_input_port())
     builder.Connect(plant.get_contact_results_output_port(),
@@ -429,7 +466,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     builder.Connect(feet.get_feet_state_output_port(), planner.get_feet_state_input_port())
     builder.Connect(planner.get_plan_output_port(), feet.get_plan_input_port())
     builder.Connect(planner.get_plan_output_port(), plan_logger.get_plan_input_port())
-    builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
+    builder.Connect(sensed_state, controller.get_state_input_port())
     builder.Connect(planner.get_com_reference_output_port(),
                     controller.get_com_reference_input_port())
     builder.Connect(planner.get_trunk_reference_output_port(),
@@ -443,8 +480,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
                     feet.get_measured_feet_state_input_port())
     builder.Connect(controller.get_actuation_output_port(),
                     plant.get_actuation_input_port())
-    builder.Connect(push.get_spatial_forces_output_port(),
-                    plant.get_applied_spatial_force_input_port())
+    builder.Connect(push_spatial, plant.get_applied_spatial_force_input_port())
 
     log_ports = {
         "com": estimator.get_com_state_output_port(),
@@ -458,7 +494,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
         "hip_torque_plan": planner.get_trunk_torque_reference_output_port(),
         "ground_reaction": ground.get_ground_reaction_output_port(),
         "actuation": controller.get_actuation_output_port(),
-        "push_force": push.get_force_output_port(),
+        "push_force": push_force,
         "state": plant.get_state_output_port(),
     }
     loggers = {}
@@ -470,7 +506,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
                                                     MeshcatVisualizerParams())
-        overlay = builder.AddNamedSystem("overlay", _Overlay(meshcat, plant, push, p_TQ,
+        overlay = builder.AddNamedSystem("overlay", _Overlay(meshcat, plant, sources, p_TQs,
                                                              1 / 32))
         builder.Connect(plant.get_state_output_port(), overlay.get_state_input_port())
         builder.Connect(ground.get_ground_reaction_output_port(),
@@ -479,7 +515,32 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     diagram.set_name("whole_body_push_recovery")
     return WholeBodySimulation(diagram, plant, scene_graph, planner, feet, controller,
                                estimator, push, ground, plan_logger, loggers, scenario,
-                               q0, visualizer)
+                               q0, visualizer, delay)
+
+
+def ApplyPlantPerturbation(sim: WholeBodySimulation, root: Context) -> None:
+    """Sets the mass and trunk-CoM changes of `sim.scenario.plant_perturbation` in the
+    plant's parameters of `root` (the Diagram's context), and fills the sensing delay
+    with the plant's state in it. The controller and the estimator keep the nominal
+    model: they evaluate the plant on contexts of their own, made from its defaults.
+    """
+    p = sim.scenario.plant_perturbation
+    plant_context = sim.plant.GetMyMutableContextFromRoot(root)
+    instance = sim.plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
+    if p.mass_fraction:
+        for index in sim.plant.GetBodyIndices(instance):
+            body = sim.plant.get_body(index)
+            body.SetMass(plant_context,
+                         body.get_mass(plant_context) * (1 + p.mass_fraction))
+    if p.trunk_com_fraction:
+        trunk = sim.plant.GetBodyByName(HumanoidNames.TRUNK)
+        trunk.SetCenterOfMassInBodyFrame(plant_context, (1 + p.trunk_com_fraction)
+                                         * trunk.CalcCenterOfMassInBodyFrame(plant_context))
+    if sim.sensing_delay is not None:
+        x = sim.plant.GetPositionsAndVelocities(plant_context)
+        delay_context = sim.sensing_delay.GetMyMutableContextFromRoot(root)
+        state = delay_context.get_mutable_discrete_state(0)
+        state.SetFromVector(np.tile(x, state.size() // len(x)))
 
 
 @dataclass
@@ -599,9 +660,8 @@ class _FallMonitor:
         self._instance = self._trunk.model_instance()
         self._stop_at_rest_s = stop_at_rest_s
         self._rest_since: Optional[float] = None
-        p = sim.scenario.push
-        pushed = p.magnitude_body_weights > 0
-        self._quiet_after_s = p.start_time_s + p.duration_s if pushed else 0.0
+        pushed = any(p.magnitude_body_weights > 0 for p in sim.scenario.pushes())
+        self._quiet_after_s = sim.scenario.last_push_end_s() if pushed else 0.0
 
     def __call__(self, root_context) -> EventStatus:
         s = self.sim
@@ -835,6 +895,7 @@ def simulate_whole_body(scenario: Scenario, *,
     sim.plant.SetPositions(plant_context, sim.initial_positions)
     sim.plant.SetVelocities(plant_context, InitialVelocities(
         sim.plant, sim.initial_positions, scenario.initial_com_velocity_mps))
+    ApplyPlantPerturbation(sim, root)
     monitor = _FallMonitor(sim, stop_at_rest_s)
     simulator.set_monitor(monitor)
     if sim.visualizer is not None:
