@@ -10,8 +10,9 @@
 forward for 0.05 s at the CoM, on the whole-body humanoid in Drake's contact physics;
 `--model reduced` for the paper's own LIP + flywheel) and writes into DIR:
 summary.json, verdict.txt, log.csv, recovery.png (Fig 5-style plots) and replay.html
-(a self-contained Meshcat replay). Its exit status is 0 for a recovery and 1 for a
-fall. `figures` regenerates the paper's Figures 1, 2, 3 and 5 as PNG files with
+(a self-contained Meshcat replay). Its exit status is 0 for a recovery, 1 for a
+fall and 2 for an error (a one-line message; after a traceback only for a bug).
+`figures` regenerates the paper's Figures 1, 2, 3 and 5 as PNG files with
 DIR/figures.json.
 """
 
@@ -24,13 +25,13 @@ import json
 import logging
 import os
 import sys
+import traceback
 from typing import List, Optional
 
 import numpy as np
-import yaml
 
-from balance_mpc.diagrams.scenario import Scenario, load_scenario
-from balance_mpc.models.errors import BalanceMpcError
+from balance_mpc.diagrams.scenario import Scenario, load_scenario, read_scenario_keys
+from balance_mpc.models.errors import BalanceMpcError, ParameterError
 
 
 def _progress(t: float, total: float) -> None:
@@ -57,6 +58,26 @@ def write_log_csv(path: str, result) -> None:
         w.writerows(rows.tolist())
 
 
+def make_output_dir(path: str, field: str = "output_dir") -> None:
+    """Makes the folder `path` (and its parents) unless it exists.
+
+    Raises:
+        ParameterError: naming `field`, when `path` is a file, lies under one, or
+            cannot be made.
+    """
+    try:
+        os.makedirs(path, exist_ok=True)
+    except FileExistsError:
+        raise ParameterError(f"{field} {path!r} is a file: it must be a folder, or a "
+                             "path where one can be made") from None
+    except NotADirectoryError:
+        raise ParameterError(f"{field} {path!r} lies under a file: it must be a folder, "
+                             "or a path where one can be made") from None
+    except OSError as e:
+        raise ParameterError(f"{field} {path!r}: the folder cannot be made: "
+                             f"{e.strerror}") from None
+
+
 def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
              meshcat=None, humanoid_replay: bool = False) -> dict:
     """Runs one push-recovery scenario and writes its outputs into `output_dir`.
@@ -75,6 +96,9 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
 
     Returns:
         The summary (the content of summary.json).
+
+    Raises:
+        ParameterError: when `output_dir` is a file or lies under one.
     """
     from pydrake.geometry import Meshcat
 
@@ -82,7 +106,7 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     from balance_mpc.diagrams.reduced_model import simulate_reduced
     from balance_mpc.diagrams.replay import record_reduced_replay
 
-    os.makedirs(output_dir, exist_ok=True)
+    make_output_dir(output_dir)
     replay = "replay.html"
     try:
         meshcat = meshcat or Meshcat()
@@ -176,8 +200,7 @@ def _default_model(args) -> str:
     else the reduced model for --humanoid-replay (its IK replay shows that model's
     motion), else the whole-body humanoid (the main job: Fig 4 in contact)."""
     if args.scenario:
-        with open(args.scenario, encoding="utf-8") as f:
-            keys = yaml.safe_load(f) or {}
+        keys = read_scenario_keys(args.scenario)
         if "model" in keys:
             return keys["model"]
     return "reduced" if args.humanoid_replay else "whole_body"
@@ -246,12 +269,16 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.ERROR, format="%(name)s: %(message)s")
     try:
+        make_output_dir(args.out, "--out")
         if args.command == "push":
             scenario = _scenario_from_args(args)
             live = None
             if args.meshcat:
                 from pydrake.geometry import Meshcat
-                live = Meshcat()
+                try:
+                    live = Meshcat()
+                except RuntimeError as e:  # DRAKE_ALLOW_NETWORK denies Meshcat
+                    raise ParameterError(f"--meshcat: Meshcat cannot start: {e}") from None
                 print(f"live Meshcat at {live.web_url()}")
             summary = run_push(scenario=scenario, output_dir=args.out,
                                progress=None if args.quiet else _progress, meshcat=live,
@@ -271,7 +298,12 @@ def main(argv: Optional[List[str]] = None) -> int:
                                  if not isinstance(vv, dict) or k == "fig3"}))
         return 0
     except BalanceMpcError as e:
-        print(f"balance-mpc: error: {e}", file=sys.stderr)
+        # One line: exit status 1 is kept for "fell", so errors must not look alike.
+        print(f"balance-mpc: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+    except Exception:  # a bug: its traceback, then the status of an error, not of a fall
+        traceback.print_exc()
+        print("balance-mpc: internal error (the traceback above)", file=sys.stderr)
         return 2
 
 

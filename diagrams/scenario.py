@@ -14,6 +14,7 @@ line runs "whole_body" unless the file or --model says otherwise). Example:
 import dataclasses
 import math
 import os
+import re
 import typing
 from dataclasses import dataclass, field
 from typing import Optional
@@ -21,7 +22,7 @@ from typing import Optional
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
-from balance_mpc.models.errors import ParameterError, ScenarioError, require
+from balance_mpc.models.errors import ParameterError, ScenarioError, finite_number, require
 from balance_mpc.models.parameters import (BodyParameters, CostWeights, MpcParameters,
                                            PushParameters)
 
@@ -64,8 +65,8 @@ class Scenario:
                 and math.isfinite(self.initial_com_velocity_mps),
                 "Scenario.initial_com_velocity_mps", self.initial_com_velocity_mps,
                 "a finite number")
-        require(self.rest_speed_mps > 0, "Scenario.rest_speed_mps", self.rest_speed_mps,
-                "> 0")
+        require(finite_number(self.rest_speed_mps) and self.rest_speed_mps > 0,
+                "Scenario.rest_speed_mps", self.rest_speed_mps, "a finite number > 0")
 
 
 def validate(obj, path: str = "") -> None:
@@ -119,25 +120,66 @@ def _type_problem(schema, data, path: str) -> Optional[str]:
     return None
 
 
+class _Yaml12FloatLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, with floats as YAML 1.2 writes them.
+
+    YAML 1.1 (PyYAML) wants a dot and a signed exponent, so it reads `1e6`, `5e-2` and
+    `1.0e0` as strings, where Drake's yaml_load_typed reads them as numbers; the key by
+    key check must see what Drake will load.
+    """
+
+
+_Yaml12FloatLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?$"),
+    list("-+.0123456789"))
+
+
+def _read_text(path: str) -> str:
+    if not os.path.isfile(path):
+        raise ScenarioError(f"{path}: no such scenario file")
+    try:
+        with open(path, encoding="utf-8") as f:
+            return f.read()
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {e.start} is "
+                            f"{e.object[e.start:e.start + 1]!r})") from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot be read: {e.strerror}") from None
+
+
+def _parse(data: Optional[str], where: str) -> dict:
+    try:
+        parsed = yaml.load(data or "{}", Loader=_Yaml12FloatLoader) or {}
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{where}: not valid YAML: {e}") from e
+    if not isinstance(parsed, dict):
+        raise ScenarioError(f"{where}: a scenario must be a mapping of keys, got {parsed!r}")
+    return parsed
+
+
+def read_scenario_keys(path: str) -> dict:
+    """The top-level mapping of a scenario file, its values not checked.
+
+    Raises:
+        ScenarioError: naming the file, when it is missing, unreadable, not UTF-8, not
+            YAML or not a mapping.
+    """
+    return _parse(_read_text(path), path)
+
+
 def load_scenario(path: Optional[str] = None, *, data: Optional[str] = None) -> Scenario:
     """Reads a Scenario from a YAML file (or from YAML text in `data`).
 
     Raises:
         ScenarioError: naming the file and the key that is unknown, of the wrong type,
-            or out of range, and what is allowed.
+            or out of range, and what is allowed; or saying that the file is missing,
+            unreadable, not UTF-8 or not YAML.
     """
     where = path if path is not None else "<scenario text>"
     if path is not None:
-        if not os.path.isfile(path):
-            raise ScenarioError(f"{path}: no such scenario file")
-        with open(path, encoding="utf-8") as f:
-            data = f.read()
-    try:
-        parsed = yaml.safe_load(data or "{}") or {}
-    except yaml.YAMLError as e:
-        raise ScenarioError(f"{where}: not valid YAML: {e}") from e
-    if not isinstance(parsed, dict):
-        raise ScenarioError(f"{where}: a scenario must be a mapping of keys, got {parsed!r}")
+        data = _read_text(path)
+    parsed = _parse(data, where)
     problem = _type_problem(Scenario, parsed, "")
     if problem:
         raise ScenarioError(f"{where}: {problem}")

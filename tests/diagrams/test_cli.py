@@ -107,3 +107,64 @@ def test_humanoid_replay_option(tmp_path, allow_meshcat):
     assert s["humanoid_replay"] == "fig4_snapshots.png, humanoid_replay.html"
     assert (tmp_path / "fig4_snapshots.png").read_bytes()[:4] == b"\x89PNG"
     assert "meshcat" in (tmp_path / "humanoid_replay.html").read_text().lower()
+
+
+def _error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("balance-mpc: error: ")
+    return lines[0]
+
+
+def test_an_out_that_is_a_file_or_under_one_is_an_input_error(tmp_path, capsys):
+    """`--out` naming a file, or a path under a file, exits 2 (not 1, a fall) with one
+    line naming --out and the problem, before any simulation, for both commands."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    for command, out, problem in (("push", a_file, "is a file"),
+                                  ("push", a_file / "sub", "lies under a file"),
+                                  ("figures", a_file, "is a file")):
+        assert main([command, "--out", str(out)] + (["--quiet"] if command == "push"
+                                                     else [])) == 2
+        line = _error_line(capsys)
+        assert "--out" in line and problem in line and str(out) in line
+
+
+def test_a_scenario_file_that_is_not_utf8_is_an_input_error(tmp_path, capsys):
+    """A scenario file in Latin-1 exits 2 with one line naming the file and saying it
+    is not UTF-8."""
+    f = tmp_path / "latin1.yaml"
+    f.write_bytes("name: caf\u00e9\n".encode("latin-1"))
+    assert main(["push", "--out", str(tmp_path / "o"), "--scenario", str(f),
+                 "--quiet"]) == 2
+    line = _error_line(capsys)
+    assert str(f) in line and "not UTF-8" in line
+
+
+def test_meshcat_denied_is_an_input_error(tmp_path, capsys):
+    """`--meshcat` with Drake's network use denied (DRAKE_ALLOW_NETWORK=none) exits 2
+    with one line naming --meshcat and why."""
+    assert os.environ["DRAKE_ALLOW_NETWORK"] == "none"
+    assert main(["push", "--out", str(tmp_path), "--model", "reduced", "--meshcat",
+                 "--quiet", "--duration", "0.2"]) == 2
+    line = _error_line(capsys)
+    assert "--meshcat" in line and "DRAKE_ALLOW_NETWORK" in line
+
+
+def test_numbers_in_yaml_12_form_are_read_as_numbers(tmp_path, capsys):
+    """`1e6`, `5e-2`, `1.0e0` (numbers to YAML 1.2 and to Drake's loader, strings to
+    PyYAML's YAML 1.1) are read as those numbers; a non-finite rest speed (`.inf`) is
+    refused with exit 2 and one line naming the key and the allowed range."""
+    sc = load_scenario(data="duration_s: 1e6\npush: {duration_s: 5e-2, "
+                            "magnitude_body_weights: 1.0e0}\nrest_speed_mps: +2E-2\n")
+    assert sc.duration_s == 1e6 and sc.push.duration_s == 0.05
+    assert sc.push.magnitude_body_weights == 1.0 and sc.rest_speed_mps == 0.02
+    for text in ("rest_speed_mps: .inf\n", "rest_speed_mps: -.inf\n"):
+        f = tmp_path / "inf.yaml"
+        f.write_text(text)
+        assert main(["push", "--out", str(tmp_path / "o"), "--scenario", str(f),
+                     "--quiet"]) == 2
+        line = _error_line(capsys)
+        assert "rest_speed_mps" in line and "a finite number > 0" in line
