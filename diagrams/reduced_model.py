@@ -33,6 +33,13 @@ from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
 
 LOG_PERIOD_S = 0.005
 
+MIN_STEP_S = 1e-12
+"""The integrator's shortest step (s). A push's force switches on and off within
+PushSource's time round-off (1e-9 s) of the window's edges, inside an integration
+step; the error control would shrink the steps there past Drake's floor (1e-14 s) and
+throw for a push of more than about 600 m g. Steps of 1e-12 s instead err by at most
+that force over m times 1e-12 s in the CoM velocity; weaker pushes never need them."""
+
 
 @dataclass
 class ReducedSimulation:
@@ -318,6 +325,8 @@ def simulate_reduced(scenario: Scenario, *,
     integrator = simulator.get_mutable_integrator()
     integrator.set_target_accuracy(1e-9)
     integrator.set_maximum_step_size(LOG_PERIOD_S)
+    integrator.set_requested_minimum_step_size(MIN_STEP_S)
+    integrator.set_throw_on_minimum_step_size_violation(False)
     monitor = _FallMonitor(sim)
     simulator.set_monitor(monitor)
     wall = advance_with_progress(simulator, scenario.duration_s, progress)

@@ -31,6 +31,15 @@ _TIME_ROUND_OFF_S = 1e-9
 window's start counts as in it, within this of its end as after it (s). It is far below
 any time step and far above the round-off of times below 1e6 s."""
 
+MIN_DURATION_S = 1e-7
+"""The shortest push (s), 100 times _TIME_ROUND_OFF_S: its edges are known to within
+that, so its impulse to within 1 %."""
+
+_EDGE_EVENT_REPEAT_S = 3600.0
+"""A LeafSystem's timed events are periodic: each edge's event repeats this long after
+the edge (s), doing nothing. (One event of period duration_s fired 1 / duration_s
+times a second: a push of 1e-7 s never ended.)"""
+
 
 class PushSource(LeafSystem):
     """A push during a time window, for a plant's `applied_spatial_force` input.
@@ -43,15 +52,15 @@ class PushSource(LeafSystem):
             (no torque about Bq), for the plant's `applied_spatial_force` input port.
 
     Timing. The force is a function of time alone, and the window's start and end are
-    declared as events (a periodic event of period `duration_s` and offset
-    `start_time_s`; after the window it keeps firing and does nothing). A variable-step
-    integrator therefore ends a step at each edge of the window and never steps over
-    it. A discrete MultibodyPlant samples its inputs once per step, at the step's start
+    declared as events (two periodic events, offset at the edges, that repeat only an
+    hour later). A variable-step integrator therefore ends a step at each edge of the
+    window and never steps over it; a push must last at least MIN_DURATION_S (1e-7 s).
+    A discrete MultibodyPlant samples its inputs once per step, at the step's start
     time: a step starting in [start, start + duration) applies the whole force for the
     whole step, so the impulse is exactly f_W duration when start and duration are
     multiples of the plant's time step (the default push on a 1 ms plant: 50 steps; on
-    the push-recovery Diagram's 2 ms plant: 25),
-    and within one step's worth otherwise.
+    the push-recovery Diagram's 2 ms plant: 25), and within one step's worth otherwise;
+    with a discrete plant a push must last at least one time step.
 
     Application point. `p_BoBq_B` (m) is the point Bq in body B's frame. By default it
     is the point of B that, in the plant's default context, is at the model's standing
@@ -80,7 +89,8 @@ class PushSource(LeafSystem):
 
         Raises:
             ParameterError: naming the field, for a bad push, mass, gravity, body or
-                point, or a body or point given without a plant.
+                point, a body or point given without a plant, or a push shorter than
+                MIN_DURATION_S or than the time step of a discrete plant.
         """
         super().__init__()
         require(isinstance(push, PushParameters), "push", push, "a PushParameters")
@@ -88,15 +98,18 @@ class PushSource(LeafSystem):
         require(_finite(mass_kg) and mass_kg > 0, "mass_kg", mass_kg, "a finite number > 0")
         require(_finite(gravity_mps2) and gravity_mps2 > 0, "gravity_mps2", gravity_mps2,
                 "a finite number > 0")
+        require(self._push.duration_s >= MIN_DURATION_S, "push.duration_s",
+                self._push.duration_s, f"at least {MIN_DURATION_S:g} s (the push's edges "
+                f"are known to within {_TIME_ROUND_OFF_S:g} s)")
         self._f_W = np.array(self._push.force_N(mass_kg, gravity_mps2))
         self._start_s = self._push.start_time_s
         self._end_s = self._push.start_time_s + self._push.duration_s
 
         self._force_port = self.DeclareVectorOutputPort(
             "force", 3, self._CalcForce, prerequisites_of_calc={self.time_ticket()})
-        self.DeclarePeriodicPublishEvent(period_sec=self._push.duration_s,
-                                         offset_sec=self._start_s,
-                                         publish=self._OnWindowEdge)
+        for edge_s in (self._start_s, self._end_s):
+            self.DeclarePeriodicPublishEvent(period_sec=_EDGE_EVENT_REPEAT_S,
+                                             offset_sec=edge_s, publish=self._OnWindowEdge)
 
         self._spatial_forces_port = None
         self._body_index = None
@@ -108,6 +121,10 @@ class PushSource(LeafSystem):
             return
         require(isinstance(plant, MultibodyPlant) and plant.is_finalized(), "plant", plant,
                 "a finalized MultibodyPlant, or None")
+        require(self._push.duration_s >= plant.time_step(), "push.duration_s",
+                self._push.duration_s, f"at least the plant's time step, "
+                f"{plant.time_step():g} s (a discrete plant applies a push for whole "
+                "steps)")
         self._body_index = _ResolveBody(plant, body_index)
         if p_BoBq_B is None:
             self._p_BoBq_B = _DefaultApplicationPoint(plant, self._body_index,

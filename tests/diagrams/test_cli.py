@@ -168,3 +168,31 @@ def test_numbers_in_yaml_12_form_are_read_as_numbers(tmp_path, capsys):
                      "--quiet"]) == 2
         line = _error_line(capsys)
         assert "rest_speed_mps" in line and "a finite number > 0" in line
+
+
+def test_a_push_too_short_for_the_plant_is_an_input_error(tmp_path, capsys):
+    """A 1e-7 s push ends: on the reduced model (a variable-step integrator) it runs
+    and is recovered (exit 0); on the whole-body humanoid, shorter than its plant's
+    2 ms step, it is refused with exit 2 and one line naming push.duration_s and the
+    least allowed."""
+    assert main(["push", "--out", str(tmp_path / "r"), "--model", "reduced",
+                 "--push-duration", "1e-7", "--duration", "0.5", "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["push", "--out", str(tmp_path / "w"), "--push-duration", "1e-7",
+                 "--quiet"]) == 2
+    line = _error_line(capsys)
+    assert "push.duration_s" in line and "at least the plant's time step, 0.002 s" in line
+
+
+def test_an_absurd_push_on_the_reduced_model_is_a_reported_fall(tmp_path, capsys):
+    """A push of 1e9 N (1.34e6 m g) for 0.05 s on the reduced model is a fall reported
+    as such (exit 1, the verdict on stdout, summary.json written), with no traceback:
+    the CoM leaves the legs' reach within a millisecond of the push."""
+    magnitude = 1e9 / (76.0 * 9.81)
+    assert main(["push", "--out", str(tmp_path), "--model", "reduced", "--magnitude",
+                 f"{magnitude:.6g}", "--quiet"]) == 1
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err
+    assert "fell at t = 0.10" in out.out and "reach of the legs" in out.out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["recovered"] is False and 0.1 <= s["fall_time_s"] < 0.101

@@ -9,6 +9,7 @@ from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, PortDataType
+from pydrake.systems.primitives import Integrator
 
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.humanoid import (
@@ -18,7 +19,7 @@ from balance_mpc.models.humanoid import (
     HumanoidPlantConfig,
 )
 from balance_mpc.models.parameters import GRAVITY, PushParameters
-from balance_mpc.systems.push_source import PushSource
+from balance_mpc.systems.push_source import MIN_DURATION_S, PushSource
 
 MASS = 76.0
 PUSH = PushParameters()               # 1.5 m g forward, from 0.1 s for 0.05 s
@@ -173,6 +174,46 @@ def test_variable_step_integrator_does_not_step_over_the_push():
     simulator.AdvanceTo(0.5)
     v = plant.GetVelocities(plant.GetMyContextFromRoot(simulator.get_context()))
     assert v[3] == pytest.approx(F_PUSH * PUSH.duration_s / 5.0, rel=0.02)
+
+
+def _IntegratePush(push: PushParameters, end_time_s: float):
+    """(impulse x (N s), integration steps taken) of the push's force integrated to
+    `end_time_s` by Drake's variable-step RK3 at the reduced model's accuracy."""
+    builder = DiagramBuilder()
+    source = builder.AddSystem(PushSource(push, MASS))
+    impulse = builder.AddSystem(Integrator(3))
+    builder.Connect(source.get_force_output_port(), impulse.get_input_port())
+    simulator = Simulator(builder.Build())
+    simulator.get_mutable_integrator().set_target_accuracy(1e-9)
+    simulator.AdvanceTo(end_time_s)
+    J = impulse.get_output_port().Eval(impulse.GetMyContextFromRoot(
+        simulator.get_context()))
+    return J[0], simulator.get_num_steps_taken()
+
+
+def test_the_steps_do_not_multiply_as_the_push_shortens():
+    """A push of 1e-7 s (the shortest allowed) under a variable-step integrator gives
+    its impulse within 1e-4, in at most twice the integration steps of the default
+    0.05 s push over the same time (the window's events are at its two edges, not one
+    every duration_s: 1e4 steps in 1 ms)."""
+    short = PushParameters(duration_s=MIN_DURATION_S)
+    end = short.start_time_s + 1e-3
+    J, steps = _IntegratePush(short, end)
+    assert J == pytest.approx(F_PUSH * MIN_DURATION_S, rel=1e-4)
+    assert steps <= 2 * _IntegratePush(PUSH, end)[1]
+
+
+def test_a_push_too_short_to_resolve_is_refused():
+    """A push shorter than 1e-7 s, or than the time step of the discrete plant it
+    pushes, raises ParameterError naming push.duration_s and the least allowed."""
+    with pytest.raises(ParameterError, match=r"push.duration_s .* at least 1e-07 s"):
+        PushSource(PushParameters(duration_s=5e-8), MASS)
+    _, plant, _ = MakeHumanoid()
+    step = plant.time_step()
+    with pytest.raises(ParameterError, match=rf"push.duration_s .* at least the plant's "
+                                             rf"time step, {step:g} s"):
+        PushSource(PushParameters(duration_s=0.5 * step), MASS, plant=plant)
+    PushSource(PushParameters(duration_s=step), MASS, plant=plant)
 
 
 def test_bad_input_raises_parameter_error_naming_the_field():
