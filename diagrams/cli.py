@@ -242,16 +242,32 @@ def main(argv: Optional[List[str]] = None) -> int:
         description="Push recovery with ankle, hip and stepping strategies from one MPC "
                     "scheme (Aftab, Robert, Wieber 2012), on Drake.")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("push", help="simulate one push and write its outputs")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--scenario", help="scenario YAML file (see diagrams/scenarios/)")
-    p.add_argument("--magnitude", type=float, help="push force in body weights (m g)")
-    p.add_argument("--push-duration", type=float, help="how long the push acts (s)")
-    p.add_argument("--direction", choices=["forward", "backward"])
-    p.add_argument("--alpha3", type=float, help="swing-foot weight alpha3 (m/s^2)")
+    default = Scenario()
+    push = default.push
+    p = sub.add_parser(
+        "push", help="simulate one push and write its outputs",
+        description="Simulate one push and write its outputs. Without --scenario it is "
+                    "the paper's Fig 4 push; the options change the scenario's values, "
+                    "and each default below is the built-in scenario's (or a "
+                    "scenario file's value, if it gives one).")
+    p.add_argument("--out", required=True, help="output folder (made if missing)")
+    p.add_argument("--scenario", help="scenario YAML file (see diagrams/scenarios/); "
+                                      "default: the built-in Fig 4 scenario")
+    p.add_argument("--magnitude", type=float, help=(
+        f"push force in body weights (m g); default {push.magnitude_body_weights:g}"))
+    p.add_argument("--push-duration", type=float, help=(
+        f"how long the push acts (s), from t = {push.start_time_s:g} s; default "
+        f"{push.duration_s:g}; on the whole body at least one plant step"))
+    p.add_argument("--direction", choices=["forward", "backward"],
+                   help="default: forward")
+    p.add_argument("--alpha3", type=float, help=(
+        f"swing-foot weight alpha3 (m/s^2); default {default.weights.alpha3:g}, the "
+        "paper's Table I value, which its Fig 4 push uses. The README's examples use "
+        "300, the value of the paper's Fig 1 example (a 0.23 s step)"))
     p.add_argument("--no-swing-penalty", action="store_true",
-                   help="no swing-foot penalty (alpha3 = none)")
-    p.add_argument("--duration", type=float, help="simulated time (s)")
+                   help="no swing-foot penalty (alpha3 = none); default: off")
+    p.add_argument("--duration", type=float,
+                   help=f"simulated time (s); default {default.duration_s:g}")
     p.add_argument("--model", choices=["reduced", "whole_body"],
                    help="the whole-body humanoid in contact, with steps of at least "
                         "0.3 s (default), or the paper's reduced model (the default "
@@ -259,13 +275,14 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "is the default otherwise)")
     p.add_argument("--humanoid-replay", action="store_true",
                    help="reduced model: also show its motion on the humanoid by IK, "
-                        "without physics (Fig 4 snapshots)")
+                        "without physics (Fig 4 snapshots); default: off")
     p.add_argument("--meshcat", action="store_true",
                    help="also serve a live Meshcat (its URL is printed) and wait for "
-                        "Enter at the end")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+                        "Enter at the end; default: off")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar; default: off")
     f = sub.add_parser("figures", help="regenerate the paper's Figures 1, 2, 3, 5")
-    f.add_argument("--out", required=True, help="output folder")
+    f.add_argument("--out", required=True, help="output folder (made if missing)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.ERROR, format="%(name)s: %(message)s")
     try:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -196,3 +197,26 @@ def test_an_absurd_push_on_the_reduced_model_is_a_reported_fall(tmp_path, capsys
     assert "fell at t = 0.10" in out.out and "reach of the legs" in out.out
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["recovered"] is False and 0.1 <= s["fall_time_s"] < 0.101
+
+
+def test_help_shows_every_default(capsys):
+    """`push --help` gives a default for every option, and says that alpha3's, 200, is
+    the paper's Table I value, and why the README's examples use 300 (Fig 1)."""
+    try:
+        main(["push", "--help"])
+    except SystemExit as e:
+        assert e.code == 0
+    text = capsys.readouterr().out
+    options = text[text.index("options:"):]
+    chunks = [c for c in re.split(r"\n  (?=-)", options)[1:]]
+    names = [c.split()[0].rstrip(",") for c in chunks]
+    assert {"--magnitude", "--push-duration", "--direction", "--alpha3",
+            "--duration", "--model", "--scenario"} <= set(names)
+    for name, chunk in zip(names, chunks):
+        if name not in ("-h", "--out"):
+            assert "default" in chunk, chunk
+    alpha3 = " ".join(chunks[names.index("--alpha3")].split())
+    assert "default 200" in alpha3 and "Table I" in alpha3
+    assert "300" in alpha3 and "Fig 1" in alpha3
+    flat = " ".join(text.split())
+    assert "default 1.5" in flat and "default 0.05" in flat
