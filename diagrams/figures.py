@@ -5,7 +5,9 @@ notebooks and tests), `plot_figN()` draws it, and `write_figures(out_dir)` does 
 them, writing PNGs and `figures.json` with our headline numbers beside the paper's.
 
 Slow work (velocity scans, bisections) is shrunk when the environment variable
-BALANCE_MPC_TEST_MODE is set (see `test_mode()`): coarser grids, same assertions.
+BALANCE_MPC_TEST_MODE is set (see `test_mode()`): coarser grids, same assertions. The
+closed-loop runs of a curve share one Diagram (see `simulate_reduced`), and each figure
+reports its progress run by run through an optional `progress(str)` callback.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from balance_mpc.diagrams.reduced_model import ReducedResult, simulate_reduced
+from balance_mpc.diagrams.reduced_model import (MakeReducedModelSimulation, ReducedResult,
+                                                ReducedSimulation, simulate_reduced)
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.parameters import (BodyParameters, CostWeights, MpcParameters,
                                            PushParameters)
@@ -74,10 +77,12 @@ def label(alpha3: Optional[float]) -> str:
 
 def fig1(alphas: Sequence[Optional[float]] = (None, 1000.0, 300.0, 100.0, 10.0), *,
          velocity_mps: float = 1.0, body: Optional[BodyParameters] = None,
-         durations_s: Optional[np.ndarray] = None) -> Fig1:
+         durations_s: Optional[np.ndarray] = None,
+         progress: Optional[Callable[[str], None]] = None) -> Fig1:
     """Fig 1: the optimal cost at t = 0, standing, CoM velocity `velocity_mps`.
 
     All steps of the horizon last the same fixed duration; the first starts now.
+    `progress`, if given, is called with a line per curve.
     """
     body = body or BodyParameters()
     if durations_s is None:
@@ -86,7 +91,9 @@ def fig1(alphas: Sequence[Optional[float]] = (None, 1000.0, 300.0, 100.0, 10.0),
     state = MeasuredState(com=np.array([body.standing_com_from_ankle_m, velocity_mps, 0]),
                           trunk=np.zeros(3), feet=np.zeros((2, 3)))
     costs, argmin = {}, {}
-    for a3 in alphas:
+    for i, a3 in enumerate(alphas):
+        if progress:
+            progress(f"  fig1: alpha3 = {label(a3)} ({i + 1}/{len(alphas)})")
         core = BalanceMpcCore(body, CostWeights(alpha3=a3), MpcParameters())
         c = []
         for d in durations_s:
@@ -99,14 +106,31 @@ def fig1(alphas: Sequence[Optional[float]] = (None, 1000.0, 300.0, 100.0, 10.0),
 
 
 # ---- closed-loop helpers ------------------------------------------------------------
+def velocity_scenario(velocity_mps: float, *, weights: CostWeights, mpc: MpcParameters,
+                      body: Optional[BodyParameters] = None,
+                      duration_s: float = 2.5) -> Scenario:
+    """No push: standing with an initial CoM velocity (m/s) for `duration_s` (s)."""
+    return Scenario(name=f"v{velocity_mps:.3f}", push=_no_push(),
+                    initial_com_velocity_mps=velocity_mps, body=body or BodyParameters(),
+                    weights=weights, mpc=mpc, duration_s=duration_s)
+
+
 def run_velocity(velocity_mps: float, *, weights: CostWeights, mpc: MpcParameters,
-                 body: Optional[BodyParameters] = None,
-                 duration_s: float = 2.5) -> ReducedResult:
-    """A closed-loop reduced-model run from standing with an initial CoM velocity."""
-    sc = Scenario(name=f"v{velocity_mps:.3f}", push=_no_push(),
-                  initial_com_velocity_mps=velocity_mps, body=body or BodyParameters(),
-                  weights=weights, mpc=mpc, duration_s=duration_s)
-    return simulate_reduced(sc)
+                 body: Optional[BodyParameters] = None, duration_s: float = 2.5,
+                 simulation: Optional[ReducedSimulation] = None) -> ReducedResult:
+    """A closed-loop reduced-model run from standing with an initial CoM velocity,
+    on `simulation` if given (see `simulate_reduced`)."""
+    return simulate_reduced(velocity_scenario(velocity_mps, weights=weights, mpc=mpc,
+                                              body=body, duration_s=duration_s),
+                            simulation=simulation)
+
+
+def velocity_simulation(*, weights: CostWeights, mpc: MpcParameters,
+                        body: Optional[BodyParameters] = None,
+                        duration_s: float = 2.5) -> ReducedSimulation:
+    """One Diagram for all the `run_velocity` runs of a curve."""
+    return MakeReducedModelSimulation(velocity_scenario(
+        0.0, weights=weights, mpc=mpc, body=body, duration_s=duration_s))
 
 
 def bisect(predicate: Callable[[float], bool], lo: float, hi: float,
@@ -119,6 +143,23 @@ def bisect(predicate: Callable[[float], bool], lo: float, hi: float,
         else:
             hi = mid
     return 0.5 * (lo + hi)
+
+
+def _reporting(run: Callable[[float], ReducedResult],
+               progress: Optional[Callable[[str], None]], what: str,
+               scan: int) -> Callable[[float], ReducedResult]:
+    """`run`, calling progress() with a line before each run: the first `scan` runs
+    are the velocity scan (k/scan), later ones a bisection."""
+    count = [0]
+
+    def reported(v: float) -> ReducedResult:
+        count[0] += 1
+        if progress:
+            k = count[0]
+            where = f"{k}/{scan}" if k <= scan else f"bisection, run {k - scan}"
+            progress(f"  {what}: v = {v:.4f} m/s ({where})")
+        return run(v)
+    return reported
 
 
 # ---- Fig 2: ankle and hip strategies without stepping -------------------------------
@@ -149,8 +190,10 @@ def _peaks(r: ReducedResult, body: BodyParameters):
 
 
 def fig2(*, body: Optional[BodyParameters] = None,
-         velocities_mps: Optional[np.ndarray] = None) -> Fig2:
-    """Fig 2: closed-loop runs without stepping, with and without the hip strategy."""
+         velocities_mps: Optional[np.ndarray] = None,
+         progress: Optional[Callable[[str], None]] = None) -> Fig2:
+    """Fig 2: closed-loop runs without stepping, with and without the hip strategy.
+    `progress`, if given, is called with a line per run."""
     body = body or BodyParameters()
     w = CostWeights()
     if velocities_mps is None:
@@ -160,9 +203,13 @@ def fig2(*, body: Optional[BodyParameters] = None,
     limits = {}
     for key, hip in (("ankle_only", False), ("ankle_hip", True)):
         mpc = MpcParameters(stepping=False, hip_strategy=hip)
+        sim = velocity_simulation(weights=w, mpc=mpc, body=body)
+        run = _reporting(lambda v: run_velocity(v, weights=w, mpc=mpc, body=body,
+                                                simulation=sim),
+                         progress, f"fig2: {key.replace('_', ' ')}", len(velocities_mps))
         curves = {"recovered": [], "peak_ankle_Nm": [], "peak_hip_Nm": []}
         for v in velocities_mps:
-            r = run_velocity(float(v), weights=w, mpc=mpc, body=body)
+            r = run(float(v))
             a, h = _peaks(r, body)
             curves["recovered"].append(bool(r.recovered))
             curves["peak_ankle_Nm"].append(a)
@@ -172,8 +219,7 @@ def fig2(*, body: Optional[BodyParameters] = None,
         bad = [v for v, rec in zip(velocities_mps, curves["recovered"]) if not rec]
         lo = max(ok) if ok else 0.0
         hi = min([v for v in bad if v > lo], default=lo + 0.5)
-        limits[key] = bisect(lambda v: run_velocity(v, weights=w, mpc=mpc,
-                                                    body=body).recovered, lo, hi, tol)
+        limits[key] = bisect(lambda v: run(v).recovered, lo, hi, tol)
     reach = body.toe_from_ankle_m
     return Fig2(np.asarray(velocities_mps), out["ankle_only"], out["ankle_hip"],
                 limits["ankle_only"], limits["ankle_hip"],
@@ -212,14 +258,16 @@ ONSET_LENGTH_M = 0.01
 def fig3(alphas: Sequence[Optional[float]] = (None, 10.0, 300.0, 1000.0), *,
          body: Optional[BodyParameters] = None,
          velocities_mps: Optional[np.ndarray] = None,
-         step_duration_s: float = 0.3) -> Fig3:
+         step_duration_s: float = 0.3,
+         progress: Optional[Callable[[str], None]] = None) -> Fig3:
     """Fig 3: closed-loop runs with steps of fixed duration, one curve per alpha3.
 
     Run as the paper's experiment: the optimiser alone sets the step length, and every
     step it plans is taken. The product's rule (a step must be >= 2 cm and lower the
     cost by 0.1 %) is switched off: step_threshold_m = step_cost_margin = 0. Lengths
     then grow continuously from zero, and the onset is the first velocity with a step
-    of at least ONSET_LENGTH_M, about what shows on the paper's plot.
+    of at least ONSET_LENGTH_M, about what shows on the paper's plot. `progress`, if
+    given, is called with a line per run.
     """
     body = body or BodyParameters()
     if velocities_mps is None:
@@ -230,14 +278,17 @@ def fig3(alphas: Sequence[Optional[float]] = (None, 10.0, 300.0, 1000.0), *,
     lengths, recovered, onset = {}, {}, {}
     for a3 in alphas:
         w = CostWeights(alpha3=a3)
+        sim = velocity_simulation(weights=w, mpc=mpc, body=body, duration_s=2.0)
+        run = _reporting(lambda v: run_velocity(v, weights=w, mpc=mpc, body=body,
+                                                duration_s=2.0, simulation=sim),
+                         progress, f"fig3: alpha3 = {label(a3)}", len(velocities_mps))
         ls, rs = [], []
         for v in velocities_mps:
-            r = run_velocity(float(v), weights=w, mpc=mpc, body=body, duration_s=2.0)
+            r = run(float(v))
             ls.append(first_step_length(r))
             rs.append(bool(r.recovered))
         lengths[label(a3)], recovered[label(a3)] = ls, rs
-        steps = lambda v: first_step_length(run_velocity(
-            v, weights=w, mpc=mpc, body=body, duration_s=2.0)) >= ONSET_LENGTH_M
+        steps = lambda v: first_step_length(run(v)) >= ONSET_LENGTH_M
         first = next((i for i, l in enumerate(ls) if l >= ONSET_LENGTH_M), None)
         if first is None:
             onset[label(a3)] = math.inf
@@ -303,11 +354,12 @@ def fig5(scenario: Optional[Scenario] = None) -> Fig5:
 
 
 # ---- plots ----------------------------------------------------------------------------
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    return plt
+def _figure(figsize):
+    """A bare matplotlib Figure: it draws with Agg whatever pyplot's backend, and
+    leaves pyplot alone (a notebook keeps its inline backend). Jupyter shows it when it
+    is a cell's value or passed to display()."""
+    from matplotlib.figure import Figure
+    return Figure(figsize=figsize)
 
 
 def _save(fig, path: Optional[str]):
@@ -318,9 +370,24 @@ def _save(fig, path: Optional[str]):
     return fig
 
 
+def _mark_steps(ax, steps) -> None:
+    """A vertical line at each step's lift-off (solid) and touch-down (dashed), blue for
+    the left foot and red for the right, each kind named once in the legend."""
+    named = set()
+    for s in steps:
+        foot = "right" if s.foot else "left"
+        for t, kind, ls in ((s.liftoff_time_s, "lift-off", "-"),
+                            (s.touchdown_time_s, "touch-down", "--")):
+            name = f"{foot} foot {kind}"
+            ax.axvline(t, color="r" if s.foot else "b", lw=0.8, ls=ls,
+                       label=None if name in named else name)
+            named.add(name)
+
+
 def plot_fig1(f: Fig1, path: Optional[str] = None):
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    """Fig 1's curves; written to `path` (PNG) if given. Returns the Figure."""
+    fig = _figure((6, 4))
+    ax = fig.subplots()
     for k, c in f.costs.items():
         ax.plot(f.durations_s, c, label=f"alpha3 = {k}" + (
             f" (min at {f.argmin_s[k]:.3f} s)"))
@@ -333,8 +400,9 @@ def plot_fig1(f: Fig1, path: Optional[str] = None):
 
 
 def plot_fig2(f: Fig2, path: Optional[str] = None):
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    """Fig 2's curves; written to `path` (PNG) if given. Returns the Figure."""
+    fig = _figure((6, 4))
+    ax = fig.subplots()
     v = f.velocities_mps
     for key, style, name in (("ankle_only", "--", "ankle only"),
                              ("ankle_hip", "-", "ankle + hip")):
@@ -357,8 +425,9 @@ def plot_fig2(f: Fig2, path: Optional[str] = None):
 
 
 def plot_fig3(f: Fig3, path: Optional[str] = None):
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    """Fig 3's curves; written to `path` (PNG) if given. Returns the Figure."""
+    fig = _figure((6, 4))
+    ax = fig.subplots()
     for k, ls in f.step_length_m.items():
         ax.plot(f.velocities_mps, ls, "o-", ms=3,
                 label=f"alpha3 = {k} (onset {f.onset_mps[k]:.3f} m/s)")
@@ -377,13 +446,13 @@ def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str
     dashed, when `planner_body` says it planned with another). A whole-body run (a
     result with the plan's references) also shows the plan dashed, and its trunk
     acceleration is the finite difference of the measured trunk rate (the plant does
-    not output it)."""
-    plt = _plt()
+    not output it). Written to `path` (PNG) if given; returns the Figure."""
     body = body or BodyParameters()
     r = f.result
     t = r.times_s
     plan = getattr(r, "cop_plan", None) is not None
-    fig, axs = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    fig = _figure((10, 6))
+    axs = fig.subplots(2, 2, sharex=True)
     ax = axs[0, 0]
     ax.plot(t, r.com[:, 0], "k", label="CoM")
     ax.plot(t, r.cop, "b", label="CoP")
@@ -395,11 +464,9 @@ def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str
     lo = np.where(on, xs, np.inf).min(axis=1) + body.heel_from_ankle_m
     hi = np.where(on, xs, -np.inf).max(axis=1) + body.toe_from_ankle_m
     ax.fill_between(t, lo, hi, color="0.85", label="support polygon")
-    for s in r.steps:
-        ax.axvline(s.liftoff_time_s, color="r" if s.foot else "b", lw=0.8)
-        ax.axvline(s.touchdown_time_s, color="r" if s.foot else "b", lw=0.8, ls="--")
+    _mark_steps(ax, r.steps)
     ax.set_ylabel("x (m)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     axs[1, 0].plot(t, r.com[:, 1], "k")
     if plan:
         axs[1, 0].plot(t, r.com_plan[:, 1], "k--", lw=0.8)
@@ -418,7 +485,7 @@ def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str
     if planner_body is not None and planner_body.theta_max_rad != body.theta_max_rad:
         axs[1, 1].axhline(planner_body.theta_max_rad, color="0.5", ls="--",
                           label="the planner's theta_max")
-        axs[1, 1].legend(fontsize=8)
+    axs[1, 1].legend(fontsize=8)
     axs[1, 1].set_ylabel("trunk angle (rad)")
     for a in axs[1]:
         a.set_xlabel("time (s)")
@@ -451,16 +518,17 @@ def headline(f1: Fig1, f2: Fig2, f3: Fig3, f5: Fig5) -> dict:
 
 
 def write_figures(out_dir: str, *, progress: Callable[[str], None] = print) -> dict:
-    """Regenerates Figs 1, 2, 3, 5 into `out_dir` (PNG) with `figures.json`."""
+    """Regenerates Figs 1, 2, 3, 5 into `out_dir` (PNG) with `figures.json`, calling
+    progress() with a line per figure and per run (or curve) within it."""
     os.makedirs(out_dir, exist_ok=True)
     progress("fig1: cost vs step duration ...")
-    f1 = fig1()
+    f1 = fig1(progress=progress)
     plot_fig1(f1, os.path.join(out_dir, "fig1_cost_vs_duration.png"))
     progress("fig2: ankle and hip strategies (closed loop, bisection) ...")
-    f2 = fig2()
+    f2 = fig2(progress=progress)
     plot_fig2(f2, os.path.join(out_dir, "fig2_ankle_hip.png"))
     progress("fig3: step length vs velocity ...")
-    f3 = fig3()
+    f3 = fig3(progress=progress)
     plot_fig3(f3, os.path.join(out_dir, "fig3_step_length.png"))
     progress("fig5: the Fig 4 push ...")
     f5 = fig5()

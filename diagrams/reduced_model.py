@@ -13,6 +13,7 @@ the paper's simulation. (The whole-body humanoid has to realise them with its jo
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional
@@ -23,6 +24,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.errors import require
 from balance_mpc.models.lip_flywheel import capture_point
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
@@ -309,19 +311,39 @@ def advance_with_progress(simulator: Simulator, duration_s: float,
 
 
 def simulate_reduced(scenario: Scenario, *,
-                     progress: Optional[Callable[[float, float], None]] = None
-                     ) -> ReducedResult:
+                     progress: Optional[Callable[[float, float], None]] = None,
+                     simulation: Optional[ReducedSimulation] = None) -> ReducedResult:
     """Runs the reduced-model simulation of `scenario` to its end or to a fall.
 
     Args:
         scenario: the scenario.
         progress: called as progress(t, duration) about every 0.1 s of simulated time.
+        simulation: a ReducedSimulation to run again instead of building one: made by
+            MakeReducedModelSimulation for a scenario that differs from `scenario` at
+            most in its name and initial_com_velocity_mps. Its plan logger is cleared.
+            A sweep over velocities then keeps one Diagram in memory instead of one
+            per run (a Diagram of Python systems is never freed).
 
     Returns:
         The ReducedResult.
+
+    Raises:
+        ParameterError: when `simulation` was made for another scenario.
     """
-    sim = MakeReducedModelSimulation(scenario)
+    if simulation is None:
+        sim = MakeReducedModelSimulation(scenario)
+    else:
+        sim = simulation
+        require(isinstance(sim, ReducedSimulation) and dataclasses.replace(
+            sim.scenario, name=scenario.name,
+            initial_com_velocity_mps=scenario.initial_com_velocity_mps) == scenario,
+            "simulation", simulation, "a ReducedSimulation made for this scenario, up "
+            "to its name and initial_com_velocity_mps")
+        sim.plan_logger.Clear()
     simulator = Simulator(sim.diagram)
+    sim.plant.SetState(sim.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
+                       [scenario.body.standing_com_from_ankle_m,
+                        scenario.initial_com_velocity_mps, 0.0, 0.0])
     integrator = simulator.get_mutable_integrator()
     integrator.set_target_accuracy(1e-9)
     integrator.set_maximum_step_size(LOG_PERIOD_S)

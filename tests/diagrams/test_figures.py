@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from balance_mpc.diagrams import figures as F
+from balance_mpc.diagrams import reduced_model as R
 
 PAPER = F.PAPER
 
@@ -20,8 +21,24 @@ def fig1():
 
 
 @pytest.fixture(scope="module")
-def fig2():
-    return F.fig2()
+def fig2_run():
+    """Fig 2, with the lines it reported and the number of Diagrams it built."""
+    builds, lines = [], []
+    real = R.MakeReducedModelSimulation
+
+    def counting(*args, **kwargs):
+        builds.append(1)
+        return real(*args, **kwargs)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(R, "MakeReducedModelSimulation", counting)
+        mp.setattr(F, "MakeReducedModelSimulation", counting, raising=False)
+        f = F.fig2(progress=lines.append)
+    return f, lines, len(builds)
+
+
+@pytest.fixture(scope="module")
+def fig2(fig2_run):
+    return fig2_run[0]
 
 
 @pytest.fixture(scope="module")
@@ -127,3 +144,37 @@ def test_figures_json(tmp_path, fig1, fig2, fig3, fig5):
                                      "ankle_hip_limit_mps": 0.55}
     for k in ("fig1", "fig2", "fig3", "fig5"):
         assert k in back["paper"]
+
+
+def test_fig2_reports_each_run_and_builds_one_diagram_per_curve(fig2_run):
+    """Fig 2 reports its progress run by run (a line per velocity of the scan, k/n,
+    then per bisection run), and its closed-loop runs of each curve share one Diagram:
+    2 built for 2 curves (a Diagram of Python systems is never freed, so one per run
+    held 4.3 GB by the end of `balance-mpc figures`)."""
+    f, lines, builds = fig2_run
+    n = len(f.velocities_mps)
+    for curve in ("ankle only", "ankle hip"):
+        mine = [line for line in lines if f"fig2: {curve}: v = " in line]
+        assert [line.split("(")[-1] for line in mine[:n]] == [f"{k}/{n})"
+                                                              for k in range(1, n + 1)]
+        assert len(mine) > n and all("bisection, run" in line for line in mine[n:])
+    assert builds == 2
+
+
+def test_plots_leave_the_backend_alone_and_name_the_step_lines(fig5):
+    """Plotting keeps pyplot's backend (a notebook's inline stays inline): after
+    plot_fig5 it is still the one set before. Fig 5's lift-off (solid) and touch-down
+    (dashed) lines are in its legend, once per foot and kind."""
+    import matplotlib
+    before = matplotlib.get_backend()
+    matplotlib.use("svg")
+    try:
+        fig = F.plot_fig5(fig5)
+        assert matplotlib.get_backend() == "svg"
+    finally:
+        matplotlib.use(before)
+    names = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    feet = {"left" if s.foot == 0 else "right" for s in fig5.result.steps}
+    for foot in feet:
+        assert names.count(f"{foot} foot lift-off") == 1
+        assert names.count(f"{foot} foot touch-down") == 1
