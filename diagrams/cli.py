@@ -295,7 +295,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                 try:
                     live = Meshcat()
                 except RuntimeError as e:  # DRAKE_ALLOW_NETWORK denies Meshcat
-                    raise ParameterError(f"--meshcat: Meshcat cannot start: {e}") from None
+                    raise ParameterError(
+                        f"--meshcat: Meshcat cannot start: {e}") from None
                 print(f"live Meshcat at {live.web_url()}")
             summary = run_push(scenario=scenario, output_dir=args.out,
                                progress=None if args.quiet else _progress, meshcat=live,

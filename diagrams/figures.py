@@ -20,8 +20,8 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from balance_mpc.diagrams.reduced_model import (MakeReducedModelSimulation, ReducedResult,
-                                                ReducedSimulation, simulate_reduced)
+from balance_mpc.diagrams.reduced_model import (
+    MakeReducedModelSimulation, ReducedResult, ReducedSimulation, simulate_reduced)
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.parameters import (BodyParameters, CostWeights, MpcParameters,
                                            PushParameters)

@@ -39,8 +39,8 @@ MIN_STEP_S = 1e-12
 """The integrator's shortest step (s). A push's force switches on and off within
 PushSource's time round-off (1e-9 s) of the window's edges, inside an integration
 step; the error control would shrink the steps there past Drake's floor (1e-14 s) and
-throw for a push of more than about 600 m g. Steps of 1e-12 s instead err by at most
-that force over m times 1e-12 s in the CoM velocity; weaker pushes never need them."""
+throw, for pushes of 1e5 m g and more (3e4 m g did not). A step of 1e-12 s through
+the edge errs by at most the push over m, times 1e-12 s, in the CoM velocity."""
 
 
 @dataclass
@@ -341,9 +341,9 @@ def simulate_reduced(scenario: Scenario, *,
             "to its name and initial_com_velocity_mps")
         sim.plan_logger.Clear()
     simulator = Simulator(sim.diagram)
-    sim.plant.SetState(sim.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
-                       [scenario.body.standing_com_from_ankle_m,
-                        scenario.initial_com_velocity_mps, 0.0, 0.0])
+    plant_context = sim.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    sim.plant.SetState(plant_context, [scenario.body.standing_com_from_ankle_m,
+                                       scenario.initial_com_velocity_mps, 0.0, 0.0])
     integrator = simulator.get_mutable_integrator()
     integrator.set_target_accuracy(1e-9)
     integrator.set_maximum_step_size(LOG_PERIOD_S)
