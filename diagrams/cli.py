@@ -11,8 +11,9 @@
 forward for 0.05 s at the CoM, on the whole-body humanoid in Drake's contact physics;
 `--model reduced` for the paper's own LIP + flywheel) and writes into DIR:
 summary.json, verdict.txt, log.csv, recovery.png (Fig 5-style plots) and replay.html
-(a self-contained Meshcat replay). Its exit status is 0 for a recovery and 1 for a
-fall. `figures` regenerates the paper's Figures 1, 2, 3 and 5 as PNG files with
+(a self-contained Meshcat replay). Its exit status is 0 for a recovery, 1 for a
+fall and 2 for an error (a one-line message; after a traceback only for a bug).
+`figures` regenerates the paper's Figures 1, 2, 3 and 5 as PNG files with
 DIR/figures.json. `map` runs a recovery map (diagrams/recovery_map.py; default spec
 diagrams/maps/default.yaml) and writes its rows, thresholds, plots and per-row scenarios
 into DIR.
@@ -27,13 +28,13 @@ import json
 import logging
 import os
 import sys
+import traceback
 from typing import List, Optional
 
 import numpy as np
-import yaml
 
-from balance_mpc.diagrams.scenario import Scenario, load_scenario
-from balance_mpc.models.errors import BalanceMpcError
+from balance_mpc.diagrams.scenario import Scenario, load_scenario, read_scenario_keys
+from balance_mpc.models.errors import BalanceMpcError, ParameterError
 
 
 def _progress(t: float, total: float) -> None:
@@ -60,6 +61,26 @@ def write_log_csv(path: str, result) -> None:
         w.writerows(rows.tolist())
 
 
+def make_output_dir(path: str, field: str = "output_dir") -> None:
+    """Makes the folder `path` (and its parents) unless it exists.
+
+    Raises:
+        ParameterError: naming `field`, when `path` is a file, lies under one, or
+            cannot be made.
+    """
+    try:
+        os.makedirs(path, exist_ok=True)
+    except FileExistsError:
+        raise ParameterError(f"{field} {path!r} is a file: it must be a folder, or a "
+                             "path where one can be made") from None
+    except NotADirectoryError:
+        raise ParameterError(f"{field} {path!r} lies under a file: it must be a folder, "
+                             "or a path where one can be made") from None
+    except OSError as e:
+        raise ParameterError(f"{field} {path!r}: the folder cannot be made: "
+                             f"{e.strerror}") from None
+
+
 def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
              meshcat=None, humanoid_replay: bool = False) -> dict:
     """Runs one push-recovery scenario and writes its outputs into `output_dir`.
@@ -78,6 +99,9 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
 
     Returns:
         The summary (the content of summary.json).
+
+    Raises:
+        ParameterError: when `output_dir` is a file or lies under one.
     """
     from pydrake.geometry import Meshcat
 
@@ -85,7 +109,7 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
     from balance_mpc.diagrams.reduced_model import simulate_reduced
     from balance_mpc.diagrams.replay import record_reduced_replay
 
-    os.makedirs(output_dir, exist_ok=True)
+    make_output_dir(output_dir)
     replay = "replay.html"
     try:
         meshcat = meshcat or Meshcat()
@@ -179,8 +203,7 @@ def _default_model(args) -> str:
     else the reduced model for --humanoid-replay (its IK replay shows that model's
     motion), else the whole-body humanoid (the main job: Fig 4 in contact)."""
     if args.scenario:
-        with open(args.scenario, encoding="utf-8") as f:
-            keys = yaml.safe_load(f) or {}
+        keys = read_scenario_keys(args.scenario)
         if "model" in keys:
             return keys["model"]
     return "reduced" if args.humanoid_replay else "whole_body"
@@ -239,16 +262,32 @@ def main(argv: Optional[List[str]] = None) -> int:
         description="Push recovery with ankle, hip and stepping strategies from one MPC "
                     "scheme (Aftab, Robert, Wieber 2012), on Drake.")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("push", help="simulate one push and write its outputs")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--scenario", help="scenario YAML file (see diagrams/scenarios/)")
-    p.add_argument("--magnitude", type=float, help="push force in body weights (m g)")
-    p.add_argument("--push-duration", type=float, help="how long the push acts (s)")
-    p.add_argument("--direction", choices=["forward", "backward"])
-    p.add_argument("--alpha3", type=float, help="swing-foot weight alpha3 (m/s^2)")
+    default = Scenario()
+    push = default.push
+    p = sub.add_parser(
+        "push", help="simulate one push and write its outputs",
+        description="Simulate one push and write its outputs. Without --scenario it is "
+                    "the paper's Fig 4 push; the options change the scenario's values, "
+                    "and each default below is the built-in scenario's (or a "
+                    "scenario file's value, if it gives one).")
+    p.add_argument("--out", required=True, help="output folder (made if missing)")
+    p.add_argument("--scenario", help="scenario YAML file (see diagrams/scenarios/); "
+                                      "default: the built-in Fig 4 scenario")
+    p.add_argument("--magnitude", type=float, help=(
+        f"push force in body weights (m g); default {push.magnitude_body_weights:g}"))
+    p.add_argument("--push-duration", type=float, help=(
+        f"how long the push acts (s), from t = {push.start_time_s:g} s; default "
+        f"{push.duration_s:g}; on the whole body at least one plant step"))
+    p.add_argument("--direction", choices=["forward", "backward"],
+                   help="default: forward")
+    p.add_argument("--alpha3", type=float, help=(
+        f"swing-foot weight alpha3 (m/s^2); default {default.weights.alpha3:g}, the "
+        "paper's Table I value, which its Fig 4 push uses. The README's examples use "
+        "300, the value of the paper's Fig 1 example (a 0.23 s step)"))
     p.add_argument("--no-swing-penalty", action="store_true",
-                   help="no swing-foot penalty (alpha3 = none)")
-    p.add_argument("--duration", type=float, help="simulated time (s)")
+                   help="no swing-foot penalty (alpha3 = none); default: off")
+    p.add_argument("--duration", type=float,
+                   help=f"simulated time (s); default {default.duration_s:g}")
     p.add_argument("--model", choices=["reduced", "whole_body"],
                    help="the whole-body humanoid in contact, with steps of at least "
                         "0.3 s (default), or the paper's reduced model (the default "
@@ -256,29 +295,36 @@ def main(argv: Optional[List[str]] = None) -> int:
                         "is the default otherwise)")
     p.add_argument("--humanoid-replay", action="store_true",
                    help="reduced model: also show its motion on the humanoid by IK, "
-                        "without physics (Fig 4 snapshots)")
+                        "without physics (Fig 4 snapshots); default: off")
     p.add_argument("--meshcat", action="store_true",
                    help="also serve a live Meshcat (its URL is printed) and wait for "
-                        "Enter at the end")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+                        "Enter at the end; default: off")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar; default: off")
     f = sub.add_parser("figures", help="regenerate the paper's Figures 1, 2, 3, 5")
-    f.add_argument("--out", required=True, help="output folder")
+    f.add_argument("--out", required=True, help="output folder (made if missing)")
     m = sub.add_parser("map", help="run a recovery map: thresholds per push direction")
-    m.add_argument("--out", required=True, help="output folder")
-    m.add_argument("--spec", help="map spec YAML file (default: diagrams/maps/default.yaml)")
-    m.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    m.add_argument("--out", required=True, help="output folder (made if missing)")
+    m.add_argument("--spec", help="map spec YAML file; default: diagrams/maps/default.yaml")
+    m.add_argument("--workers", type=int, default=1, help="worker processes; default: 1")
     m.add_argument("--engine", choices=["local", "dask"], default="local",
-                   help="local worker processes, or a Dask LocalCluster (map-cluster extra)")
-    m.add_argument("--quiet", action="store_true", help="no progress bar")
+                   help="local worker processes, or a Dask LocalCluster (the map-cluster "
+                        "extra); default: local")
+    m.add_argument("--quiet", action="store_true", help="no progress bar; default: off")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.ERROR, format="%(name)s: %(message)s")
     try:
+        make_output_dir(args.out, "--out")
         if args.command == "push":
             scenario = _scenario_from_args(args)
             live = None
             if args.meshcat:
                 from pydrake.geometry import Meshcat
-                live = Meshcat()
+                try:
+                    live = Meshcat()
+                except RuntimeError as e:  # DRAKE_ALLOW_NETWORK denies Meshcat
+                    raise ParameterError(
+                        f"--meshcat: Meshcat cannot start: {e}") from None
                 print(f"live Meshcat at {live.web_url()}")
             summary = run_push(scenario=scenario, output_dir=args.out,
                                progress=None if args.quiet else _progress, meshcat=live,
@@ -300,7 +346,12 @@ def main(argv: Optional[List[str]] = None) -> int:
                                  if not isinstance(vv, dict) or k == "fig3"}))
         return 0
     except BalanceMpcError as e:
-        print(f"balance-mpc: error: {e}", file=sys.stderr)
+        # One line: exit status 1 is kept for "fell", so errors must not look alike.
+        print(f"balance-mpc: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+    except Exception:  # a bug: its traceback, then the status of an error, not of a fall
+        traceback.print_exc()
+        print("balance-mpc: internal error (the traceback above)", file=sys.stderr)
         return 2
 
 

@@ -13,6 +13,7 @@ the paper's simulation. (The whole-body humanoid has to realise them with its jo
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional
@@ -23,6 +24,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import Adder, LogVectorOutput, VectorLogSink
 
 from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.errors import require
 from balance_mpc.models.lip_flywheel import capture_point
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
@@ -32,6 +34,13 @@ from balance_mpc.systems.push_source import PushSource
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
 
 LOG_PERIOD_S = 0.005
+
+MIN_STEP_S = 1e-12
+"""The integrator's shortest step (s). A push's force switches on and off within
+PushSource's time round-off (1e-9 s) of the window's edges, inside an integration
+step; the error control would shrink the steps there past Drake's floor (1e-14 s) and
+throw, for pushes of 1e5 m g and more (3e4 m g did not). A step of 1e-12 s through
+the edge errs by at most the push over m, times 1e-12 s, in the CoM velocity."""
 
 
 @dataclass
@@ -310,22 +319,44 @@ def advance_with_progress(simulator: Simulator, duration_s: float,
 
 
 def simulate_reduced(scenario: Scenario, *,
-                     progress: Optional[Callable[[float, float], None]] = None
-                     ) -> ReducedResult:
+                     progress: Optional[Callable[[float, float], None]] = None,
+                     simulation: Optional[ReducedSimulation] = None) -> ReducedResult:
     """Runs the reduced-model simulation of `scenario` to its end or to a fall.
 
     Args:
         scenario: the scenario.
         progress: called as progress(t, duration) about every 0.1 s of simulated time.
+        simulation: a ReducedSimulation to run again instead of building one: made by
+            MakeReducedModelSimulation for a scenario that differs from `scenario` at
+            most in its name and initial_com_velocity_mps. Its plan logger is cleared.
+            A sweep over velocities then keeps one Diagram in memory instead of one
+            per run (a Diagram of Python systems is never freed).
 
     Returns:
         The ReducedResult.
+
+    Raises:
+        ParameterError: when `simulation` was made for another scenario.
     """
-    sim = MakeReducedModelSimulation(scenario)
+    if simulation is None:
+        sim = MakeReducedModelSimulation(scenario)
+    else:
+        sim = simulation
+        require(isinstance(sim, ReducedSimulation) and dataclasses.replace(
+            sim.scenario, name=scenario.name,
+            initial_com_velocity_mps=scenario.initial_com_velocity_mps) == scenario,
+            "simulation", simulation, "a ReducedSimulation made for this scenario, up "
+            "to its name and initial_com_velocity_mps")
+        sim.plan_logger.Clear()
     simulator = Simulator(sim.diagram)
+    plant_context = sim.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    sim.plant.SetState(plant_context, [scenario.body.standing_com_from_ankle_m,
+                                       scenario.initial_com_velocity_mps, 0.0, 0.0])
     integrator = simulator.get_mutable_integrator()
     integrator.set_target_accuracy(1e-9)
     integrator.set_maximum_step_size(LOG_PERIOD_S)
+    integrator.set_requested_minimum_step_size(MIN_STEP_S)
+    integrator.set_throw_on_minimum_step_size_violation(False)
     monitor = _FallMonitor(sim)
     simulator.set_monitor(monitor)
     wall = advance_with_progress(simulator, scenario.duration_s, progress)

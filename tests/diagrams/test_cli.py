@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -107,3 +108,115 @@ def test_humanoid_replay_option(tmp_path, allow_meshcat):
     assert s["humanoid_replay"] == "fig4_snapshots.png, humanoid_replay.html"
     assert (tmp_path / "fig4_snapshots.png").read_bytes()[:4] == b"\x89PNG"
     assert "meshcat" in (tmp_path / "humanoid_replay.html").read_text().lower()
+
+
+def _error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("balance-mpc: error: ")
+    return lines[0]
+
+
+def test_an_out_that_is_a_file_or_under_one_is_an_input_error(tmp_path, capsys):
+    """`--out` naming a file, or a path under a file, exits 2 (not 1, a fall) with one
+    line naming --out and the problem, before any simulation, for both commands."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    for command, out, problem in (("push", a_file, "is a file"),
+                                  ("push", a_file / "sub", "lies under a file"),
+                                  ("figures", a_file, "is a file")):
+        assert main([command, "--out", str(out)] + (["--quiet"] if command == "push"
+                                                     else [])) == 2
+        line = _error_line(capsys)
+        assert "--out" in line and problem in line and str(out) in line
+
+
+def test_a_scenario_file_that_is_not_utf8_is_an_input_error(tmp_path, capsys):
+    """A scenario file in Latin-1 exits 2 with one line naming the file and saying it
+    is not UTF-8."""
+    f = tmp_path / "latin1.yaml"
+    f.write_bytes("name: caf\u00e9\n".encode("latin-1"))
+    assert main(["push", "--out", str(tmp_path / "o"), "--scenario", str(f),
+                 "--quiet"]) == 2
+    line = _error_line(capsys)
+    assert str(f) in line and "not UTF-8" in line
+
+
+def test_meshcat_denied_is_an_input_error(tmp_path, capsys):
+    """`--meshcat` with Drake's network use denied (DRAKE_ALLOW_NETWORK=none) exits 2
+    with one line naming --meshcat and why."""
+    assert os.environ["DRAKE_ALLOW_NETWORK"] == "none"
+    assert main(["push", "--out", str(tmp_path), "--model", "reduced", "--meshcat",
+                 "--quiet", "--duration", "0.2"]) == 2
+    line = _error_line(capsys)
+    assert "--meshcat" in line and "DRAKE_ALLOW_NETWORK" in line
+
+
+def test_numbers_in_yaml_12_form_are_read_as_numbers(tmp_path, capsys):
+    """`1e6`, `5e-2`, `1.0e0` (numbers to YAML 1.2 and to Drake's loader, strings to
+    PyYAML's YAML 1.1) are read as those numbers; a non-finite rest speed (`.inf`) is
+    refused with exit 2 and one line naming the key and the allowed range."""
+    sc = load_scenario(data="duration_s: 1e6\npush: {duration_s: 5e-2, "
+                            "magnitude_body_weights: 1.0e0}\nrest_speed_mps: +2E-2\n")
+    assert sc.duration_s == 1e6 and sc.push.duration_s == 0.05
+    assert sc.push.magnitude_body_weights == 1.0 and sc.rest_speed_mps == 0.02
+    for text in ("rest_speed_mps: .inf\n", "rest_speed_mps: -.inf\n"):
+        f = tmp_path / "inf.yaml"
+        f.write_text(text)
+        assert main(["push", "--out", str(tmp_path / "o"), "--scenario", str(f),
+                     "--quiet"]) == 2
+        line = _error_line(capsys)
+        assert "rest_speed_mps" in line and "a finite number > 0" in line
+
+
+def test_a_push_too_short_for_the_plant_is_an_input_error(tmp_path, capsys):
+    """A 1e-7 s push ends: on the reduced model (a variable-step integrator) it runs
+    and is recovered (exit 0); on the whole-body humanoid, shorter than its plant's
+    2 ms step, it is refused with exit 2 and one line naming push.duration_s and the
+    least allowed."""
+    assert main(["push", "--out", str(tmp_path / "r"), "--model", "reduced",
+                 "--push-duration", "1e-7", "--duration", "0.5", "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["push", "--out", str(tmp_path / "w"), "--push-duration", "1e-7",
+                 "--quiet"]) == 2
+    line = _error_line(capsys)
+    assert "push.duration_s" in line and "at least the plant's time step, 0.002 s" in line
+
+
+def test_an_absurd_push_on_the_reduced_model_is_a_reported_fall(tmp_path, capsys):
+    """A push of 1e9 N (1.34e6 m g) for 0.05 s on the reduced model is a fall reported
+    as such (exit 1, the verdict on stdout, summary.json written), with no traceback:
+    the CoM leaves the legs' reach within a millisecond of the push."""
+    magnitude = 1e9 / (76.0 * 9.81)
+    assert main(["push", "--out", str(tmp_path), "--model", "reduced", "--magnitude",
+                 f"{magnitude:.6g}", "--quiet"]) == 1
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err
+    assert "fell at t = 0.10" in out.out and "reach of the legs" in out.out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["recovered"] is False and 0.1 <= s["fall_time_s"] < 0.101
+
+
+def test_help_shows_every_default(capsys):
+    """`push --help` gives a default for every option, and says that alpha3's, 200, is
+    the paper's Table I value, and why the README's examples use 300 (Fig 1)."""
+    try:
+        main(["push", "--help"])
+    except SystemExit as e:
+        assert e.code == 0
+    text = capsys.readouterr().out
+    options = text[text.index("options:"):]
+    chunks = [c for c in re.split(r"\n  (?=-)", options)[1:]]
+    names = [c.split()[0].rstrip(",") for c in chunks]
+    assert {"--magnitude", "--push-duration", "--direction", "--alpha3",
+            "--duration", "--model", "--scenario"} <= set(names)
+    for name, chunk in zip(names, chunks):
+        if name not in ("-h", "--out"):
+            assert "default" in chunk, chunk
+    alpha3 = " ".join(chunks[names.index("--alpha3")].split())
+    assert "default 200" in alpha3 and "Table I" in alpha3
+    assert "300" in alpha3 and "Fig 1" in alpha3
+    flat = " ".join(text.split())
+    assert "default 1.5" in flat and "default 0.05" in flat
