@@ -5,7 +5,10 @@ engine or the number of workers.
 
 Worker processes are started with multiprocessing's "spawn" context: pydrake and fork
 do not mix (a forked child inherits the parent's threads' locks), and each worker builds
-its own Diagrams (they do not pickle).
+its own Diagrams (they do not pickle). A Diagram of Python systems is not freed when
+dropped (pydrake keeps each system's bound callbacks alive: about 25-30 MB a run), so a
+worker process is replaced after RUNS_PER_WORKER runs, and a map of more runs than that
+runs in a worker process even with one worker.
 """
 
 from __future__ import annotations
@@ -18,19 +21,18 @@ from balance_mpc.diagrams.map_runs import MapRun, run_one
 from balance_mpc.models.errors import ParameterError, require
 
 ENGINES = ("local", "dask")
+RUNS_PER_WORKER = 20  # runs a worker process simulates before it is replaced
 
 
 class LocalEngine:
-    """Runs in this process (workers = 1) or in a pool of spawned worker processes."""
+    """Runs in this process (one worker, at most RUNS_PER_WORKER runs) or in a pool of
+    spawned worker processes, each replaced after RUNS_PER_WORKER runs."""
 
     def __init__(self, workers: int):
         self._workers = workers
         self._pool: Optional[ProcessPoolExecutor] = None
 
     def __enter__(self) -> "LocalEngine":
-        if self._workers > 1:
-            self._pool = ProcessPoolExecutor(
-                max_workers=self._workers, mp_context=multiprocessing.get_context("spawn"))
         return self
 
     def __exit__(self, *exc) -> None:
@@ -39,12 +41,16 @@ class LocalEngine:
 
     def run(self, runs: List[MapRun], tick: Callable[[int], None]) -> List[Dict]:
         """The rows of `runs`, in their order; tick(done) after each."""
-        if self._pool is None:
+        if self._pool is None and self._workers == 1 and len(runs) <= RUNS_PER_WORKER:
             rows = []
             for run in runs:
                 rows.append(run_one(run))
                 tick(len(rows))
             return rows
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=self._workers, mp_context=multiprocessing.get_context("spawn"),
+                max_tasks_per_child=RUNS_PER_WORKER)
         futures = {self._pool.submit(run_one, run): k for k, run in enumerate(runs)}
         out: List[Optional[Dict]] = [None] * len(runs)
         for done, f in enumerate(as_completed(futures), 1):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from balance_mpc.diagrams import cli
+from balance_mpc.diagrams import cli, map_engines
 from balance_mpc.diagrams.map_outcome import (contact_point_motion, foot_moves,
                                               loaded_path_m)
 from balance_mpc.diagrams.map_runs import (GROUP_FIELDS, bisection_round, expand_grid,
@@ -175,11 +175,13 @@ def test_a_foot_rolling_onto_its_toe_does_not_slip():
     assert abs(loaded_path_m(dx, loads, 37.0) - 0.015) < 1e-12
 
 
-def test_one_vs_two_workers_give_byte_identical_files(tmp_path):
+def test_one_vs_two_workers_give_byte_identical_files(tmp_path, monkeypatch):
     """A small reduced-model map's rows.csv, rows.json and thresholds.json are the same
-    bytes run in this process and on two spawned worker processes."""
+    bytes run in this process and on two spawned worker processes, each replaced after
+    every run (the memory bound, RUNS_PER_WORKER, at 1)."""
     spec = load_map_spec(os.path.join(MAPS, "ci_reduced.yaml"))
     run_map(spec, output_dir=str(tmp_path / "w1"), workers=1, progress=None)
+    monkeypatch.setattr(map_engines, "RUNS_PER_WORKER", 1)
     run_map(spec, output_dir=str(tmp_path / "w2"), workers=2, progress=None)
     for name in ("rows.csv", "rows.json", "thresholds.json"):
         assert (tmp_path / "w1" / name).read_bytes() == \
