@@ -310,7 +310,7 @@ class BalanceMpcCore:
         self.stats.qp_solves += 1
         self.stats.clarabel_solves += sol.clarabel_solves
         self.stats.qp_time_s += sol.solve_time_s
-        return Candidate(d1, d2, schedule, qp, sol)
+        return Candidate(d1, d2, qp.schedule, qp, sol)  # build may delay a lift-off
 
     def trunk_bound_unreachable(self, trunk, dt) -> str:
         """Why no trunk motion on the grid `dt` (s) keeps the bounds (13) and (14) from

@@ -28,8 +28,16 @@ Constraints, at every node of the horizon:
     (15) |c - f| <= l_max for every foot on the ground (and for a landing foot at its
          touch-down), (16) |f''| <= the bound, at PEAK_FRACTIONS of every swing,
     (17) the CoP inside the support: the stance foot's sole in single support, the
-         hull of both soles when standing; in the double support that follows a
-         touch-down, the sole of the foot that has just landed.
+         hull of both soles in double support. Each node's CoP lies in the supports
+         of both intervals it joins (their intersection: the stance sole where a foot
+         lifts off or lands), except at a foot-to-foot transfer, where a swing lands
+         as the next lifts off and the two soles have nothing in common.
+
+The CoP is continuous (c'' is: the jerk is piecewise constant), and the measured state
+fixes it at the plan's start. A step from double support whose foot still carries it
+there (`first_liftoff_waits`) lifts off one interval later: the schedule gets a weight
+shift (`mpc_schedule.with_weight_shift`), the QP carries that schedule, and so does
+the plan made from it.
 """
 
 from __future__ import annotations
@@ -44,10 +52,13 @@ import scipy.sparse as sp
 from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_schedule import Schedule
+from balance_mpc.systems.mpc_schedule import Schedule, with_weight_shift
 
 _FOOT_REGULARISATION = 1e-4  # residual weight on step lengths: makes F-bar unique (m^-1)
 _PADDING_REGULARISATION = 1e-3  # residual weight on padding variables (in no constraint)
+UNLOADED_TOLERANCE_M = 5e-4
+"""A foot lifts off from double support only when the CoP (8) lies in the other sole
+within this (m); else it waits an interval, in which the CoP moves there."""
 LANDING_FREEZE_S = 0.02
 """A swing with less time left than this (s) is landing: its target and touch-down time
 are frozen, so that no re-plan races the swing-foot interpolator at touch-down."""
@@ -286,10 +297,12 @@ class MpcProblem:
     @staticmethod
     def row_layout(n: int, M: int):
         """Fixed row blocks for up to n intervals and M steps: ({name: (start, size)},
-        total rows). Rows: initial 6, dynamics 6 n, CoP 2 n, trunk 2 n, reach 2 n + M,
+        total rows). Rows: initial 6, dynamics 6 n, CoP at the intervals' ends 2 n
+        and starts 2 n, trunk 2 n, reach 2 n + M,
         swing bound |PEAK_FRACTIONS| M, frozen and fixed landing 2, feet order 1."""
         blocks = (("initial_state", 6), ("dynamics", 6 * n), ("cop_rear", n),
-                  ("cop_front", n), ("trunk_angle", n), ("hip_torque", n),
+                  ("cop_front", n), ("cop_rear_start", n), ("cop_front_start", n),
+                  ("trunk_angle", n), ("hip_torque", n),
                   ("leg_reach", 2 * n + M),
                   ("swing_acceleration", len(quintic.PEAK_FRACTIONS) * M),
                   ("landing_frozen", 1), ("landing_fixed", 1), ("feet_order", 1))
@@ -330,6 +343,11 @@ class MpcProblem:
             o, _ = off[name]
             for i in range(n):
                 A[o + i, L.state(i + 1, np.array([0, 2, 5]))] = True
+                A[o + i, feet] = True
+        for name in ("cop_rear_start", "cop_front_start"):
+            o, _ = off[name]
+            for i in range(n):
+                A[o + i, L.state(i, np.array([0, 2, 5]))] = True
                 A[o + i, feet] = True
         o, _ = off["trunk_angle"]
         for i in range(n):
@@ -406,6 +424,23 @@ class MpcProblem:
                                  QpPattern(*self.structural_masks(n_max, M_max)))
         return self._shapes[key]
 
+    def first_liftoff_waits(self, state: MeasuredState, schedule: Schedule) -> bool:
+        """Whether the schedule's first step, taken from double support now, must wait
+        one interval before lifting off: the CoP now (8), which the state fixes, lies
+        outside the stance sole by more than `UNLOADED_TOLERANCE_M`, so the foot to
+        lift still carries it."""
+        if not schedule.steps:
+            return False
+        first = schedule.steps[0]
+        if first.in_progress or first.liftoff_s > 1e-9 or schedule.n < 2:
+            return False
+        kc, kt = cop_coefficients(self.body)
+        z0 = float(state.com[0] - kc * state.com[2] - kt * state.trunk[2])
+        stance_x = float(state.feet[stance_foot_of(first.foot), 0])
+        outside = max(stance_x + self.body.heel_from_ankle_m - z0,
+                      z0 - stance_x - self.body.toe_from_ankle_m)
+        return outside > UNLOADED_TOLERANCE_M
+
     @staticmethod
     def supports(schedule: Schedule, state: MeasuredState, layout: "Layout"):
         """The feet carrying the CoP on each interval, as (column or -1, constant) of
@@ -459,6 +494,8 @@ class MpcProblem:
         cost's P = 2 R'R is summed over the pairs of entries of each residual row.
         """
         b, w, mpc = self.body, self.weights, self.mpc
+        if self.first_liftoff_waits(state, schedule):
+            schedule = with_weight_shift(schedule)
         n, M = schedule.n, len(schedule.steps)
         L = Layout(n, M, self.max_intervals, self.max_steps)
         nx = L.nx
@@ -630,6 +667,33 @@ class MpcProblem:
                      np.concatenate([z_cols.ravel(), edge[has]]),
                      np.concatenate([np.tile(z_vals, n), -np.ones(int(has.sum()))]),
                      lo, hi)
+        # ... and at its start, where the support changes: each node then lies in the
+        # supports of both intervals it joins (their intersection), so that a foot
+        # lifting off at a node carries no CoP there. The first interval's start is
+        # the measured CoP, which no row can move (`first_liftoff_waits` keeps a step
+        # from lifting a loaded foot there). A foot-to-foot transfer at a node (a
+        # swing landing as the next lifts off, with no double support between) has no
+        # common support: there the CoP is constrained at the ends of intervals only,
+        # as in the paper. A start row whose edge is the last interval's would repeat
+        # that interval's end row (a duplicate, which OSQP's polishing does not
+        # survive), and is left out.
+        transfer = np.zeros(n, bool)   # interval i starts with a transfer
+        transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
+                                                   | (consts[1:, 0] != consts[:-1, 0]))
+        z_rows = ix["z_rows"]
+        z_start_cols = L.state(np.repeat(ii, 3), np.tile([0, 2, 5], n))
+        for name, edge, edge_c, lo, hi in (
+                ("cop_rear_start", rear_col, rear_c, rear_c + heel, np.inf),
+                ("cop_front_start", front_col, front_c, -np.inf, front_c + toe)):
+            free = transfer.copy()
+            free[1:] |= (edge[1:] == edge[:-1]) & (edge_c[1:] == edge_c[:-1])
+            free[0] = True
+            keep = ~free[z_rows]
+            has = (edge >= 0) & ~free
+            add_rows(name, n, np.concatenate([z_rows[keep], ii[has]]),
+                     np.concatenate([z_start_cols[keep], edge[has]]),
+                     np.concatenate([np.tile(z_vals, n)[keep], -np.ones(int(has.sum()))]),
+                     np.where(free, -np.inf, lo), np.where(free, np.inf, hi))
         if ordering is not None:
             (fcol, fc), (rcol, rc_) = ordering
             entries = [(c_, v_) for c_, v_ in ((fcol, 1.0), (rcol, -1.0)) if c_ >= 0]

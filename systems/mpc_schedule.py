@@ -3,7 +3,9 @@
 The gait model (section II-B, (19)), in the sagittal plane with two feet:
 
 - The first step of the horizon is either the one in progress (single support, with D1
-  left to go) or one that starts now from double support (lasting D1).
+  left to go) or one that starts now from double support (lasting D1). A step from
+  double support lifts off now, or, while the foot still carries the CoP, one interval
+  later (`with_weight_shift`), its touch-down kept.
 - After it, either the body keeps stepping (`keep_stepping`): the other foot lifts off
   at the touch-down and every later step lasts D2, feet alternating, until the
   horizon's end; so the number of steps follows from the durations and nothing requires
@@ -24,6 +26,7 @@ weighted by interval length (dt_i / T), a quadrature of the paper's sums.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import List, Optional
 
@@ -101,6 +104,44 @@ class Schedule:
         return idx
 
 
+def swing_of_intervals(node_times_s: np.ndarray, steps: List[ScheduledStep]) -> np.ndarray:
+    """(n,) index of the step swinging on each interval of the grid, or -1.
+
+    An interval counts as single support when a swing covers any part of it: its
+    support is then the stance sole over the whole interval (the intersection of the
+    supports it spans), so that a foot never lifts off, nor lands, inside an interval
+    whose CoP it still carries.
+    """
+    t0, t1 = node_times_s[:-1], node_times_s[1:]
+    swing = -np.ones(t0.size, dtype=int)
+    for j, s in enumerate(steps):
+        swing[(t1 > s.liftoff_s + _SNAP) & (t0 < s.touchdown_s - _SNAP)] = j
+    return swing
+
+
+def with_weight_shift(schedule: Schedule) -> Schedule:
+    """The schedule with its first step, taken from double support, lifting off at
+    the first node after the plan's start instead of at the start.
+
+    The CoP is continuous (the jerk is piecewise constant, so c'' is continuous): a
+    foot that carries the CoP now cannot lift off now. The interval before the
+    lift-off is then double support, in which the CoP moves onto the stance sole; the
+    touch-down time, and so the step's duration counted from the plan's start, stay.
+    """
+    first = schedule.steps[0]
+    if first.in_progress or first.liftoff_s > _SNAP:
+        raise AssertionError("only a step from double support starting now waits")
+    liftoff = float(schedule.node_times_s[1])
+    if liftoff >= first.touchdown_s - _SNAP:
+        raise AssertionError("the first interval ends at the touch-down")
+    steps = [dataclasses.replace(first, liftoff_s=liftoff)] + [
+        dataclasses.replace(s) for s in schedule.steps[1:]]
+    return dataclasses.replace(schedule, steps=steps,
+                               swing_of_interval=swing_of_intervals(
+                                   schedule.node_times_s, steps),
+                               touchdown_node=list(schedule.touchdown_node))
+
+
 def build_schedule(*, horizon_intervals: int, period_s: float,
                    first_swing_foot: Optional[int], first_in_progress: bool = False,
                    first_elapsed_s: float = 0.0, d1_s: float = 0.3, d2_s: float = 0.3,
@@ -169,10 +210,6 @@ def build_schedule(*, horizon_intervals: int, period_s: float,
     for a, b in zip(steps[:-1], steps[1:]):
         if not b.in_progress:
             b.liftoff_s = a.touchdown_s
-    mids = 0.5 * (times[:-1] + times[1:])
-    swing = -np.ones(mids.size, dtype=int)
-    for j, s in enumerate(steps):
-        swing[(mids > s.liftoff_s) & (mids < s.touchdown_s)] = j
-    return Schedule(steps, times, swing, touchdown_node,
+    return Schedule(steps, times, swing_of_intervals(times, steps), touchdown_node,
                     keep_stepping=keep_stepping and len(steps) > 1,
                     direction=1 if direction >= 0 else -1)
