@@ -23,6 +23,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.errors import finite_number, require
 from balance_mpc.models.lip_flywheel import capture_point
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
@@ -48,17 +49,24 @@ class ReducedSimulation:
     scenario: Scenario
 
 
-def MakeReducedModelSimulation(scenario: Scenario, meshcat=None) -> ReducedSimulation:
+def MakeReducedModelSimulation(scenario: Scenario, meshcat=None, *,
+                               log_period_s: float = LOG_PERIOD_S) -> ReducedSimulation:
     """Builds the reduced-model push-recovery Diagram for `scenario`.
 
     Args:
         scenario: the scenario (its model field is ignored: this is the reduced model).
         meshcat: unused (the reduced model has no geometry); accepted for symmetry with
             the whole-body builder.
+        log_period_s: the loggers' period (s), > 0.
 
     Returns:
         The Diagram and handles; the initial state is set by `simulate_reduced`.
+
+    Raises:
+        ParameterError: log_period_s is not a finite number > 0.
     """
+    require(finite_number(log_period_s) and log_period_s > 0, "log_period_s",
+            log_period_s, "a finite number > 0 (s)")
     b = scenario.body
     builder = DiagramBuilder()
     x0 = b.standing_com_from_ankle_m
@@ -80,21 +88,18 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None) -> ReducedSimul
     builder.Connect(feet.get_feet_state_output_port(), planner.get_feet_state_input_port())
     builder.Connect(planner.get_plan_output_port(), feet.get_plan_input_port())
     builder.Connect(planner.get_plan_output_port(), plan_logger.get_plan_input_port())
-    loggers = {
-        "com": LogVectorOutput(plant.get_com_state_output_port(), builder, LOG_PERIOD_S),
-        "trunk": LogVectorOutput(plant.get_trunk_state_output_port(), builder,
-                                 LOG_PERIOD_S),
-        "cop": LogVectorOutput(planner.get_cop_reference_output_port(), builder,
-                               LOG_PERIOD_S),
-        "com_reference": LogVectorOutput(planner.get_com_reference_output_port(), builder,
-                                         LOG_PERIOD_S),
-        "hip_torque": LogVectorOutput(planner.get_trunk_torque_reference_output_port(),
-                                      builder, LOG_PERIOD_S),
-        "feet": LogVectorOutput(feet.get_feet_state_output_port(), builder, LOG_PERIOD_S),
-        "ground_force": LogVectorOutput(plant.get_ground_force_output_port(), builder,
-                                        LOG_PERIOD_S),
-        "push_force": LogVectorOutput(push.get_force_output_port(), builder, LOG_PERIOD_S),
+    ports = {
+        "com": plant.get_com_state_output_port(),
+        "trunk": plant.get_trunk_state_output_port(),
+        "cop": planner.get_cop_reference_output_port(),
+        "com_reference": planner.get_com_reference_output_port(),
+        "hip_torque": planner.get_trunk_torque_reference_output_port(),
+        "feet": feet.get_feet_state_output_port(),
+        "ground_force": plant.get_ground_force_output_port(),
+        "push_force": push.get_force_output_port(),
     }
+    loggers = {name: LogVectorOutput(port, builder, log_period_s)
+               for name, port in ports.items()}
     for name, logger in loggers.items():
         logger.set_name(f"log_{name}")
     diagram = builder.Build()
@@ -302,18 +307,19 @@ def advance_with_progress(simulator: Simulator, duration_s: float,
 
 
 def simulate_reduced(scenario: Scenario, *,
-                     progress: Optional[Callable[[float, float], None]] = None
-                     ) -> ReducedResult:
+                     progress: Optional[Callable[[float, float], None]] = None,
+                     log_period_s: float = LOG_PERIOD_S) -> ReducedResult:
     """Runs the reduced-model simulation of `scenario` to its end or to a fall.
 
     Args:
         scenario: the scenario.
         progress: called as progress(t, duration) about every 0.1 s of simulated time.
+        log_period_s: the period of the result's samples (s), > 0.
 
     Returns:
         The ReducedResult.
     """
-    sim = MakeReducedModelSimulation(scenario)
+    sim = MakeReducedModelSimulation(scenario, log_period_s=log_period_s)
     simulator = Simulator(sim.diagram)
     integrator = simulator.get_mutable_integrator()
     integrator.set_target_accuracy(1e-9)

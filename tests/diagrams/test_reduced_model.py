@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
+from balance_mpc.diagrams.figures import test_mode
 from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation, simulate_reduced
 from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.lip_flywheel import capture_point
 from balance_mpc.models.parameters import BodyParameters, PushParameters
 
@@ -92,3 +94,55 @@ def test_huge_push_is_a_reported_fall():
     assert not r.recovered and r.fall_time_s is not None
     assert 0.1 < r.fall_time_s < 3.0 and r.times_s[-1] < 3.0
     assert r.verdict.startswith("fell at t = ")
+
+
+def _support_and_liftoffs(r):
+    """(distance of the CoP outside the support of the feet in contact, per sample;
+    [(time, distance of the CoP outside the remaining sole)] at each lift-off from
+    double support, the CoP taken at the foot's last sample on the ground) (m)."""
+    heel, toe = B.heel_from_ankle_m, B.toe_from_ankle_m
+    on = r.feet[:, [3, 7]] > 0.5
+    x = r.feet[:, [0, 4]]
+    lo = np.where(on, x, np.inf).min(axis=1) + heel
+    hi = np.where(on, x, -np.inf).max(axis=1) + toe
+    outside = np.maximum(lo - r.cop, r.cop - hi)
+    liftoffs = []
+    for foot in (0, 1):
+        other = 1 - foot
+        for k in np.flatnonzero(on[:-1, foot] & ~on[1:, foot] & on[:-1, other]):
+            xo = x[k, other]
+            liftoffs.append((r.times_s[k + 1], max(xo + heel - r.cop[k],
+                                                   r.cop[k] - xo - toe, 0.0)))
+    return outside, liftoffs
+
+
+@pytest.mark.parametrize("magnitude, velocity", [
+    (1.0, 0.0), (1.5, 0.0), (-1.0, 0.0), (-1.5, 0.0), (0.0, -0.4), (0.0, -0.5)])
+def test_cop_stays_in_the_support_of_the_feet_in_contact_every_millisecond(
+        magnitude, velocity):
+    """Sampled every 1 ms (not at the planner's nodes), the CoP the plan applies lies
+    in the support of the feet in contact at that instant within 1 mm, and a foot
+    lifts off only when the CoP lies on the other foot's sole (within 1 mm): forward
+    and backward pushes of 1.0 and 1.5 m g for 0.05 s, and the post-impact CoM
+    velocities -0.4 and -0.5 m/s, after whose backward step the grouping step lifted
+    the foot that carried the CoP. Each run steps and groups its feet."""
+    push = PushParameters(magnitude_body_weights=abs(magnitude),
+                          direction_W=[1.0 if magnitude >= 0 else -1.0, 0.0, 0.0])
+    r = simulate_reduced(Scenario(push=push, initial_com_velocity_mps=velocity,
+                                  duration_s=1.5 if test_mode() else 3.0),
+                         log_period_s=1e-3)
+    assert np.allclose(np.diff(r.times_s), 1e-3)
+    outside, liftoffs = _support_and_liftoffs(r)
+    k = int(np.argmax(outside))
+    assert outside[k] <= 1e-3, f"CoP {1e3 * outside[k]:.2f} mm outside at {r.times_s[k]}"
+    assert len(r.steps) >= 2 and liftoffs  # a step, then the grouping from apart
+    for t, d in liftoffs:
+        assert d <= 1e-3, f"a foot lifted off at {t:.3f} s under a CoP {1e3 * d:.1f} mm" \
+                          " outside the other sole"
+
+
+def test_log_period_is_validated():
+    """A log period that is not a finite number > 0 is refused, naming the field."""
+    for bad in (0.0, -1e-3, float("nan"), "1e-3"):
+        with pytest.raises(ParameterError, match="log_period_s"):
+            MakeReducedModelSimulation(Scenario(), log_period_s=bad)

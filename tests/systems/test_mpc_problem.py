@@ -552,3 +552,46 @@ def test_feet_a_centimetre_and_a_half_apart_are_grouped(budget):
             assert gait.target_m == pytest.approx(x_front, abs=1e-9)
         else:
             assert gait.swing_foot < 0 and not gait.grouping
+
+
+def _grouping_candidate(com):
+    """The grouping step of the right foot (behind, at -0.12 m) onto the left (at 0),
+    solved from `com` at rest in the trunk."""
+    c = converged_core()
+    state = MeasuredState(com=np.asarray(com, float), trunk=np.zeros(3),
+                          feet=np.array([[0.0, 0, 0], [-0.12, 0, 0]]))
+    schedule = c.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT, False,
+                              fixed_landing_m=0.0)
+    cand = c.solve_schedule(state, schedule, 0.3, 0.3)
+    assert cand.solution.success
+    return c, state, cand
+
+
+def test_a_loaded_foot_lifts_off_only_after_the_cop_has_left_it():
+    """The CoP (8) now under the foot that is to step (z = -0.14 m, behind the other
+    foot's heel at -0.067 m, as after a backward step): the step lifts off one
+    interval later, and the plan's CoP, sampled every 1 ms, lies in the hull of both
+    soles before the lift-off and in the stance sole from the lift-off on (within
+    1e-6 m at the nodes, and within 1 mm between them)."""
+    kc = B.com_height_m / B.gravity_mps2
+    com = [-0.04, 0.0, (-0.04 + 0.14) / kc]
+    c, state, cand = _grouping_candidate(com)
+    T = c.mpc.period_s
+    first = cand.schedule.steps[0]
+    assert first.liftoff_s == pytest.approx(T)
+    plan = c.assemble_plan(0.0, cand, state)
+    assert plan.steps[0].liftoff_time_s == pytest.approx(T)
+    heel, toe = B.heel_from_ankle_m, B.toe_from_ankle_m
+    assert plan.cop[0] == pytest.approx(-0.14, abs=1e-9)
+    for t in np.arange(0.0, first.touchdown_s + 1e-9, 1e-3):
+        z = cop(plan.com_at(t), plan.trunk_at(t), B)
+        lo, hi = (-0.12 + heel, toe) if t < T else (heel, toe)
+        tol = 1e-6 if np.isclose(t % T, 0.0, atol=1e-9) else 1e-3
+        assert lo - tol <= z <= hi + tol, (t, z)
+
+
+def test_an_unloaded_foot_lifts_off_now():
+    """The CoP (8) now on the stance sole (z = 0.0 m, the CoM still above it): the
+    step lifts off at the plan's start."""
+    _, _, cand = _grouping_candidate([0.0, 0.0, 0.0])
+    assert cand.schedule.steps[0].liftoff_s == 0.0
