@@ -105,17 +105,17 @@ class Schedule:
 
 
 def swing_of_intervals(node_times_s: np.ndarray, steps: List[ScheduledStep]) -> np.ndarray:
-    """(n,) index of the step swinging on each interval of the grid, or -1.
+    """(n,) index of the step swinging at the mid-point of each interval of the grid,
+    or -1.
 
-    An interval counts as single support when a swing covers any part of it: its
-    support is then the stance sole over the whole interval (the intersection of the
-    supports it spans), so that a foot never lifts off, nor lands, inside an interval
-    whose CoP it still carries.
+    Lift-offs and touch-downs within the horizon are nodes (a touch-down within its
+    last T is treated as beyond it, and the next lift-off with it), so a swing covers
+    whole intervals but for the last one.
     """
-    t0, t1 = node_times_s[:-1], node_times_s[1:]
-    swing = -np.ones(t0.size, dtype=int)
+    mids = 0.5 * (node_times_s[:-1] + node_times_s[1:])
+    swing = -np.ones(mids.size, dtype=int)
     for j, s in enumerate(steps):
-        swing[(t1 > s.liftoff_s + _SNAP) & (t0 < s.touchdown_s - _SNAP)] = j
+        swing[(mids > s.liftoff_s) & (mids < s.touchdown_s)] = j
     return swing
 
 
