@@ -428,11 +428,13 @@ class MpcProblem:
         """Whether the schedule's first step, taken from double support now, must wait
         one interval before lifting off: the CoP now (8), which the state fixes, lies
         outside the stance sole by more than `UNLOADED_TOLERANCE_M`, so the foot to
-        lift still carries it."""
+        lift still carries it. (A step that lands within the first interval cannot
+        wait: it lifts off now.)"""
         if not schedule.steps:
             return False
         first = schedule.steps[0]
-        if first.in_progress or first.liftoff_s > 1e-9 or schedule.n < 2:
+        if first.in_progress or first.liftoff_s > 1e-9 or schedule.n < 2 \
+                or schedule.node_times_s[1] >= first.touchdown_s - 1e-6:
             return False
         kc, kt = cop_coefficients(self.body)
         z0 = float(state.com[0] - kc * state.com[2] - kt * state.trunk[2])

@@ -9,7 +9,7 @@ from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.lip_flywheel import cop
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.mpc_problem import MeasuredState, MpcProblem
 from balance_mpc.systems.mpc_schedule import build_schedule
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
                                       STATUS_UNRECOVERABLE)
@@ -595,3 +595,18 @@ def test_an_unloaded_foot_lifts_off_now():
     step lifts off at the plan's start."""
     _, _, cand = _grouping_candidate([0.0, 0.0, 0.0])
     assert cand.schedule.steps[0].liftoff_s == 0.0
+
+
+def test_a_step_landing_within_the_first_interval_does_not_wait():
+    """A step from double support that lands before the first node (0.1 s on a grid of
+    0.2 s) cannot wait an interval for the CoP to leave its foot: it lifts off now
+    (the same loaded state waits on the default grid)."""
+    kc = B.com_height_m / B.gravity_mps2
+    state = MeasuredState(com=np.array([-0.04, 0.0, (-0.04 + 0.14) / kc]),
+                          trunk=np.zeros(3), feet=np.array([[0.0, 0, 0], [-0.12, 0, 0]]))
+    problem = MpcProblem(B, CostWeights(), MpcParameters())
+    for period, d1, waits in ((0.2, 0.1, False), (0.05, 0.3, True)):
+        schedule = build_schedule(horizon_intervals=5, period_s=period,
+                                  first_swing_foot=RIGHT, d1_s=d1, keep_stepping=False,
+                                  fixed_landing_m=0.0)
+        assert problem.first_liftoff_waits(state, schedule) is waits
