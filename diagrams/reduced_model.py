@@ -24,7 +24,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import Adder, LogVectorOutput, VectorLogSink
 
 from balance_mpc.diagrams.scenario import Scenario
-from balance_mpc.models.errors import require
+from balance_mpc.models.errors import finite_number, require
 from balance_mpc.models.lip_flywheel import capture_point
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
@@ -57,17 +57,24 @@ class ReducedSimulation:
     scenario: Scenario
 
 
-def MakeReducedModelSimulation(scenario: Scenario, meshcat=None) -> ReducedSimulation:
+def MakeReducedModelSimulation(scenario: Scenario, meshcat=None, *,
+                               log_period_s: float = LOG_PERIOD_S) -> ReducedSimulation:
     """Builds the reduced-model push-recovery Diagram for `scenario`.
 
     Args:
         scenario: the scenario (its model field is ignored: this is the reduced model).
         meshcat: unused (the reduced model has no geometry); accepted for symmetry with
             the whole-body builder.
+        log_period_s: the loggers' period (s), > 0.
 
     Returns:
         The Diagram and handles; the initial state is set by `simulate_reduced`.
+
+    Raises:
+        ParameterError: log_period_s is not a finite number > 0.
     """
+    require(finite_number(log_period_s) and log_period_s > 0, "log_period_s",
+            log_period_s, "a finite number > 0 (s)")
     b = scenario.body
     builder = DiagramBuilder()
     x0 = b.standing_com_from_ankle_m
@@ -97,21 +104,18 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None) -> ReducedSimul
     builder.Connect(feet.get_feet_state_output_port(), planner.get_feet_state_input_port())
     builder.Connect(planner.get_plan_output_port(), feet.get_plan_input_port())
     builder.Connect(planner.get_plan_output_port(), plan_logger.get_plan_input_port())
-    loggers = {
-        "com": LogVectorOutput(plant.get_com_state_output_port(), builder, LOG_PERIOD_S),
-        "trunk": LogVectorOutput(plant.get_trunk_state_output_port(), builder,
-                                 LOG_PERIOD_S),
-        "cop": LogVectorOutput(planner.get_cop_reference_output_port(), builder,
-                               LOG_PERIOD_S),
-        "com_reference": LogVectorOutput(planner.get_com_reference_output_port(), builder,
-                                         LOG_PERIOD_S),
-        "hip_torque": LogVectorOutput(planner.get_trunk_torque_reference_output_port(),
-                                      builder, LOG_PERIOD_S),
-        "feet": LogVectorOutput(feet.get_feet_state_output_port(), builder, LOG_PERIOD_S),
-        "ground_force": LogVectorOutput(plant.get_ground_force_output_port(), builder,
-                                        LOG_PERIOD_S),
-        "push_force": LogVectorOutput(push_force, builder, LOG_PERIOD_S),
+    ports = {
+        "com": plant.get_com_state_output_port(),
+        "trunk": plant.get_trunk_state_output_port(),
+        "cop": planner.get_cop_reference_output_port(),
+        "com_reference": planner.get_com_reference_output_port(),
+        "hip_torque": planner.get_trunk_torque_reference_output_port(),
+        "feet": feet.get_feet_state_output_port(),
+        "ground_force": plant.get_ground_force_output_port(),
+        "push_force": push_force,
     }
+    loggers = {name: LogVectorOutput(port, builder, log_period_s)
+               for name, port in ports.items()}
     for name, logger in loggers.items():
         logger.set_name(f"log_{name}")
     diagram = builder.Build()
@@ -320,7 +324,8 @@ def advance_with_progress(simulator: Simulator, duration_s: float,
 
 def simulate_reduced(scenario: Scenario, *,
                      progress: Optional[Callable[[float, float], None]] = None,
-                     simulation: Optional[ReducedSimulation] = None) -> ReducedResult:
+                     simulation: Optional[ReducedSimulation] = None,
+                     log_period_s: float = LOG_PERIOD_S) -> ReducedResult:
     """Runs the reduced-model simulation of `scenario` to its end or to a fall.
 
     Args:
@@ -328,9 +333,11 @@ def simulate_reduced(scenario: Scenario, *,
         progress: called as progress(t, duration) about every 0.1 s of simulated time.
         simulation: a ReducedSimulation to run again instead of building one: made by
             MakeReducedModelSimulation for a scenario that differs from `scenario` at
-            most in its name and initial_com_velocity_mps. Its plan logger is cleared.
-            A sweep over velocities then keeps one Diagram in memory instead of one
-            per run (a Diagram of Python systems is never freed).
+            most in its name and initial_com_velocity_mps. Each run has a new Context,
+            so its logs are its own. A sweep over velocities then keeps one Diagram in
+            memory instead of one per run (a Diagram of Python systems is never freed).
+        log_period_s: the period of the result's samples (s), > 0, for the Diagram
+            built here (a given `simulation` keeps its loggers' period).
 
     Returns:
         The ReducedResult.
@@ -339,7 +346,7 @@ def simulate_reduced(scenario: Scenario, *,
         ParameterError: when `simulation` was made for another scenario.
     """
     if simulation is None:
-        sim = MakeReducedModelSimulation(scenario)
+        sim = MakeReducedModelSimulation(scenario, log_period_s=log_period_s)
     else:
         sim = simulation
         require(isinstance(sim, ReducedSimulation) and dataclasses.replace(
@@ -347,7 +354,6 @@ def simulate_reduced(scenario: Scenario, *,
             initial_com_velocity_mps=scenario.initial_com_velocity_mps) == scenario,
             "simulation", simulation, "a ReducedSimulation made for this scenario, up "
             "to its name and initial_com_velocity_mps")
-        sim.plan_logger.Clear()
     simulator = Simulator(sim.diagram)
     plant_context = sim.plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     sim.plant.SetState(plant_context, [scenario.body.standing_com_from_ankle_m,

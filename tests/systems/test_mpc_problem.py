@@ -9,7 +9,7 @@ from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.lip_flywheel import cop
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.mpc_problem import MeasuredState, MpcProblem
 from balance_mpc.systems.mpc_schedule import build_schedule
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
                                       STATUS_UNRECOVERABLE)
@@ -631,3 +631,61 @@ def test_contact_flags_that_agree_with_the_gait_change_nothing():
     up = c.read_contacts(ds, 0.1, flags(0, 1, x=(0.05, 0.0)))
     assert up.swing_foot == LEFT and up.liftoff_time_s == 0.1 and up.target_m == 0.05
     assert up.touchdown_time_s > 0.1 and up.search is None
+
+
+def _grouping_candidate(com):
+    """The grouping step of the right foot (behind, at -0.12 m) onto the left (at 0),
+    solved from `com` at rest in the trunk."""
+    c = converged_core()
+    state = MeasuredState(com=np.asarray(com, float), trunk=np.zeros(3),
+                          feet=np.array([[0.0, 0, 0], [-0.12, 0, 0]]))
+    schedule = c.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT, False,
+                              fixed_landing_m=0.0)
+    cand = c.solve_schedule(state, schedule, 0.3, 0.3)
+    assert cand.solution.success
+    return c, state, cand
+
+
+def test_a_loaded_foot_lifts_off_only_after_the_cop_has_left_it():
+    """The CoP (8) now under the foot that is to step (z = -0.14 m, behind the other
+    foot's heel at -0.067 m, as after a backward step): the step lifts off one
+    interval later, and the plan's CoP, sampled every 1 ms, lies in the hull of both
+    soles before the lift-off and in the stance sole from the lift-off on (within
+    1e-6 m at the nodes, and within 1 mm between them)."""
+    kc = B.com_height_m / B.gravity_mps2
+    com = [-0.04, 0.0, (-0.04 + 0.14) / kc]
+    c, state, cand = _grouping_candidate(com)
+    T = c.mpc.period_s
+    first = cand.schedule.steps[0]
+    assert first.liftoff_s == pytest.approx(T)
+    plan = c.assemble_plan(0.0, cand, state)
+    assert plan.steps[0].liftoff_time_s == pytest.approx(T)
+    heel, toe = B.heel_from_ankle_m, B.toe_from_ankle_m
+    assert plan.cop[0] == pytest.approx(-0.14, abs=1e-9)
+    for t in np.arange(0.0, first.touchdown_s + 1e-9, 1e-3):
+        z = cop(plan.com_at(t), plan.trunk_at(t), B)
+        lo, hi = (-0.12 + heel, toe) if t < T else (heel, toe)
+        tol = 1e-6 if np.isclose(t % T, 0.0, atol=1e-9) else 1e-3
+        assert lo - tol <= z <= hi + tol, (t, z)
+
+
+def test_an_unloaded_foot_lifts_off_now():
+    """The CoP (8) now on the stance sole (z = 0.0 m, the CoM still above it): the
+    step lifts off at the plan's start."""
+    _, _, cand = _grouping_candidate([0.0, 0.0, 0.0])
+    assert cand.schedule.steps[0].liftoff_s == 0.0
+
+
+def test_a_step_landing_within_the_first_interval_does_not_wait():
+    """A step from double support that lands before the first node (0.1 s on a grid of
+    0.2 s) cannot wait an interval for the CoP to leave its foot: it lifts off now
+    (the same loaded state waits on the default grid)."""
+    kc = B.com_height_m / B.gravity_mps2
+    state = MeasuredState(com=np.array([-0.04, 0.0, (-0.04 + 0.14) / kc]),
+                          trunk=np.zeros(3), feet=np.array([[0.0, 0, 0], [-0.12, 0, 0]]))
+    problem = MpcProblem(B, CostWeights(), MpcParameters())
+    for period, d1, waits in ((0.2, 0.1, False), (0.05, 0.3, True)):
+        schedule = build_schedule(horizon_intervals=5, period_s=period,
+                                  first_swing_foot=RIGHT, d1_s=d1, keep_stepping=False,
+                                  fixed_landing_m=0.0)
+        assert problem.first_liftoff_waits(state, schedule) is waits
