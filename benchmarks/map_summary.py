@@ -54,7 +54,7 @@ def summarize(folder: str) -> None:
                                    "delta_v_mps"))
         by_point[key][r["seed"]] = (r["recovered"], r["recovered_verdict"])
     flips = collections.Counter()
-    for key, seeds in by_point.items():
+    for seeds in by_point.values():
         if -1 not in seeds or len(seeds) == 1:
             continue
         nominal = seeds[-1]

@@ -223,8 +223,8 @@ def main():
     # The converged search's core: one workspace per gait over the whole pattern.
     qcore = BalanceMpcCore(sc.body, sc.weights, converged_mpc)
     for (t, com, trunk, feet, gait, last) in ticks:
-        plan, g = qcore.plan(t, com, trunk, feet, gait, last)
-    for (t, com, trunk, feet, gait, last) in ticks:
+        qcore.plan(t, com, trunk, feet, gait, last)
+    for (t, com, trunk, feet, gait, _) in ticks:
         g = qcore.advance_gait(gait, t)
         f = feet.reshape(2, 4)
         st = MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),

@@ -204,8 +204,8 @@ def fig2(*, body: Optional[BodyParameters] = None,
     for key, hip in (("ankle_only", False), ("ankle_hip", True)):
         mpc = MpcParameters(stepping=False, hip_strategy=hip)
         sim = velocity_simulation(weights=w, mpc=mpc, body=body)
-        run = _reporting(lambda v: run_velocity(v, weights=w, mpc=mpc, body=body,
-                                                simulation=sim),
+        run = _reporting(lambda v, mpc=mpc, sim=sim: run_velocity(
+                             v, weights=w, mpc=mpc, body=body, simulation=sim),
                          progress, f"fig2: {key.replace('_', ' ')}", len(velocities_mps))
         curves = {"recovered": [], "peak_ankle_Nm": [], "peak_hip_Nm": []}
         for v in velocities_mps:
@@ -219,7 +219,7 @@ def fig2(*, body: Optional[BodyParameters] = None,
         bad = [v for v, rec in zip(velocities_mps, curves["recovered"]) if not rec]
         lo = max(ok) if ok else 0.0
         hi = min([v for v in bad if v > lo], default=lo + 0.5)
-        limits[key] = bisect(lambda v: run(v).recovered, lo, hi, tol)
+        limits[key] = bisect(lambda v, run=run: run(v).recovered, lo, hi, tol)
     reach = body.toe_from_ankle_m
     return Fig2(np.asarray(velocities_mps), out["ankle_only"], out["ankle_hip"],
                 limits["ankle_only"], limits["ankle_hip"],
@@ -279,8 +279,8 @@ def fig3(alphas: Sequence[Optional[float]] = (None, 10.0, 300.0, 1000.0), *,
     for a3 in alphas:
         w = CostWeights(alpha3=a3)
         sim = velocity_simulation(weights=w, mpc=mpc, body=body, duration_s=2.0)
-        run = _reporting(lambda v: run_velocity(v, weights=w, mpc=mpc, body=body,
-                                                duration_s=2.0, simulation=sim),
+        run = _reporting(lambda v, w=w, sim=sim: run_velocity(
+                             v, weights=w, mpc=mpc, body=body, duration_s=2.0, simulation=sim),
                          progress, f"fig3: alpha3 = {label(a3)}", len(velocities_mps))
         ls, rs = [], []
         for v in velocities_mps:
@@ -288,14 +288,15 @@ def fig3(alphas: Sequence[Optional[float]] = (None, 10.0, 300.0, 1000.0), *,
             ls.append(first_step_length(r))
             rs.append(bool(r.recovered))
         lengths[label(a3)], recovered[label(a3)] = ls, rs
-        steps = lambda v: first_step_length(run(v)) >= ONSET_LENGTH_M
+        def steps(v, run=run):
+            return first_step_length(run(v)) >= ONSET_LENGTH_M
         first = next((i for i, l in enumerate(ls) if l >= ONSET_LENGTH_M), None)
         if first is None:
             onset[label(a3)] = math.inf
         elif first == 0:
             onset[label(a3)] = float(velocities_mps[0])
         else:
-            onset[label(a3)] = bisect(lambda v: not steps(v), velocities_mps[first - 1],
+            onset[label(a3)] = bisect(lambda v, steps=steps: not steps(v), velocities_mps[first - 1],
                                       velocities_mps[first], tol)
     return Fig3(np.asarray(velocities_mps), lengths, recovered, onset, step_duration_s)
 

@@ -530,7 +530,8 @@ class BalanceMpcCore:
             # Three points h apart around x, shifted inside the bounds at a bound.
             xm = float(np.clip(x - h, lo, hi - 2 * h))
             xc, xp = xm + h, xm + 2 * h
-            args = lambda v: (v, point[1]) if k == 0 else (point[0], v)
+            def args(v, k=k):
+                return (v, point[1]) if k == 0 else (point[0], v)
             fm, fc, fp = value(*args(xm)), value(*args(xc)), value(*args(xp))
             if max(fm, fc, fp) >= _INFEASIBLE_COST:
                 return None

@@ -623,7 +623,7 @@ class _Problem:
         for k, v in _IPOPT_OPTIONS:
             options.SetOption(IpoptSolver.id(), k, v)
         solver = IpoptSolver()
-        for attempt in range(_ATTEMPTS):
+        for attempt in range(_ATTEMPTS):  # noqa: B007 (reported after the loop)
             result = solver.Solve(prog, None, options)
             self.ipopt_solves += 1
             if result.is_success():

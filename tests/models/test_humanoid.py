@@ -101,8 +101,8 @@ def test_foot_geometry_and_collision_shapes(humanoid):
     its heel and toe corners; every body has a collision shape."""
     scene_graph, plant, instance = humanoid
     context = plant.CreateDefaultContext()
-    for foot, ankle, heel, toe in zip(HumanoidNames.FEET, HumanoidNames.ANKLES,
-                                      HumanoidNames.HEELS, HumanoidNames.TOES):
+    for ankle, heel, toe in zip(HumanoidNames.ANKLES, HumanoidNames.HEELS,
+                                HumanoidNames.TOES):
         x_heel = plant.GetFrameByName(heel).CalcPoseInWorld(context).translation()[0]
         x_toe = plant.GetFrameByName(toe).CalcPoseInWorld(context).translation()[0]
         x_ankle = plant.GetJointByName(ankle).frame_on_child().CalcPoseInWorld(

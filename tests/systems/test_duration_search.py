@@ -3,7 +3,6 @@ search driven a few points a tick that ends at the converged search's answer."""
 
 import math
 
-import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 

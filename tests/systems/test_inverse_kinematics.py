@@ -104,7 +104,7 @@ class _Fk:
 
     def feet(self):
         out = []
-        for hip, knee, ankle in self.joints:
+        for _, _, ankle in self.joints:
             out += [*self.joint_point(ankle), self.pitch(ankle.child_body())]
         return np.array(out)
 

@@ -506,14 +506,15 @@ def test_single_support_tick_does_not_let_a_schedule_win_by_default():
         searched = gait.search.keep_stepping
         real_solve, real_recheck = c.solvers.solve, c.recheck
 
-        def solve(qp, key, **kwargs):
-            if not osqp_settles_both and not kwargs.get("allow_clarabel", True) \
+        def solve(qp, key, settles=osqp_settles_both, searched=searched,
+                  real_solve=real_solve, **kwargs):
+            if not settles and not kwargs.get("allow_clarabel", True) \
                     and qp.schedule.keep_stepping != searched:
                 return _osqp_unsettled()
             return real_solve(qp, key, **kwargs)
 
-        def recheck(cand):
-            rechecked.append((osqp_settles_both, cand.schedule.keep_stepping))
+        def recheck(cand, settles=osqp_settles_both, real_recheck=real_recheck):
+            rechecked.append((settles, cand.schedule.keep_stepping))
             return real_recheck(cand)
 
         c.solvers.solve, c.recheck = solve, recheck

@@ -263,7 +263,7 @@ def test_real_time_iteration_converges_on_a_frozen_state(name):
     search = core.new_search(gait, t, True, gait.durations_s if in_swing else (d, d),
                              cold=not in_swing)
     close, ends = [], []
-    for k in range(RTI_TICKS):
+    for _ in range(RTI_TICKS):
         with core.tick() as stats:
             c = core.iterate_durations(state, gait, t, RIGHT, search)
         assert stats.budget_used <= RTI_BUDGET
