@@ -6,9 +6,11 @@ engine or the number of workers.
 Worker processes are started with multiprocessing's "spawn" context: pydrake and fork
 do not mix (a forked child inherits the parent's threads' locks), and each worker builds
 its own Diagrams (they do not pickle). A Diagram of Python systems is not freed when
-dropped (pydrake keeps each system's bound callbacks alive: about 25-30 MB a run), so a
-worker process is replaced after RUNS_PER_WORKER runs, and a map of more runs than that
-runs in a worker process even with one worker.
+dropped (pydrake keeps each system's bound callbacks alive: about 25-30 MB a run), so
+the worker processes are replaced after RUNS_PER_WORKER runs each (a new pool for each
+chunk of workers x RUNS_PER_WORKER runs: ProcessPoolExecutor's max_tasks_per_child
+hangs with the "spawn" context on Python 3.11.7 and 3.12.1), and a map of more runs
+than that runs in worker processes even with one worker.
 """
 
 from __future__ import annotations
@@ -25,37 +27,38 @@ RUNS_PER_WORKER = 20  # runs a worker process simulates before it is replaced
 
 
 class LocalEngine:
-    """Runs in this process (one worker, at most RUNS_PER_WORKER runs) or in a pool of
-    spawned worker processes, each replaced after RUNS_PER_WORKER runs."""
+    """Runs in this process (one worker, at most RUNS_PER_WORKER runs) or in pools of
+    spawned worker processes, a new pool every workers x RUNS_PER_WORKER runs."""
 
     def __init__(self, workers: int):
         self._workers = workers
-        self._pool: Optional[ProcessPoolExecutor] = None
 
     def __enter__(self) -> "LocalEngine":
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+        pass
 
     def run(self, runs: List[MapRun], tick: Callable[[int], None]) -> List[Dict]:
         """The rows of `runs`, in their order; tick(done) after each."""
-        if self._pool is None and self._workers == 1 and len(runs) <= RUNS_PER_WORKER:
+        if self._workers == 1 and len(runs) <= RUNS_PER_WORKER:
             rows = []
             for run in runs:
                 rows.append(run_one(run))
                 tick(len(rows))
             return rows
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(
-                max_workers=self._workers, mp_context=multiprocessing.get_context("spawn"),
-                max_tasks_per_child=RUNS_PER_WORKER)
-        futures = {self._pool.submit(run_one, run): k for k, run in enumerate(runs)}
         out: List[Optional[Dict]] = [None] * len(runs)
-        for done, f in enumerate(as_completed(futures), 1):
-            out[futures[f]] = f.result()
-            tick(done)
+        done = 0
+        chunk = self._workers * RUNS_PER_WORKER
+        for start in range(0, len(runs), chunk):
+            with ProcessPoolExecutor(max_workers=self._workers,
+                                     mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures = {pool.submit(run_one, run): k
+                           for k, run in enumerate(runs[start:start + chunk], start)}
+                for f in as_completed(futures):
+                    out[futures[f]] = f.result()
+                    done += 1
+                    tick(done)
         return out
 
 
