@@ -22,9 +22,8 @@ from dataclasses import dataclass, field
 from typing import List, Optional
 
 import yaml
-from pydrake.common.yaml import yaml_load_typed
 
-from balance_mpc.diagrams.scenario import MODELS, _type_problem, validate
+from balance_mpc.diagrams.scenario import MODELS, _type_problem, load_typed, validate
 from balance_mpc.models.errors import (ParameterError, ScenarioError, finite_number,
                                        require)
 from balance_mpc.models.parameters import CostWeights
@@ -341,20 +340,8 @@ def load_map_spec(path: Optional[str] = None, *, data: Optional[str] = None) -> 
                 break
     if problem:
         raise ScenarioError(f"{where}: {problem}")
-    try:
-        spec = yaml_load_typed(schema=MapSpec, data=data or "{}")
-        validate(spec)
-        return spec
-    except ParameterError as e:
-        raise ScenarioError(f"{where}: {e}") from e
-    except (RuntimeError, ValueError, TypeError) as e:
-        msg = str(e)
-        if "unknown to the schema" in msg:
-            fields = ", ".join(f.name for f in dataclasses.fields(MapSpec))
-            msg += (f". Allowed top-level keys: {fields}; nested keys are the fields of "
-                    "BisectionSpec, FirstPushSpec, PerturbationSpec, Criteria and "
-                    "CostWeights")
-        raise ScenarioError(f"{where}: {msg}") from e
+    return load_typed(MapSpec, data, where, "BisectionSpec, FirstPushSpec, "
+                      "PerturbationSpec, Criteria and CostWeights")
 
 
 def dump_map_spec(spec: MapSpec) -> str:

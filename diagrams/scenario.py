@@ -208,17 +208,34 @@ def load_scenario(path: Optional[str] = None, *, data: Optional[str] = None) -> 
     problem = _type_problem(Scenario, parsed, "")
     if problem:
         raise ScenarioError(f"{where}: {problem}")
+    return load_typed(Scenario, data, where, "PushParameters, BodyParameters, "
+                      "CostWeights, MpcParameters and PlantPerturbation")
+
+
+def load_typed(schema, data: Optional[str], where: str, nested: str):
+    """Drake's typed loader for `schema` on YAML text whose keys and types were checked,
+    then `validate`.
+
+    Args:
+        schema: the dataclass to load.
+        data: the YAML text.
+        where: the file (or "<... text>") that errors name.
+        nested: the dataclasses whose fields the nested keys are, for the message.
+
+    Raises:
+        ScenarioError: naming `where`, for a value out of range or a key the schema
+            does not know (listing the allowed top-level keys).
+    """
     try:
-        scenario = yaml_load_typed(schema=Scenario, data=data or "{}")
-        validate(scenario)
-        return scenario
+        obj = yaml_load_typed(schema=schema, data=data or "{}")
+        validate(obj)
+        return obj
     except ParameterError as e:
         raise ScenarioError(f"{where}: {e}") from e
     except (RuntimeError, ValueError, TypeError) as e:
         msg = str(e)
         if "unknown to the schema" in msg:
-            fields = ", ".join(f.name for f in dataclasses.fields(Scenario))
+            fields = ", ".join(f.name for f in dataclasses.fields(schema))
             msg += (f". Allowed top-level keys: {fields}; nested keys are the fields of "
-                    "PushParameters, BodyParameters, CostWeights, MpcParameters and "
-                    "PlantPerturbation")
+                    f"{nested}")
         raise ScenarioError(f"{where}: {msg}") from e
