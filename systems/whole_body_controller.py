@@ -939,7 +939,11 @@ class WholeBodyController(LeafSystem):
             _log.warning("t = %.3f s: the whole-body QP failed (%s); keeping the last "
                          "torques", context.get_time(), status)
         saturated = bool((np.abs(u) >= self._saturation).any())
-        self.GetTicks(context).append(QpTick(
+        # The log's entry directly: GetTicks' context validation is for callers, not
+        # for every control tick.
+        ticks = self._ticks_entry.get_mutable_cache_entry_value(
+            context).GetMutableValueOrThrow()
+        ticks.append(QpTick(
             context.get_time(), solve_time, time.perf_counter() - start, solver, status,
             supports, cop, saturated, alpha_qp, braked_names, joint_accelerations))
         discrete_state.set_value(self._torque_index, u)
