@@ -156,6 +156,10 @@ class Candidate:
     def cost(self) -> float:
         return self.solution.cost if self.solution.success else math.inf
 
+    def landing_m(self, j: int) -> float:
+        """Where the schedule's step j lands in the solution (m); a solved candidate."""
+        return float(self.solution.x[self.qp.layout.foot(j)])
+
 
 @dataclass
 class TickStats:
@@ -719,7 +723,7 @@ class BalanceMpcCore:
         if not cand.solution.success or not cand.schedule.steps:
             return math.inf
         foot = cand.schedule.steps[0].foot
-        return abs(cand.solution.x[cand.qp.layout.foot(0)] - feet_x[foot])
+        return abs(cand.landing_m(0) - feet_x[foot])
 
     def second_length(self, cand: Candidate) -> float:
         """Length of the step after the first (m); 0 when the schedule stops."""
@@ -727,11 +731,10 @@ class BalanceMpcCore:
             return math.inf
         if len(cand.schedule.steps) < 2 or not cand.schedule.keep_stepping:
             return 0.0
-        L, x = cand.qp.layout, cand.solution.x
         s1 = cand.schedule.steps[1]
         start = cand.qp.state.feet[s1.foot, 0] if s1.previous_step is None \
-            else x[L.foot(s1.previous_step)]
-        return abs(x[L.foot(1)] - start)
+            else cand.landing_m(s1.previous_step)
+        return abs(cand.landing_m(1) - start)
 
     # ---- one tick ---------------------------------------------------------------------
     @staticmethod
@@ -911,7 +914,7 @@ class BalanceMpcCore:
             keep = self.solve_step(state, gait, t, gait.swing_foot, cold=False)
             side = 1
             if keep.solution.success:
-                side = 1 if keep.solution.x[keep.qp.layout.foot(0)] >= stance_x else -1
+                side = 1 if keep.landing_m(0) >= stance_x else -1
             # Stopping after this step, first at the same landing time: if even that
             # beats stepping on, or stepping on is not worth it, optimise its timing.
             stop = self.solve_schedule(state, self.schedule_for(
@@ -1012,7 +1015,7 @@ class BalanceMpcCore:
                 keep = self.solve_schedule(state, self.schedule_for(
                     gait, t, o1, o2, foot, True), o1, o2, clarabel=False)
             if keep.solution.success:
-                side = 1 if keep.solution.x[keep.qp.layout.foot(0)] >= stance_x else -1
+                side = 1 if keep.landing_m(0) >= stance_x else -1
             stop = searched if not search.keep_stepping else self.solve_schedule(
                 state, self.schedule_for(gait, t, o1, o2, foot, False, direction=side),
                 o1, o2, clarabel=False)
@@ -1082,17 +1085,16 @@ class BalanceMpcCore:
             return gait
         first = steps[0]
         in_swing = gait.swing_foot != DOUBLE_SUPPORT
-        L, x = chosen.qp.layout, chosen.solution.x
         liftoff = gait.liftoff_time_s if in_swing else t
         total1 = t + first.touchdown_s - liftoff
         keep = chosen.schedule.keep_stepping and len(steps) > 1
         return dataclasses.replace(
             gait, swing_foot=first.foot, liftoff_time_s=liftoff,
-            touchdown_time_s=t + first.touchdown_s, target_m=float(x[L.foot(0)]),
+            touchdown_time_s=t + first.touchdown_s, target_m=chosen.landing_m(0),
             # A plan that stops has no D2 of its own: keep the last one as the guess.
             durations_s=(total1, chosen.d2 if keep and chosen.d2 > 0
                          else gait.durations_s[1]),
-            keep_stepping=keep, next_target_m=float(x[L.foot(1)]) if keep else 0.0,
+            keep_stepping=keep, next_target_m=chosen.landing_m(1) if keep else 0.0,
             grouping=first.fixed_landing_m is not None, search=chosen.search)
 
     # ---- plans ------------------------------------------------------------------------
