@@ -42,3 +42,5 @@ def test_ci_runs_every_step_through_the_bookkeeping():
     assert ") ||" not in text
     assert "ci_step \"python$v: the README's test command\"" in text
     assert text.rstrip().endswith("ci_finish")
+    # Once without -e, so that the files the wheel must ship are proven to be in it.
+    assert "pip install -q '.[test]'" in text and "installed without -e" in text
