@@ -29,7 +29,7 @@ import logging
 import os
 import sys
 import traceback
-from typing import List, Optional
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 
@@ -121,6 +121,7 @@ def run_push(*, scenario: Scenario, output_dir: str, progress=_progress,
             if os.path.exists(stale):
                 os.remove(stale)
     planner_body = None
+    result: Any  # a WholeBodyResult or a ReducedResult
     if scenario.model == "whole_body":
         from balance_mpc.diagrams.whole_body import PlannerBody, simulate_whole_body
         planner_body = PlannerBody(scenario.body)
@@ -232,7 +233,7 @@ def _scenario_from_args(args) -> Scenario:
         weights = dataclasses.replace(weights, alpha3=args.alpha3)
     if args.no_swing_penalty:
         weights = dataclasses.replace(weights, alpha3=None)
-    changes = dict(push=push, weights=weights)
+    changes: Dict[str, Any] = dict(push=push, weights=weights)
     if args.duration is not None:
         changes["duration_s"] = args.duration
     return dataclasses.replace(sc, **changes)

@@ -16,7 +16,7 @@ import json
 import math
 import os
 from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -95,11 +95,8 @@ def fig1(alphas: Sequence[Optional[float]] = (None, 1000.0, 300.0, 100.0, 10.0),
         if progress:
             progress(f"  fig1: alpha3 = {label(a3)} ({i + 1}/{len(alphas)})")
         core = BalanceMpcCore(body, CostWeights(alpha3=a3), MpcParameters())
-        c = []
-        for d in durations_s:
-            sch = core.schedule_for(GaitState(), 0.0, float(d), float(d), RIGHT)
-            c.append(core.solve_schedule(state, sch, d, d).cost)
-        c = np.array(c)
+        c = np.array([core.solve_schedule(state, core.schedule_for(
+            GaitState(), 0.0, float(d), float(d), RIGHT), d, d).cost for d in durations_s])
         costs[label(a3)] = c
         argmin[label(a3)] = float(durations_s[int(np.argmin(c))])
     return Fig1(velocity_mps, np.asarray(durations_s), costs, argmin)
@@ -145,7 +142,7 @@ def bisect(predicate: Callable[[float], bool], lo: float, hi: float,
     return 0.5 * (lo + hi)
 
 
-def _reporting(run: Callable[[float], ReducedResult],
+def _reporting(run: Callable[..., ReducedResult],
                progress: Optional[Callable[[str], None]], what: str,
                scan: int) -> Callable[[float], ReducedResult]:
     """`run`, calling progress() with a line before each run: the first `scan` runs
@@ -207,7 +204,7 @@ def fig2(*, body: Optional[BodyParameters] = None,
         run = _reporting(lambda v, mpc=mpc, sim=sim: run_velocity(
                              v, weights=w, mpc=mpc, body=body, simulation=sim),
                          progress, f"fig2: {key.replace('_', ' ')}", len(velocities_mps))
-        curves = {"recovered": [], "peak_ankle_Nm": [], "peak_hip_Nm": []}
+        curves: Dict[str, list] = {"recovered": [], "peak_ankle_Nm": [], "peak_hip_Nm": []}
         for v in velocities_mps:
             r = run(float(v))
             a, h = _peaks(r, body)
@@ -219,7 +216,9 @@ def fig2(*, body: Optional[BodyParameters] = None,
         bad = [v for v, rec in zip(velocities_mps, curves["recovered"]) if not rec]
         lo = max(ok) if ok else 0.0
         hi = min([v for v in bad if v > lo], default=lo + 0.5)
-        limits[key] = bisect(lambda v, run=run: run(v).recovered, lo, hi, tol)
+        def recovered(v: float, run=run) -> bool:
+            return bool(run(v).recovered)
+        limits[key] = bisect(recovered, lo, hi, tol)
     reach = body.toe_from_ankle_m
     return Fig2(np.asarray(velocities_mps), out["ankle_only"], out["ankle_hip"],
                 limits["ankle_only"], limits["ankle_hip"],
@@ -296,7 +295,9 @@ def fig3(alphas: Sequence[Optional[float]] = (None, 10.0, 300.0, 1000.0), *,
         elif first == 0:
             onset[label(a3)] = float(velocities_mps[0])
         else:
-            onset[label(a3)] = bisect(lambda v, steps=steps: not steps(v), velocities_mps[first - 1],
+            def no_step(v: float, steps=steps) -> bool:
+                return not steps(v)
+            onset[label(a3)] = bisect(no_step, velocities_mps[first - 1],
                                       velocities_mps[first], tol)
     return Fig3(np.asarray(velocities_mps), lengths, recovered, onset, step_duration_s)
 
@@ -307,7 +308,8 @@ class Fig5:
     """The paper's Fig 4/5 recovery on the reduced model.
 
     Attributes:
-        result: the ReducedResult.
+        result: the ReducedResult (or a WholeBodyResult: the same fields, and the
+            plan's references).
         step_durations_s: durations of the steps taken, in order.
         step_lengths_m: their lengths.
         grouping: for each step, whether it ended beside the other foot.
@@ -326,7 +328,7 @@ class Fig5:
     feet_grouped: bool
 
 
-def summarize_recovery(r: ReducedResult, sc: Scenario) -> Fig5:
+def summarize_recovery(r: Any, sc: Scenario) -> Fig5:
     """The Fig 5 numbers of a run: steps, grouping, final trunk angle, CoP at the toes."""
     b = sc.body
     feet_end = r.feet[-1, [0, 4]]
@@ -449,7 +451,7 @@ def plot_fig5(f: Fig5, body: Optional[BodyParameters] = None, path: Optional[str
     acceleration is the finite difference of the measured trunk rate (the plant does
     not output it). Written to `path` (PNG) if given; returns the Figure."""
     body = body or BodyParameters()
-    r = f.result
+    r: Any = f.result  # a ReducedResult, or a WholeBodyResult with the plan's references
     t = r.times_s
     plan = getattr(r, "cop_plan", None) is not None
     fig = _figure((10, 6))

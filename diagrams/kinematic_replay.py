@@ -374,6 +374,7 @@ class _PostureSolver:
                     low = posture
                 else:
                     high, step = z_down, 2 * step
+        assert low is not None
         while high - low.com_z > _HEIGHT_RESOLUTION_M:
             mid = 0.5 * (high + low.com_z)
             posture = at(mid, low.positions)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional, cast
 
 from balance_mpc.diagrams.map_runs import MapRun, run_one
 from balance_mpc.models.errors import ParameterError, require
@@ -59,7 +59,7 @@ class LocalEngine:
                     out[futures[f]] = f.result()
                     done += 1
                     tick(done)
-        return out
+        return cast(List[Dict], out)  # every index filled
 
 
 class DaskEngine:
@@ -69,7 +69,8 @@ class DaskEngine:
     def __init__(self, workers: int, address: Optional[str] = None):
         self._workers = workers
         self._address = address
-        self._cluster = self._client = None
+        self._cluster: Any = None
+        self._client: Any = None
 
     def __enter__(self) -> "DaskEngine":
         from dask.distributed import Client, LocalCluster
@@ -95,7 +96,7 @@ class DaskEngine:
         for done, f in enumerate(dask_completed(futures), 1):
             out[index[f.key]] = f.result()
             tick(done)
-        return out
+        return cast(List[Dict], out)  # every index filled
 
 
 def make_engine(name: str, workers: int, **options):

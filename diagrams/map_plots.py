@@ -3,16 +3,16 @@ outcome of every run over magnitude x (direction, onset)."""
 
 from __future__ import annotations
 
-from typing import Dict, List, Sequence
+from typing import Any, Dict, List, Sequence
 
 from balance_mpc.diagrams.map_runs import GROUP_FIELDS
 
 
-def _label(d: Dict[str, object]) -> str:
+def _label(d: Dict[str, Any]) -> str:
     return f"{d['model']} {d['strategy']} w{d['weights_index']} {d['push_duration_s']:g} s"
 
 
-def plot_map(rows: Sequence[Dict[str, object]], found: Sequence[Dict[str, object]],
+def plot_map(rows: Sequence[Dict[str, Any]], found: Sequence[Dict[str, Any]],
              title: str = ""):
     """A matplotlib Figure of a map (the caller saves it).
 

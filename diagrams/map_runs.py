@@ -12,7 +12,7 @@ import functools
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -124,7 +124,7 @@ def make_runs(spec: MapSpec, points: Sequence[Tuple[Tuple, float]],
     perturbed runs only ("perturbed")."""
     crit = tuple(dataclasses.astuple(spec.criteria))
     crit = tuple(zip([f.name for f in dataclasses.fields(Criteria)], crit))
-    runs = []
+    runs: List[MapRun] = []
     for (model, strategy, w, direction, onset, duration), dv in points:
         weights = dataclasses.astuple(spec.weights[w])
         fp = spec.first_push
@@ -155,7 +155,7 @@ def expand_grid(spec: MapSpec, seeds: str = "all") -> List[MapRun]:
                      seeds=seeds)
 
 
-def near_threshold_points(spec: MapSpec, rows: Sequence[Dict[str, object]]
+def near_threshold_points(spec: MapSpec, rows: Sequence[Dict[str, Any]]
                           ) -> List[Tuple[Tuple, float]]:
     """The (group, magnitude) points at which a map concentrating its perturbations
     near the threshold runs them: per group (in the map's order), the magnitudes of
@@ -163,6 +163,7 @@ def near_threshold_points(spec: MapSpec, rows: Sequence[Dict[str, object]]
     group's nominal threshold, ascending; around the lowest magnitude when even that
     is not recovered."""
     window = spec.perturbation.near_threshold_mps
+    assert window is not None, "called for a spec that concentrates near the threshold"
     ok = _recovered_by_magnitude(rows)
     points = []
     for g in groups(spec):
@@ -242,7 +243,7 @@ def scenario_for_run(run: MapRun) -> Scenario:
                        run.push_height_offset_m)]
     last_end = max(p.start_time_s + p.duration_s for p in [push] + extra)
     criteria = Criteria(**dict(run.criteria))
-    fields = dict(
+    fields: Dict[str, Any] = dict(
         name=f"map_run_{run.index}", push=push, extra_pushes=extra, body=body,
         weights=CostWeights(*run.weights),
         initial_com_velocity_mps=run.initial_com_velocity_mps,
@@ -259,7 +260,7 @@ def scenario_for_run(run: MapRun) -> Scenario:
     return sc
 
 
-def run_inputs(run: MapRun) -> Dict[str, object]:
+def run_inputs(run: MapRun) -> Dict[str, Any]:
     """The input fields of a run's row (what it ran, in SI units)."""
     body = BodyParameters()
     dv = run.delta_v_mps * run.push_scale
@@ -293,7 +294,7 @@ def simulate(scenario: Scenario):
     return simulate_reduced(scenario)
 
 
-def run_one(run: MapRun) -> Dict[str, object]:
+def run_one(run: MapRun) -> Dict[str, Any]:
     """Builds the run's Scenario, simulates it and returns its row (plain data: the
     inputs of `run_inputs`, then the outcome of `map_outcome.run_outcome`)."""
     scenario = scenario_for_run(run)
@@ -317,7 +318,7 @@ class Bracket:
 
 
 def bisection_round(spec: MapSpec, brackets: Optional[Dict[Tuple, Bracket]],
-                    rows: List[Dict[str, object]]
+                    rows: List[Dict[str, Any]]
                     ) -> Tuple[Dict[Tuple, Bracket], List[Tuple[Tuple, float]]]:
     """The next round of a bisection map: the (group, magnitude) points to run.
 
@@ -336,6 +337,7 @@ def bisection_round(spec: MapSpec, brackets: Optional[Dict[Tuple, Bracket]],
         (the new state, the points to run next; empty when every group is closed).
     """
     b = bisection_of(spec)
+    assert b is not None, "called for a bisection map"
     if brackets is None:
         low = round(b.low_mps, MAGNITUDE_DIGITS)
         high = round(b.high_mps, MAGNITUDE_DIGITS)

@@ -27,7 +27,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Optional, Sequence
 
 import yaml
 
@@ -43,8 +43,8 @@ FLOAT_DIGITS = 10
 """Significant digits of the floats in rows and thresholds files."""
 
 
-def thresholds(rows: Sequence[Dict[str, object]], *, key: str = "recovered",
-               no_holes_band_mps: float = NO_HOLES_BAND_MPS) -> List[Dict[str, object]]:
+def thresholds(rows: Sequence[Dict[str, Any]], *, key: str = "recovered",
+               no_holes_band_mps: float = NO_HOLES_BAND_MPS) -> List[Dict[str, Any]]:
     """The threshold and band of each group of rows (all axes but magnitude and seed).
 
     With the group's magnitudes m_1 < ... < m_n, a magnitude recovers when every row at
@@ -91,7 +91,7 @@ def _plain(v):
     return None if not math.isfinite(f) else float(f"{f:.{FLOAT_DIGITS}g}")
 
 
-def rows_csv(rows: Sequence[Dict[str, object]]) -> str:
+def rows_csv(rows: Sequence[Dict[str, Any]]) -> str:
     """The rows as CSV text: one column per field, n/a where a field does not apply."""
     if not rows:
         return ""
@@ -142,8 +142,8 @@ class MapResult:
 
     spec: MapSpec
     runs: List[MapRun]
-    rows: List[Dict[str, object]]
-    thresholds: List[Dict[str, object]]
+    rows: List[Dict[str, Any]]
+    thresholds: List[Dict[str, Any]]
     wall_s: float
     workers: int
     engine: str
@@ -185,7 +185,7 @@ def run_map(spec: MapSpec, *, output_dir: Optional[str] = None, workers: int = 1
             "an integer >= 1")
     start = time.perf_counter()
     runs: List[MapRun] = []
-    rows: List[Dict[str, object]] = []
+    rows: List[Dict[str, Any]] = []
     with make_engine(engine, workers, **(engine_options or {})) as ev:
         def evaluate(new: List[MapRun], planned: int) -> None:
             base = len(rows)

@@ -128,7 +128,8 @@ def _type_problem(schema, data, path: str) -> Optional[str]:
             tp, origin = args[0], typing.get_origin(args[0])
         if dataclasses.is_dataclass(tp):
             if not isinstance(value, dict):
-                return f"'{name}' must be a mapping of {tp.__name__} fields, got {value!r}"
+                return f"'{name}' must be a mapping of {getattr(tp, '__name__', tp)} fields, " \
+                       f"got {value!r}"
             inner = _type_problem(tp, value, name + ".")
             if inner:
                 return inner

@@ -24,7 +24,7 @@ Output ports:
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 from pydrake.systems.framework import (BasicVector, Context, ContinuousState,
@@ -42,12 +42,12 @@ class LipFlywheelPlant(LeafSystem):
         initial_state: default [c, c', theta, theta'] (m, m/s, rad, rad/s).
     """
 
-    def __init__(self, body: BodyParameters = None,
+    def __init__(self, body: Optional[BodyParameters] = None,
                  initial_state: Sequence[float] = (0.0, 0.0, 0.0, 0.0)):
         super().__init__()
         self.body = body or BodyParameters()
         x0 = np.asarray(initial_state, float)
-        require(x0.shape == (4,) and np.all(np.isfinite(x0)),
+        require(x0.shape == (4,) and bool(np.all(np.isfinite(x0))),
                 "LipFlywheelPlant.initial_state", initial_state, "four finite numbers")
         self.DeclareContinuousState(BasicVector(x0))  # [c, c', theta, theta']
         self._cop_port = self.DeclareVectorInputPort("cop", 1)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import bisect
 import dataclasses
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
@@ -121,14 +121,14 @@ class BalancePlan:
         return dataclasses.replace(self, status=status, message=message)
 
 
-def node_interval(times: Sequence[float], t: float) -> Tuple[int, float]:
+def node_interval(times, t: float) -> Tuple[int, float]:
     """(i, tau): the interval [times[i], times[i + 1]) holding t, clamped to the first
     and the last interval, and tau = t - times[i] (times increasing)."""
     i = min(max(bisect.bisect_right(times, t) - 1, 0), len(times) - 2)
     return i, t - times[i]
 
 
-def propagate(x: Sequence[float], jerk: float, tau: float) -> List[float]:
+def propagate(x, jerk: float, tau: float) -> List[float]:
     """[p, v, a] after tau (s) of constant jerk from x = [p, v, a]: the piecewise-cubic
     motion between two nodes of a plan (plain floats, for callers at 1 kHz)."""
     p, v, a = x

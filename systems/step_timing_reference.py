@@ -708,7 +708,7 @@ def _search_basin(problem: _Problem, d0: np.ndarray, results: Dict[tuple, CellRe
     directions = _BLOCK if problem.keep_stepping else ((1, 0), (-1, 0))
     # (point, start d, start x): the block starts from the start point; a cell across
     # the best solution's edge starts from that solution.
-    queue = [(p, p0, None) for p in
+    queue: List[Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]] = [(p, p0, None) for p in
              [p0] + problem.neighbours(first, first.inside(p0)[0], directions)]
     mine: List[tuple] = []
     walked = 0
@@ -731,6 +731,7 @@ def _search_basin(problem: _Problem, d0: np.ndarray, results: Dict[tuple, CellRe
         best = min(ok, key=lambda r: r.cost)
         if best.on_edge:
             cell = problem.cells[best.key]
+            assert cell is not None  # a cell that was solved
             point, _ = cell.inside(np.array([best.d1, best.d2]))
             normals = [cell.G[i] for i in best.on_edge]
             if len(normals) > 1:
