@@ -233,35 +233,61 @@ def AddHumanoid(plant: MultibodyPlant, *,
         plant.GetJointActuatorByName(hip, instance).set_effort_limit(p.body.hip_torque_max_Nm)
 
     hip_height = -_PoseInTrunkAtZero(plant, instance, HumanoidNames.SOLES[0]).translation()[2]
-    trunk = plant.GetBodyByName(HumanoidNames.TRUNK, instance)
-    if p.base == "planar":
+    AddSagittalBase(plant, plant.GetBodyByName(HumanoidNames.TRUNK, instance), hip_height,
+                    base=p.base)
+    if p.add_ground:
+        AddGround(plant, parameters=p)
+    return instance
+
+
+def AddSagittalBase(plant: MultibodyPlant, trunk, hip_height_m: float, *,
+                    base: str = "planar") -> Joint:
+    """Joins `trunk` (a body of a biped standing straight, every joint at zero) to the
+    world by the base joint named HumanoidNames.BASE, whose default pose puts the trunk
+    frame `hip_height_m` (m) above x = 0 of the ground, upright.
+
+    `base="planar"`: a PlanarJoint whose frame F has F_x = W_x, F_y = W_z, F_z = -W_y
+    (its coordinates are x, z of the trunk frame and -theta; see the module
+    docstring); `"floating"`: a QuaternionFloatingJoint.
+
+    Returns:
+        The base joint.
+    """
+    require(base in _BASES, "base", base, f"one of {_BASES}")
+    instance = trunk.model_instance()
+    if base == "planar":
         X_WF = RigidTransform(RotationMatrix.MakeXRotation(math.pi / 2))
         F = plant.AddFrame(FixedOffsetFrame("base_plane", plant.world_frame(), X_WF, instance))
         M = plant.AddFrame(FixedOffsetFrame("base_plane_on_trunk", trunk.body_frame(), X_WF,
                                             instance))
-        base = plant.AddJoint(PlanarJoint(HumanoidNames.BASE, F, M))
-        base.set_default_pose([0.0, hip_height], 0.0)
+        joint = plant.AddJoint(PlanarJoint(HumanoidNames.BASE, F, M))
+        joint.set_default_pose([0.0, hip_height_m], 0.0)
     else:
-        base = plant.AddJoint(QuaternionFloatingJoint(HumanoidNames.BASE, plant.world_frame(),
-                                                      trunk.body_frame()))
-        base.SetDefaultPose(RigidTransform([0.0, 0.0, hip_height]))
+        joint = plant.AddJoint(QuaternionFloatingJoint(HumanoidNames.BASE,
+                                                       plant.world_frame(),
+                                                       trunk.body_frame()))
+        joint.SetDefaultPose(RigidTransform([0.0, 0.0, hip_height_m]))
+    return joint
 
-    if p.add_ground:
-        properties = ProximityProperties()
-        AddContactMaterial(dissipation=p.ground_dissipation_spm,
-                           point_stiffness=p.ground_stiffness_Npm,
-                           friction=CoulombFriction(p.ground_friction, p.ground_friction),
-                           properties=properties)
-        properties.AddProperty("material", "relaxation_time", p.ground_relaxation_time_s)
-        # A box rather than a HalfSpace: Drake warns that rigid half spaces get no
-        # deformable contact, on every plant. Its top face is the plane z = 0.
-        world = plant.world_body()
-        X_WG = RigidTransform([0.0, 0.0, -0.5 * _GROUND_SIZE_M[2]])
-        plant.RegisterCollisionGeometry(world, X_WG, Box(*_GROUND_SIZE_M),
-                                        HumanoidNames.GROUND, properties)
-        plant.RegisterVisualGeometry(world, X_WG, Box(*_GROUND_SIZE_M), HumanoidNames.GROUND,
-                                     np.array([0.85, 0.85, 0.8, 1.0]))
-    return instance
+
+def AddGround(plant: MultibodyPlant, *, parameters: HumanoidParameters) -> None:
+    """Adds the ground to `plant`: a box whose top face is the plane z = 0, with the
+    friction, stiffness and dissipation of `parameters`."""
+    p = parameters
+    properties = ProximityProperties()
+    AddContactMaterial(dissipation=p.ground_dissipation_spm,
+                       point_stiffness=p.ground_stiffness_Npm,
+                       friction=CoulombFriction(p.ground_friction, p.ground_friction),
+                       properties=properties)
+    properties.AddProperty("material", "relaxation_time", p.ground_relaxation_time_s)
+    # A box rather than a HalfSpace: Drake warns that rigid half spaces get no
+    # deformable contact, on every plant. Its top face is the plane z = 0.
+    world = plant.world_body()
+    X_WG = RigidTransform([0.0, 0.0, -0.5 * _GROUND_SIZE_M[2]])
+    plant.RegisterCollisionGeometry(world, X_WG, Box(*_GROUND_SIZE_M),
+                                    HumanoidNames.GROUND, properties)
+    plant.RegisterVisualGeometry(world, X_WG, Box(*_GROUND_SIZE_M), HumanoidNames.GROUND,
+                                 np.array([0.85, 0.85, 0.8, 1.0]))
 
 
 def _PoseInTrunkAtZero(plant: MultibodyPlant, instance: ModelInstanceIndex,

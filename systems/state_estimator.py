@@ -16,9 +16,9 @@ from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import (BasicVector, Context, InputPort, LeafSystem,
                                        OutputPort, ValueProducer)
 
+from balance_mpc.models.biped_names import BipedNames
 from balance_mpc.models.errors import ParameterError, require
 from balance_mpc.models.errors import finite_number as _finite
-from balance_mpc.models.humanoid import HumanoidNames
 
 
 class HumanoidStateEstimator(LeafSystem):
@@ -61,22 +61,26 @@ class HumanoidStateEstimator(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, *,
                  model_instance: Optional[ModelInstanceIndex] = None,
+                 names: Optional[BipedNames] = None,
                  contact_force_threshold_N: float = 20.0,
                  sole_height_threshold_m: float = 0.005):
         """Declares the ports.
 
         Args:
-            plant: the finalized plant holding the humanoid (added by AddHumanoid).
-            model_instance: the humanoid's model instance; None means the one whose
-                body is named HumanoidNames.TRUNK.
+            plant: the finalized plant holding the biped (e.g. the humanoid added by
+                AddHumanoid).
+            model_instance: the biped's model instance; None means the one whose
+                body is named `names.trunk`.
+            names: the names of the biped's trunk, leg joints, feet, heels and toes;
+                None means BipedNames(), the humanoid's.
             contact_force_threshold_N: a foot is in contact when its normal contact
                 force exceeds this (N), >= 0.
             sole_height_threshold_m: without contact results, a foot is in contact when
                 its sole is lower than this above z = 0 (m).
 
         Raises:
-            ParameterError: for an unfinalized plant, a plant without the humanoid or
-                bad thresholds.
+            ParameterError: for an unfinalized plant, a name of `names` that is not
+                in the plant (the error names the field), or bad thresholds.
         """
         super().__init__()
         require(isinstance(plant, MultibodyPlant) and plant.is_finalized(), "plant", plant,
@@ -86,25 +90,24 @@ class HumanoidStateEstimator(LeafSystem):
                 "a finite number >= 0")
         require(_finite(sole_height_threshold_m), "sole_height_threshold_m",
                 sole_height_threshold_m, "a finite number")
-        if model_instance is None:
-            require(plant.HasBodyNamed(HumanoidNames.TRUNK), "plant", plant,
-                    f"a plant with a body named '{HumanoidNames.TRUNK}' "
-                    f"(or give model_instance)")
-            model_instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
+        names = BipedNames() if names is None else names
+        require(isinstance(names, BipedNames), "names", names, "a BipedNames or None")
+        model_instance = names.FindModelInstance(plant, model_instance)
+        self._names = names
         self._plant = plant
         self._instance = model_instance
         self._force_threshold_N = float(contact_force_threshold_N)
         self._height_threshold_m = float(sole_height_threshold_m)
 
-        self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK, model_instance)
+        self._trunk = plant.GetBodyByName(names.trunk, model_instance)
         self._ankles = [plant.GetJointByName(name, model_instance).frame_on_child()
-                        for name in HumanoidNames.ANKLES]
+                        for name in names.ankles]
         self._sole_points = [[plant.GetFrameByName(heel, model_instance),
                               plant.GetFrameByName(toe, model_instance)]
-                             for heel, toe in zip(HumanoidNames.HEELS, HumanoidNames.TOES)]
+                             for heel, toe in zip(names.heels, names.toes)]
         self._humanoid_bodies = {int(i) for i in plant.GetBodyIndices(model_instance)}
         self._feet = [int(plant.GetBodyByName(name, model_instance).index())
-                      for name in HumanoidNames.FEET]
+                      for name in names.feet]
 
         self._state_port = self.DeclareVectorInputPort("state",
                                                        plant.num_multibody_states())
@@ -133,6 +136,11 @@ class HumanoidStateEstimator(LeafSystem):
                                                              self._CalcFeetState)
         self._com_height_port = self.DeclareVectorOutputPort("com_height", 1,
                                                              self._CalcComHeight)
+
+    @property
+    def names(self) -> BipedNames:
+        """The names the biped's parts were found by."""
+        return self._names
 
     def get_state_input_port(self) -> InputPort:
         """The `state` input port: the plant's [q; v]."""

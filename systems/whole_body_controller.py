@@ -105,7 +105,8 @@ from pydrake.systems.framework import (Context, InputPort, LeafSystem, OutputPor
 
 from balance_mpc.models.errors import require
 from balance_mpc.models.errors import finite_number as _finite
-from balance_mpc.models.humanoid import HumanoidNames, StandingPosition
+from balance_mpc.models.biped_names import BipedNames
+from balance_mpc.models.humanoid import StandingPosition
 from balance_mpc.models.parameters import BodyParameters
 
 _log = logging.getLogger("balance_mpc.whole_body_controller")
@@ -476,13 +477,17 @@ class WholeBodyController(LeafSystem):
             step made.
 
     Args:
-        plant: the finalized plant holding the humanoid (added by AddHumanoid); used
-            through a context of its own.
+        plant: the finalized plant holding the biped (e.g. the humanoid added by
+            AddHumanoid); used through a context of its own.
         parameters: gains and weights; None means WholeBodyControllerParameters().
         nominal_positions: the plant's q whose CoM height is the target h and whose
             joints are the posture reference when desired_state is not connected; None
-            means StandingPosition(plant).
-        model_instance: the humanoid's model instance; None means the trunk's.
+            means StandingPosition(plant) (the humanoid's; give them for another
+            biped).
+        model_instance: the biped's model instance; None means the one whose body is
+            named `names.trunk`.
+        names: the names of the biped's trunk, leg joints, feet, heels and toes; None
+            means BipedNames(), the humanoid's.
         update_period_s: the control period (s), e.g. the plant's time step or a
             multiple of it (the torques are held between updates).
         update_offset_s: the time of the first periodic update (s), in
@@ -493,14 +498,16 @@ class WholeBodyController(LeafSystem):
             means Table I's (BodyParameters().theta_min_rad, .theta_max_rad).
 
     Raises:
-        ParameterError: for an unfinalized plant, a plant without the humanoid, bad
-            parameters, bad trunk limits or nominal positions of the wrong size.
+        ParameterError: for an unfinalized plant, a name of `names` that is not in
+            the plant (the error names the field), bad parameters, bad trunk limits or
+            nominal positions of the wrong size.
     """
 
     def __init__(self, plant: MultibodyPlant, *,
                  parameters: Optional[WholeBodyControllerParameters] = None,
                  nominal_positions: Optional[Sequence[float]] = None,
                  model_instance: Optional[ModelInstanceIndex] = None,
+                 names: Optional[BipedNames] = None,
                  update_period_s: float = 1e-3,
                  update_offset_s: Optional[float] = None,
                  trunk_pitch_limits_rad: Optional[Tuple[float, float]] = None):
@@ -528,10 +535,10 @@ class WholeBodyController(LeafSystem):
                 "(theta_min, theta_max), finite, more than twice "
                 "trunk_limit_margin_rad apart")
         self._trunk_limits = (float(limits[0]), float(limits[1]))
-        if model_instance is None:
-            require(plant.HasBodyNamed(HumanoidNames.TRUNK), "plant", plant,
-                    f"a plant with a body named '{HumanoidNames.TRUNK}'")
-            model_instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
+        names = BipedNames() if names is None else names
+        require(isinstance(names, BipedNames), "names", names, "a BipedNames or None")
+        model_instance = names.FindModelInstance(plant, model_instance)
+        self._names = names
         self._p = p
         self._plant = plant
         self._instance = model_instance
@@ -548,15 +555,15 @@ class WholeBodyController(LeafSystem):
             self._context, [model_instance])[2])
 
         self._W = plant.world_frame()
-        self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK, model_instance).body_frame()
+        self._trunk = plant.GetBodyByName(names.trunk, model_instance).body_frame()
         self._ankles = [plant.GetJointByName(n, model_instance).frame_on_child()
-                        for n in HumanoidNames.ANKLES]
+                        for n in names.ankles]
         # Heel then toe of each sole (left, then right).
         self._points = [plant.GetFrameByName(n, model_instance)
                         for side in range(2)
-                        for n in (HumanoidNames.HEELS[side], HumanoidNames.TOES[side])]
+                        for n in (names.heels[side], names.toes[side])]
         mass = plant.CalcTotalMass(self._context, [model_instance])
-        trunk_body = plant.GetBodyByName(HumanoidNames.TRUNK, model_instance)
+        trunk_body = plant.GetBodyByName(names.trunk, model_instance)
         # m_T |p_TTcm| / m: how far the whole-body CoM drops per unit of 1 - cos(theta)
         # when the trunk bends about its frame's origin (the hips) (m).
         self._trunk_drop_m = float(trunk_body.default_mass() * np.linalg.norm(
@@ -585,11 +592,10 @@ class WholeBodyController(LeafSystem):
         joints = [joint_of_v[int(v)] for v in self._actuated]
         self._joint_q = np.array([j.position_start() for j in joints], int)
         self._joint_names = [j.name() for j in joints]
-        # Per leg (left, right), which actuated joints move it: those whose child body
-        # is its thigh, shank or foot (the support joints that braking watches).
-        self._leg_joints = [np.array([j.child_body().name() in (
-            HumanoidNames.THIGHS[side], HumanoidNames.SHANKS[side],
-            HumanoidNames.FEET[side]) for j in joints]) for side in range(2)]
+        # Per leg (left, right), which actuated joints move it: its hip, knee and
+        # ankle (the support joints that braking watches).
+        self._leg_joints = [np.array([j.name() in names.leg_joints[side] for j in joints])
+                            for side in range(2)]
         self._q_lower = plant.GetPositionLowerLimits()[self._joint_q]
         self._q_upper = plant.GetPositionUpperLimits()[self._joint_q]
 
