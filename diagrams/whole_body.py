@@ -25,7 +25,6 @@ knees are a singularity from which no joint acceleration lifts a foot.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -43,17 +42,20 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBuilder,
                                        EventStatus, LeafSystem)
 from pydrake.systems.primitives import (Adder, DiscreteTimeDelay, LogVectorOutput,
-                                        MatrixGain, VectorLogSink)
+                                        VectorLogSink)
 
+from balance_mpc.diagrams.builders import (  # noqa: F401 (re-exported)
+    WHOLE_BODY_MIN_STEP_DURATION_S, WHOLE_BODY_PLANNER_HIP_TORQUE_NM,
+    WHOLE_BODY_TRUNK_MAX_RAD, AddWholeBodyBalanceController, InitialPositions,
+    PlannerBody, WholeBodyMpcParameters)
 from balance_mpc.diagrams.reduced_model import (REST_TRUNK_RATE_RADPS, StepRecord,
                                                advance_with_progress, judge_outcome)
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
-                                         HumanoidPlantConfig, StandingPosition)
-from balance_mpc.models.errors import SolverError, finite_number, require
-from balance_mpc.models.parameters import BodyParameters, MpcParameters
+                                         HumanoidPlantConfig)
+from balance_mpc.models.errors import finite_number, require
+from balance_mpc.models.parameters import BodyParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
-from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
 from balance_mpc.systems.plan_logger import PlanLogger
 from balance_mpc.systems.push_source import PushSource
 from balance_mpc.systems.state_estimator import HumanoidStateEstimator
@@ -62,18 +64,6 @@ from balance_mpc.systems.whole_body_controller import (WholeBodyController,
                                                        WholeBodyControllerParameters)
 
 LOG_PERIOD_S = 0.005
-WHOLE_BODY_MIN_STEP_DURATION_S = 0.3
-"""The planner's shortest step for the whole body (s). With MpcParameters' 0.15 s the
-Fig 4 push gets a first step of about 0.16 s, as in the reduced model; its swing needs more
-than the 190 N m a hip has (inverse dynamics of the quintic swing with the trunk held
-still: 216 N m for a 0.18 m step with a 2 cm lift, 313 N m with the 5 cm lift), and
-the humanoid runs forward and falls at 1.96 s. 0.3 s is the paper's second step."""
-WHOLE_BODY_TRUNK_MAX_RAD = 0.6
-"""The planner's forward trunk bound theta_max for the whole body (rad); Table I's is
-pi/2 (see PlannerBody)."""
-WHOLE_BODY_PLANNER_HIP_TORQUE_NM = 80.0
-"""The planner's hip torque bound tau_max of (14) for the whole body (N m); the
-actuators keep Table I's 190 N m (see PlannerBody)."""
 WHOLE_BODY_TIME_STEP_S = 2e-3
 """The whole-body plant's default time step (s), which is also the controller's
 default period: one QP per plant step, its update half a plant step after each step,
@@ -230,28 +220,6 @@ class _Overlay(LeafSystem):
         return EventStatus.Succeeded()
 
 
-def PlannerBody(body: BodyParameters) -> BodyParameters:
-    """The body the planner plans for on the whole-body humanoid: `body` with the trunk
-    bound theta_max at most WHOLE_BODY_TRUNK_MAX_RAD and the hip torque bound tau_max
-    at most WHOLE_BODY_PLANNER_HIP_TORQUE_NM; the plant's actuators and the
-    controller's trunk barrier keep `body`'s own limits.
-
-    Why: the reduced model's hip torque is only j thetaddot (1); its flywheel has no
-    weight. The humanoid's trunk (51.5 kg, its CoM 0.317 m above the hips) needs
-    160 sin(theta) N m from the hips just to be held at theta, all of it from the
-    stance hip while the other leg swings. With Table I's bounds the Fig 4 plan bends
-    the trunk to 1.35-1.5 rad, where holding it alone takes 155 N m, and both hips
-    sit at their 190 N m (the other swings the leg): the swing foot lags and strikes
-    the ground, and the stance foot is pulled off its support. With theta <= 0.6 rad
-    and j thetaddot <= 80 N m the stance hip needs at most 160 sin(0.6) + 80 = 170 N m,
-    inside its 190 N m. The plan makes up for the smaller hip strategy with a longer
-    first step (0.44 m instead of 0.41 m for Fig 4).
-    """
-    return dataclasses.replace(
-        body, theta_max_rad=min(body.theta_max_rad, WHOLE_BODY_TRUNK_MAX_RAD),
-        hip_torque_max_Nm=min(body.hip_torque_max_Nm, WHOLE_BODY_PLANNER_HIP_TORQUE_NM))
-
-
 def WholeBodyScenario(**fields) -> Scenario:
     """A whole-body Scenario: `Scenario(model="whole_body", **fields)` whose planner
     steps no quicker than WHOLE_BODY_MIN_STEP_DURATION_S (unless `mpc` is given).
@@ -310,10 +278,7 @@ def WholeBodyScenario(**fields) -> Scenario:
     braking the joints from 0.15 rad off their limits (a standing ankle then leans
     on a limit it does not touch).
     """
-    fields.setdefault("mpc", MpcParameters(
-        min_step_duration_s=WHOLE_BODY_MIN_STEP_DURATION_S,
-        step_duration_s=max(MpcParameters().step_duration_s,
-                            WHOLE_BODY_MIN_STEP_DURATION_S)))
+    fields.setdefault("mpc", WholeBodyMpcParameters())
     return Scenario(model="whole_body", **fields)
 
 
@@ -379,40 +344,25 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     AddHumanoid(plant, parameters=HumanoidParameters(
         body=b, ground_friction=perturbation.ground_friction))
     plant.Finalize()
-    plant_step = plant.time_step()
-    if controller_period_s is None:
-        controller_period_s = plant_step
-    period_ok = finite_number(controller_period_s)
-    steps_per_tick = round(controller_period_s / plant_step) if period_ok else 0
-    require(period_ok and steps_per_tick >= 1
-            and abs(steps_per_tick * plant_step - controller_period_s) < 1e-12,
-            "controller_period_s", controller_period_s,
-            f"a whole number of plant steps ({plant_step} s), or None for one")
     q0 = InitialPositions(plant, b)
     plant.SetDefaultPositions(q0)
+    stack = AddWholeBodyBalanceController(
+        builder, plant, body=b, weights=scenario.weights, mpc=scenario.mpc,
+        planner_body=planner_body, controller_parameters=controller_parameters,
+        nominal_positions=q0, controller_period_s=controller_period_s,
+        connect_plant=False)
+    estimator, planner, feet, controller = (stack.estimator, stack.planner,
+                                            stack.swing_feet, stack.controller)
+    controller_period_s = controller.GetUniquePeriodicDiscreteUpdateAttribute().period_sec()
     context = plant.CreateDefaultContext()
     instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
     p_WC = plant.CalcCenterOfMassPositionInWorld(context, [instance])
-    ankles_x = [plant.GetJointByName(n).frame_on_child().CalcPoseInWorld(context)
-                .translation()[0] for n in HumanoidNames.ANKLES]
-    ankle_height = float(-plant.GetFrameByName(HumanoidNames.SOLES[0])
-                         .GetFixedPoseInBodyFrame().translation()[2])
     trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
     X_TW = trunk.EvalPoseInWorld(context).inverse()
     # Each push's application point on the trunk: at the CoM, or at its height.
     p_TQs = [X_TW @ np.array([p_WC[0], 0.0, p_WC[2] if p.height_m is None else p.height_m])
              for p in scenario.pushes()]
 
-    estimator = builder.AddNamedSystem("estimator", HumanoidStateEstimator(plant))
-    planner = builder.AddNamedSystem("planner", BalanceMpcPlanner(
-        PlannerBody(b) if planner_body is None else planner_body, scenario.weights,
-        scenario.mpc, initial_com_m=float(p_WC[0]), initial_feet_m=ankles_x))
-    feet = builder.AddNamedSystem("swing_feet", SwingFootInterpolator(
-        ankles_x, update_period_s=scenario.mpc.period_s / 10, ankle_height_m=ankle_height))
-    controller = builder.AddNamedSystem("controller", WholeBodyController(
-        plant, parameters=controller_parameters, nominal_positions=q0,
-        update_period_s=controller_period_s, update_offset_s=0.5 * plant_step,
-        trunk_pitch_limits_rad=(b.theta_min_rad, b.theta_max_rad)))
     sources = [builder.AddNamedSystem("push" if k == 0 else f"push_{k}", PushSource(
         p, b.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQs[k],
         gravity_mps2=b.gravity_mps2)) for k, p in enumerate(scenario.pushes())]
@@ -428,7 +378,6 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
             builder.Connect(source.get_spatial_forces_output_port(), mux.get_input_port(k))
         push_force, push_spatial = total.get_output_port(), mux.get_output_port()
     ground = builder.AddNamedSystem("ground_reaction", _GroundReaction(plant))
-    plan_logger = builder.AddNamedSystem("plan_logger", PlanLogger(scenario.mpc.period_s))
 
     # What the estimator and the controller read: the plant's state, or that state
     # sensing_delay_ticks control periods ago.
@@ -440,46 +389,10 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
             plant.num_multibody_states()))
         builder.Connect(plant.get_state_output_port(), delay.get_input_port())
         sensed_state = delay.get_output_port()
-    builder.Connect(sensed_state, estimator.get_state_input_port())
-    builder.Connect(plant.get_contact_results_output_port(),
-                    estimator.get_contact_results_input_port())
+    builder.Connect(sensed_state, stack.state_input)
+    builder.Connect(stack.actuation_output, plant.get_actuation_input_port())
     builder.Connect(plant.get_contact_results_output_port(),
                     ground.get_contact_results_input_port())
-    # The planner's state: position and velocity measured, acceleration the plan's own
-    # (the controller realises it; the measured one is the noisy contact force).
-    for name, measured, planned, planner_port in (
-            ("com", estimator.get_com_state_output_port(),
-             planner.get_com_reference_output_port(), planner.get_com_state_input_port()),
-            ("trunk", estimator.get_trunk_state_output_port(),
-             planner.get_trunk_reference_output_port(),
-             planner.get_trunk_state_input_port())):
-        keep = builder.AddNamedSystem(f"{name}_measured_part",
-                                      MatrixGain(np.diag([1.0, 1.0, 0.0])))
-        take = builder.AddNamedSystem(f"{name}_planned_part",
-                                      MatrixGain(np.diag([0.0, 0.0, 1.0])))
-        adder = builder.AddNamedSystem(f"{name}_for_planner", Adder(2, 3))
-        builder.Connect(measured, keep.get_input_port())
-        builder.Connect(planned, take.get_input_port())
-        builder.Connect(keep.get_output_port(), adder.get_input_port(0))
-        builder.Connect(take.get_output_port(), adder.get_input_port(1))
-        builder.Connect(adder.get_output_port(), planner_port)
-    builder.Connect(feet.get_feet_state_output_port(), planner.get_feet_state_input_port())
-    builder.Connect(planner.get_plan_output_port(), feet.get_plan_input_port())
-    builder.Connect(planner.get_plan_output_port(), plan_logger.get_plan_input_port())
-    builder.Connect(sensed_state, controller.get_state_input_port())
-    builder.Connect(planner.get_com_reference_output_port(),
-                    controller.get_com_reference_input_port())
-    builder.Connect(planner.get_trunk_reference_output_port(),
-                    controller.get_trunk_reference_input_port())
-    builder.Connect(planner.get_cop_reference_output_port(),
-                    controller.get_cop_reference_input_port())
-    builder.Connect(feet.get_feet_state_output_port(),
-                    controller.get_feet_state_input_port())
-    builder.Connect(feet.get_feet_pose_output_port(), controller.get_feet_pose_input_port())
-    builder.Connect(estimator.get_feet_state_output_port(),
-                    feet.get_measured_feet_state_input_port())
-    builder.Connect(controller.get_actuation_output_port(),
-                    plant.get_actuation_input_port())
     builder.Connect(push_spatial, plant.get_applied_spatial_force_input_port())
 
     log_ports = {
@@ -514,7 +427,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     diagram = builder.Build()
     diagram.set_name("whole_body_push_recovery")
     return WholeBodySimulation(diagram, plant, scene_graph, planner, feet, controller,
-                               estimator, push, ground, plan_logger, loggers, scenario,
+                               estimator, push, ground, stack.plan_logger, loggers, scenario,
                                q0, visualizer, delay)
 
 
@@ -697,38 +610,6 @@ class _FallMonitor:
             else:
                 self._rest_since = None
         return EventStatus.Succeeded()
-
-
-def InitialPositions(plant: MultibodyPlant, body: BodyParameters) -> np.ndarray:
-    """The plant's q of the initial stance: StandingPosition with knees bent to h.
-
-    The feet stand flat where StandingPosition puts them (ankles at x = 0), the CoM is
-    `body.standing_com_from_ankle_m` in front of the ankles (above mid-foot) as there,
-    but at the planner's CoM height h = `body.com_height_m` with the trunk upright
-    (pitch 0). StandingPosition's straight knees are a singularity of the legs: from
-    them no joint acceleration lifts a foot, so a foot could not leave the ground
-    quickly for a step; and the LIP the planner uses has its CoM at h.
-
-    Raises:
-        SolverError: if the IK cannot reach that CoM (a body far from Table I's).
-    """
-    q_standing = StandingPosition(plant, parameters=body)
-    context = plant.CreateDefaultContext()
-    plant.SetPositions(context, q_standing)
-    ankle_height = float(-plant.GetFrameByName(HumanoidNames.SOLES[0])
-                         .GetFixedPoseInBodyFrame().translation()[2])
-    feet = []
-    for name in HumanoidNames.ANKLES:
-        x = plant.GetJointByName(name).frame_on_child().CalcPoseInWorld(context) \
-            .translation()[0]
-        feet += [x, ankle_height, 0.0]
-    ik = SagittalWholeBodyIk(plant)
-    com = [float(np.mean(feet[0::3])) + body.standing_com_from_ankle_m, body.com_height_m]
-    solution = ik.Solve(com, 0.0, feet, initial_positions=q_standing, max_iterations=100)
-    if not (solution.converged and all(solution.feet_reached)):
-        raise SolverError(f"InitialPositions: no stance puts the CoM at {com} m with the "
-                          f"feet flat at {feet} (CoM error {solution.com_error_m:.2e} m)")
-    return solution.positions
 
 
 def InitialVelocities(plant: MultibodyPlant, positions: np.ndarray,
