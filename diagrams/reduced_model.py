@@ -23,6 +23,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import Adder, LogVectorOutput, VectorLogSink
 
+from balance_mpc.diagrams.builders import AddBalancePlanner
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.errors import finite_number, require
 from balance_mpc.models.lip_flywheel import capture_point
@@ -80,10 +81,9 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None, *,
     x0 = b.standing_com_from_ankle_m
     plant = builder.AddNamedSystem("lip_flywheel", LipFlywheelPlant(
         b, [x0, scenario.initial_com_velocity_mps, 0.0, 0.0]))
-    planner = builder.AddNamedSystem("planner", BalanceMpcPlanner(
-        b, scenario.weights, scenario.mpc, initial_com_m=x0))
-    feet = builder.AddNamedSystem("swing_feet", SwingFootInterpolator(
-        (0.0, 0.0), update_period_s=scenario.mpc.period_s / 10))
+    stack = AddBalancePlanner(builder, body=b, weights=scenario.weights, mpc=scenario.mpc,
+                              initial_com_m=x0)
+    planner, feet = stack.planner, stack.swing_feet
     push = builder.AddNamedSystem("push", PushSource(scenario.push, b.mass_kg))
     push_force = push.get_force_output_port()
     if scenario.extra_pushes:  # the forces of all pushes, summed
@@ -93,17 +93,11 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None, *,
             source = builder.AddNamedSystem(f"push_{k}", PushSource(extra, b.mass_kg))
             builder.Connect(source.get_force_output_port(), total.get_input_port(k))
         push_force = total.get_output_port()
-    plan_logger = builder.AddNamedSystem("plan_logger", PlanLogger(scenario.mpc.period_s))
     builder.Connect(push_force, plant.get_push_force_input_port())
-    builder.Connect(planner.get_cop_reference_output_port(), plant.get_cop_input_port())
-    builder.Connect(planner.get_trunk_torque_reference_output_port(),
-                    plant.get_trunk_torque_input_port())
-    builder.Connect(plant.get_com_state_output_port(), planner.get_com_state_input_port())
-    builder.Connect(plant.get_trunk_state_output_port(),
-                    planner.get_trunk_state_input_port())
-    builder.Connect(feet.get_feet_state_output_port(), planner.get_feet_state_input_port())
-    builder.Connect(planner.get_plan_output_port(), feet.get_plan_input_port())
-    builder.Connect(planner.get_plan_output_port(), plan_logger.get_plan_input_port())
+    builder.Connect(stack.cop_reference_output, plant.get_cop_input_port())
+    builder.Connect(stack.trunk_torque_reference_output, plant.get_trunk_torque_input_port())
+    builder.Connect(plant.get_com_state_output_port(), stack.com_state_input)
+    builder.Connect(plant.get_trunk_state_output_port(), stack.trunk_state_input)
     ports = {
         "com": plant.get_com_state_output_port(),
         "trunk": plant.get_trunk_state_output_port(),
@@ -120,7 +114,7 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None, *,
         logger.set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name("reduced_push_recovery")
-    return ReducedSimulation(diagram, plant, planner, feet, push, plan_logger, loggers,
+    return ReducedSimulation(diagram, plant, planner, feet, push, stack.plan_logger, loggers,
                              scenario)
 
 
