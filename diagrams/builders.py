@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import List, Optional, Sequence
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
@@ -46,7 +46,8 @@ from balance_mpc.models.errors import SolverError, finite_number, require
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
-from balance_mpc.systems.plan_logger import PlanLogger
+from balance_mpc.systems.plan import PlannedStep
+from balance_mpc.systems.plan_logger import PlanLogger, PlanRecord
 from balance_mpc.systems.state_estimator import HumanoidStateEstimator
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
 from balance_mpc.systems.whole_body_controller import (WholeBodyController,
@@ -146,6 +147,28 @@ def AnkleHeight(plant: MultibodyPlant, names: BipedNames) -> float:
     instance = names.FindModelInstance(plant)
     return float(-plant.GetFrameByName(names.heels[0], instance)
                  .GetFixedPoseInBodyFrame().translation()[2])
+
+
+def StepsTaken(records: Sequence[PlanRecord]) -> List[PlannedStep]:
+    """The steps a run took, as the plan last had them before each touched down.
+
+    A step is taken when a record made after its lift-off still lists it (a plan
+    lists the step in progress first); of a step's versions the one in the last
+    record before its touch-down is kept (its landing time and place are re-planned
+    while it swings). Steps planned but never begun are not listed.
+
+    Args:
+        records: a PlanLogger's records, oldest first (`GetRecords(context)`).
+
+    Returns:
+        The steps, by lift-off time.
+    """
+    taken = {}
+    for record in records:
+        for step in record.steps:
+            if step.liftoff_time_s <= record.time_s <= step.touchdown_time_s:
+                taken[(step.foot, step.liftoff_time_s)] = step
+    return sorted(taken.values(), key=lambda s: s.liftoff_time_s)
 
 
 @dataclass
