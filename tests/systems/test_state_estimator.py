@@ -262,3 +262,46 @@ def test_bad_construction():
         HumanoidStateEstimator(plant, contact_force_threshold_N=-1.0)
     with pytest.raises(ParameterError, match="sole_height_threshold_m"):
         HumanoidStateEstimator(plant, sole_height_threshold_m=math.nan)
+
+
+def test_names_of_another_biped():
+    """Interface: given BipedNames, the estimator reads another biped (the small biped,
+    whose parts have other names): its com_state and com_height are the plant's CoM,
+    its feet_state x the ankles' x; the humanoid's default names are refused on it
+    with the field's name, and so is a name missing from it."""
+    from balance_mpc.models.biped_names import BipedNames
+    from balance_mpc.models.small_biped import SMALL_BIPED_NAMES, AddSmallBiped
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(HumanoidPlantConfig(), builder)
+    AddSmallBiped(plant)
+    plant.Finalize()
+    with pytest.raises(ParameterError, match=r"BipedNames\.trunk"):
+        HumanoidStateEstimator(plant)
+    with pytest.raises(ParameterError, match=r"BipedNames\.heels\[0\]"):
+        HumanoidStateEstimator(plant, names=BipedNames(
+            trunk="torso", leg_joints=SMALL_BIPED_NAMES.leg_joints,
+            feet=SMALL_BIPED_NAMES.feet, heels=("heel_left", "r_heel"),
+            toes=SMALL_BIPED_NAMES.toes))
+    estimator = HumanoidStateEstimator(plant, names=SMALL_BIPED_NAMES)
+    assert estimator.names == SMALL_BIPED_NAMES
+    plant_context = plant.CreateDefaultContext()
+    q = plant.GetPositions(plant_context)
+    q[plant.GetJointByName("l_knee_pitch").position_start()] = 0.3
+    q[plant.GetJointByName("l_ankle_pitch").position_start()] = -0.3  # the foot flat
+    plant.SetPositions(plant_context, q)
+    context = estimator.CreateDefaultContext()
+    estimator.get_state_input_port().FixValue(
+        context, plant.GetPositionsAndVelocities(plant_context))
+    p_WC = plant.CalcCenterOfMassPositionInWorld(plant_context)
+    assert estimator.get_com_state_output_port().Eval(context)[0] == \
+        pytest.approx(p_WC[0], abs=1e-12)
+    assert estimator.get_com_height_output_port().Eval(context)[0] == \
+        pytest.approx(p_WC[2], abs=1e-12)
+    feet = estimator.get_feet_state_output_port().Eval(context)
+    for side, name in enumerate(SMALL_BIPED_NAMES.ankles):
+        x = plant.GetJointByName(name).frame_on_child().CalcPoseInWorld(plant_context) \
+            .translation()[0]
+        assert feet[4 * side] == pytest.approx(x, abs=1e-12)
+    # The bent left knee lifts the flat left sole 1.6 cm; the right one stands.
+    assert feet[3] == 0.0 and feet[7] == 1.0

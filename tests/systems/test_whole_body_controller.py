@@ -413,3 +413,45 @@ def test_a_support_knee_is_braked_before_its_limit(standing):
     assert braked_air == ()
     assert in_air == pytest.approx(knee_acceleration(unbraked, unbraked_context,
                                                      **swing)[0], abs=1e-9)
+
+
+def test_names_of_another_biped():
+    """Interface: given BipedNames, the controller runs another biped (the small
+    biped): its CoM height target is the nominal stance's CoM height (the body's h),
+    and one update from that stance, with its bent knees, gives torques within the
+    effort limits in which each knee carries weight (more than 1 N m); a name missing
+    from the plant is refused with the field's name."""
+    from balance_mpc.diagrams.builders import InitialPositions as Stance
+    from balance_mpc.models.biped_names import BipedNames
+    from balance_mpc.models.small_biped import (SMALL_BIPED_NAMES, AddSmallBiped,
+                                                SmallBipedBody)
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(HumanoidPlantConfig(), builder)
+    AddSmallBiped(plant)
+    plant.Finalize()
+    names = SMALL_BIPED_NAMES
+    with pytest.raises(ParameterError, match=r"BipedNames\.leg_joints\[1\]\[0\]"):
+        WholeBodyController(plant, nominal_positions=plant.GetDefaultPositions(),
+                            names=BipedNames(
+                                trunk="torso", leg_joints=(names.leg_joints[0], (
+                                    "hip_right", "r_knee_pitch", "r_ankle_pitch")),
+                                feet=names.feet, heels=names.heels, toes=names.toes))
+    body = SmallBipedBody()
+    q0 = Stance(plant, body, names=names, initial_guess=plant.GetDefaultPositions())
+    controller = WholeBodyController(plant, nominal_positions=q0, names=names)
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q0)
+    assert controller.com_height_target_m == pytest.approx(
+        plant.CalcCenterOfMassPositionInWorld(context)[2], abs=1e-12)
+    assert controller.com_height_target_m == pytest.approx(body.com_height_m, abs=1e-6)
+    ankle_height = -plant.GetFrameByName(names.heels[0]).GetFixedPoseInBodyFrame() \
+        .translation()[2]
+    x = body.standing_com_from_ankle_m
+    u = Fix(controller, controller.CreateDefaultContext(),
+            plant.GetPositionsAndVelocities(context), com=(x, 0.0, 0.0), cop=x,
+            feet_pose=[0.0, ankle_height, 0.0, 0.0, ankle_height, 0.0])
+    assert np.all(np.abs(u) <= controller.effort_limits + 1e-9)
+    knees = [int(plant.GetJointActuatorByName(n).index()) for n in
+             (names.leg_joints[0][1], names.leg_joints[1][1])]
+    assert all(abs(u[k]) > 1.0 for k in knees)
