@@ -7,9 +7,10 @@ The builders a user composes into their own Diagram (see `builders`):
 from balance_mpc.diagrams.builders import (AddBalancePlanner,
                                            AddWholeBodyBalanceController,
                                            BalancePlannerHandles, InitialPositions,
-                                           PlannerBody, WholeBodyBalanceControllerHandles,
+                                           PlannerBody, StepsTaken,
+                                           WholeBodyBalanceControllerHandles,
                                            WholeBodyMpcParameters)
 
 __all__ = ["AddBalancePlanner", "AddWholeBodyBalanceController", "BalancePlannerHandles",
-           "InitialPositions", "PlannerBody", "WholeBodyBalanceControllerHandles",
+           "InitialPositions", "PlannerBody", "StepsTaken", "WholeBodyBalanceControllerHandles",
            "WholeBodyMpcParameters"]

@@ -7,20 +7,22 @@ ROOT = Path(__file__).parent.parent
 README = (ROOT / "README.md").read_text()
 
 
-def test_readme_example_runs():
-    """The 'planner in your own Diagram' example executes as written, and the pushed
-    body (0.5 m/s) ends at rest."""
+def test_readme_example_runs(capsys):
+    """The 'balance controller in your own Diagram' example executes as written: the
+    humanoid, pushed by the Fig 4 push through AddWholeBodyBalanceController, stands
+    (the trunk frame above 0.6 m), and the example prints the steps it took, a right
+    step forward first, as many lines as StepsTaken lists."""
     code = re.findall(r"```python\n(.*?)```", README, re.S)[0]
     scope = {}
     exec(compile(code, "README.md", "exec"), scope)
-    plant, planner, simulator = scope["plant"], scope["planner"], scope["simulator"]
+    plant, stack, simulator = scope["plant"], scope["stack"], scope["simulator"]
     root = simulator.get_context()
-    com = plant.get_com_state_output_port().Eval(plant.GetMyContextFromRoot(root))
-    assert abs(com[1]) < 0.05
-    feet = scope["feet"].get_feet_state_output_port().Eval(
-        scope["feet"].GetMyContextFromRoot(root))
-    assert feet[3] == 1.0 and feet[7] == 1.0 and max(feet[0], feet[4]) > 0.05  # stepped
-    assert planner.GetPlan(planner.GetMyContextFromRoot(root)).status == "ok"
+    trunk = plant.GetBodyByName("trunk").EvalPoseInWorld(plant.GetMyContextFromRoot(root))
+    assert trunk.translation()[2] > 0.6
+    steps = scope["StepsTaken"](stack.plan_logger.FindRecords(root))
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(steps) >= 1 and len(lines) == len(steps)
+    assert lines[0].startswith("right foot") and steps[0].position_m > 0.1
 
 
 def test_ci_runs_the_readme_test_command():
