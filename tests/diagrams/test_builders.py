@@ -202,6 +202,42 @@ def _push_small_biped(magnitude_body_weights: float, direction: float,
             StepsTaken(stack.plan_logger.FindRecords(root)), (feet[0], feet[4]))
 
 
+def _push_humanoid(mpc=None, duration_s=2.0):
+    """The Fig 4 push (1.5 m g, 0.05 s, at the CoM) on the humanoid under
+    AddWholeBodyBalanceController(mpc=mpc); returns (fall reason or "", steps)."""
+    body = BodyParameters()
+    builder = DiagramBuilder()
+    plant = _humanoid(builder)
+    stack = AddWholeBodyBalanceController(builder, plant, body=body, mpc=mpc)
+    trunk = plant.GetBodyByName("trunk")
+    context = plant.CreateDefaultContext()
+    p_TQ = trunk.EvalPoseInWorld(context).inverse() @ \
+        plant.CalcCenterOfMassPositionInWorld(context)
+    push = builder.AddSystem(PushSource(PushParameters(), body.mass_kg, plant=plant,
+                                        p_BoBq_B=p_TQ))
+    builder.Connect(push.get_spatial_forces_output_port(),
+                    plant.get_applied_spatial_force_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    hip_height = trunk.EvalPoseInWorld(context).translation()[2]
+    outcome = _Outcome(diagram, plant, BipedNames(), hip_height)
+    simulator.set_monitor(outcome)
+    simulator.AdvanceTo(duration_s)
+    return outcome.fall, StepsTaken(stack.plan_logger.FindRecords(simulator.get_context()))
+
+
+def test_whole_body_defaults_are_the_ones_that_recover():
+    """Closed loop: with the builder's default MPC settings (WholeBodyMpcParameters)
+    the humanoid recovers the Fig 4 push with two steps, the first forward; with plain
+    MpcParameters() (the reduced model's 0.15 s shortest step) it falls within 2 s
+    (at 1.45 s on 3.11), which is why they are not the default."""
+    fall, steps = _push_humanoid()
+    assert fall == ""
+    assert len(steps) == 2 and steps[0].position_m > 0.3
+    fall, _ = _push_humanoid(MpcParameters())
+    assert fall != ""
+
+
 def test_second_robot_model_differs_from_the_humanoid():
     """Interface: the second robot is another robot: other names, legs 15 % shorter,
     its trunk 25 % lighter and its legs 30 % heavier, its CoM height h 19 % lower."""
