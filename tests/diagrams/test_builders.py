@@ -1,7 +1,6 @@
 """Tests of the builders users compose (balance_mpc.diagrams.builders), on the humanoid
 and on a second robot (balance_mpc.models.small_biped)."""
 
-import math
 
 import numpy as np
 import pytest
