@@ -8,10 +8,13 @@
         |  +-- feet_state, feet_pose -- SwingFootInterpolator                          |
         +----------------------------------------------------------------- state -----+
 
-The planner's CoM and trunk states take their positions and velocities from the
-estimator (the plant's true state) and their accelerations from the plan itself: the
-controller realises the planned accelerations, and the measured CoM acceleration (the
-contact forces over m) jumps with every impact. The swing-foot interpolator, which
+The controller stack (estimator, planner, swing feet, controller) is added by
+`builders.AddWholeBodyBalanceController`; this module adds the plant, the pushes, the
+loggers, the ground-reaction meter and the fall monitor around it. The planner's CoM
+and trunk states take their positions and velocities from the estimator (the plant's
+true state) and their accelerations from the plan itself: the controller realises the
+planned accelerations, and the measured CoM acceleration (the contact forces over m)
+jumps with every impact. The swing-foot interpolator, which
 follows the plan's footsteps, gives the planner its feet (as in the reduced model) and
 the controller its desired feet. The controller's torques realise the plan's CoM, trunk
 and CoP (see `WholeBodyController`). The push acts on the trunk at the point that is at
