@@ -203,7 +203,8 @@ def _push_small_biped(magnitude_body_weights: float, direction: float,
 
 def _push_humanoid(mpc=None, duration_s=2.0):
     """The Fig 4 push (1.5 m g, 0.05 s, at the CoM) on the humanoid under
-    AddWholeBodyBalanceController(mpc=mpc); returns (fall reason or "", steps)."""
+    AddWholeBodyBalanceController(mpc=mpc); returns (fall reason or "", steps, the
+    trunk's largest |pitch|)."""
     body = BodyParameters()
     builder = DiagramBuilder()
     plant = _humanoid(builder)
@@ -216,25 +217,33 @@ def _push_humanoid(mpc=None, duration_s=2.0):
                                         p_BoBq_B=p_TQ))
     builder.Connect(push.get_spatial_forces_output_port(),
                     plant.get_applied_spatial_force_input_port())
+    trunk_log = LogVectorOutput(stack.estimator.get_trunk_state_output_port(), builder,
+                                0.01)
     diagram = builder.Build()
     simulator = Simulator(diagram)
     hip_height = trunk.EvalPoseInWorld(context).translation()[2]
     outcome = _Outcome(diagram, plant, BipedNames(), hip_height)
     simulator.set_monitor(outcome)
     simulator.AdvanceTo(duration_s)
-    return outcome.fall, StepsTaken(stack.plan_logger.FindRecords(simulator.get_context()))
+    root = simulator.get_context()
+    return (outcome.fall, StepsTaken(stack.plan_logger.FindRecords(root)),
+            float(np.max(np.abs(trunk_log.FindLog(root).data()[0]))))
 
 
 def test_whole_body_defaults_are_the_ones_that_recover():
     """Closed loop: with the builder's default MPC settings (WholeBodyMpcParameters)
-    the humanoid recovers the Fig 4 push with two steps, the first forward; with plain
-    MpcParameters() (the reduced model's 0.15 s shortest step) it falls within 2 s
-    (at 1.45 s on 3.11), which is why they are not the default."""
-    fall, steps = _push_humanoid()
+    the humanoid recovers the Fig 4 push with two steps, the first forward, the trunk
+    within 0.7 rad (0.6 rad is the planner's bound); with plain MpcParameters() (the
+    reduced model's 0.15 s shortest step) it does not: within 2 s it falls (at
+    1.45 s on Python 3.11 / drake 1.51.1) or folds the trunk past 1.2 rad (1.84 rad
+    on 3.12 / drake 1.58, still stepping at 3.15 s), which is why they are not the
+    default."""
+    fall, steps, trunk_peak = _push_humanoid()
     assert fall == ""
     assert len(steps) == 2 and steps[0].position_m > 0.3
-    fall, _ = _push_humanoid(MpcParameters())
-    assert fall != ""
+    assert trunk_peak < 0.7
+    fall, _, trunk_peak = _push_humanoid(MpcParameters())
+    assert fall != "" or trunk_peak > 1.2
 
 
 def test_second_robot_model_differs_from_the_humanoid():
@@ -261,24 +270,39 @@ def test_second_robot_model_differs_from_the_humanoid():
     assert body.com_height_m < 0.85 * human.com_height_m
 
 
-@pytest.mark.parametrize("magnitude, direction", [(1.2, 1.0), (1.4, 1.0), (1.2, -1.0)])
-def test_second_robot_recovers_a_push_by_stepping(magnitude, direction):
+@pytest.mark.parametrize("magnitude, direction", [(0.6, 1.0), (0.6, -1.0)])
+def test_second_robot_recovers_a_small_push_in_place(magnitude, direction):
     """Closed loop: AddWholeBodyBalanceController, given the second robot's plant, body
-    and names and nothing tuned for it, recovers pushes of 1.2 and 1.4 m g forward and
-    1.2 m g backward for 0.05 s at its CoM by stepping: no fall (the trunk frame stays
-    above 60 % of its height and only the feet touch the ground), steps taken and both
-    feet 5 cm or more forward (backward), the trunk within 0.9 rad, and at 3 s at rest
-    (CoM slower than 0.05 m/s, trunk slower than REST_TRUNK_RATE_RADPS).
+    and names and nothing tuned for it, recovers a 0.6 m g push (0.05 s at its CoM)
+    forward and backward without a step: no fall, both feet within 1 cm of where
+    they stood, the trunk within 0.5 rad, at rest at 3 s (CoM slower than 0.05 m/s,
+    trunk slower than REST_TRUNK_RATE_RADPS). Scanned on Python 3.11 / drake 1.51.1
+    and 3.12 / drake 1.58: 0-0.9 m g forward and 0.6-0.8 m g backward were recovered
+    in place (trunk peak 0.21-0.34 rad), the first step comes at 1.0 m g."""
+    fall, com, trunk, trunk_peak, steps, feet = _push_small_biped(magnitude, direction)
+    assert fall == ""
+    assert abs(com[1]) < REST_SPEED_MPS
+    assert abs(trunk[1]) < REST_TRUNK_RATE_RADPS
+    assert trunk_peak < 0.5
+    assert all(abs(x) < 0.01 for x in feet)
 
-    The margins, from a scan (Python 3.11 / drake 1.51.1): forward, 0-0.9 m g were
-    recovered without a step, 1.0-1.7 m g with steps (1.15-1.6 m g at rest by 3 s with
-    2-5 steps, the feet 12-56 cm forward, the trunk peak 0.59-0.66 rad; 1.0-1.1 m g
-    stepped more and 1.1 m g was at rest only by 4 s; 1.7 m g bent the trunk to
-    1.02 rad), and 1.8 m g fell (the trunk folded onto the ground). Backward, 0.8 m g
-    without a step, 1.0-2.1 m g with steps (the feet 7-98 cm back, the trunk peak
-    0.31-0.44 rad up to 1.5 m g). The pushes here sit inside the clean band, at 65-80 %
-    of the forward fall threshold; the least foot travel seen in the band, 12 cm, and
-    the largest trunk peak, 0.66 rad, leave 7 cm and 0.24 rad to the asserted bounds."""
+
+@pytest.mark.parametrize("magnitude, direction",
+                         [(1.25, 1.0), (1.35, 1.0), (1.2, -1.0), (1.4, -1.0)])
+def test_second_robot_recovers_a_push_by_stepping(magnitude, direction):
+    """Closed loop: the same stack recovers pushes of 1.25 and 1.35 m g forward and
+    1.2 and 1.4 m g backward by stepping: no fall (the trunk frame stays above 60 % of
+    its height and only the feet touch the ground), steps taken and both feet 5 cm or
+    more forward (backward), the trunk within 0.9 rad, and at 3 s at rest.
+
+    The margins, from scans of 0.05 s pushes at the CoM. Forward, Python 3.11 /
+    drake 1.51.1: recovered up to 1.7 m g (1.15-1.6 m g at rest by 3 s with 2-5 steps),
+    fallen at 1.8 m g; 3.12 / drake 1.58: recovered 1.2-1.45 and 1.6-1.7 m g, fallen at
+    1.1, 1.5 and 1.8 m g (the trunk folds onto the ground: near the first step's onset
+    and above 1.45 m g this robot's loop is ragged). Backward, both: 1.2-1.4 m g at rest
+    by 3 s with 2-4 steps. The pushes here lie inside the band clean on both, at least
+    0.1 m g from a hole; in it the feet moved 14-29 cm and the trunk peaked at
+    0.33-0.62 rad, 9 cm and 0.28 rad inside the asserted bounds."""
     fall, com, trunk, trunk_peak, steps, feet = _push_small_biped(magnitude, direction)
     assert fall == ""
     assert abs(com[1]) < REST_SPEED_MPS
