@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from typing import List, Optional, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort
@@ -281,7 +282,7 @@ def AddWholeBodyBalanceController(
         mpc: Optional[MpcParameters] = None,
         planner_body: Optional[BodyParameters] = None,
         controller_parameters: Optional[WholeBodyControllerParameters] = None,
-        nominal_positions: Optional[Sequence[float]] = None,
+        nominal_positions: Optional[ArrayLike] = None,
         controller_period_s: Optional[float] = None,
         connect_plant: bool = True) -> WholeBodyBalanceControllerHandles:
     """Adds the whole-body push-recovery stack for the biped in `plant` to `builder`.
@@ -346,7 +347,7 @@ def AddWholeBodyBalanceController(
     context = plant.CreateDefaultContext()
     q0 = plant.GetPositions(context).copy() if nominal_positions is None \
         else np.asarray(nominal_positions, float)
-    require(q0.shape == (plant.num_positions(),) and np.all(np.isfinite(q0)),
+    require(q0.shape == (plant.num_positions(),) and bool(np.all(np.isfinite(q0))),
             "nominal_positions", nominal_positions,
             f"{plant.num_positions()} finite numbers (the plant's q), or None")
     plant.SetPositions(context, q0)

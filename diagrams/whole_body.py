@@ -686,7 +686,8 @@ def _steps_from_contacts(times: np.ndarray, normal_forces: np.ndarray, feet_x: n
     Returns:
         (steps, unplanned lifts), each a list of StepRecord sorted by lift-off.
     """
-    steps, unplanned = [], []
+    steps: List[StepRecord] = []
+    unplanned: List[StepRecord] = []
     for foot in (0, 1):
         contact = _contact_with_hysteresis(normal_forces[:, foot], on_N, off_N)
         x = feet_x[:, foot]
@@ -696,7 +697,7 @@ def _steps_from_contacts(times: np.ndarray, normal_forces: np.ndarray, feet_x: n
                 runs.append([bool(contact[start]), start, k])
                 start = k
         # Merge a scuff into the swing around it, then drop flickers.
-        merged = []
+        merged: List[list] = []
         for run in runs:
             if merged and run[0] and times[min(run[2], len(times) - 1)] - times[run[1]] \
                     < min_contact_s and run[2] < len(contact):

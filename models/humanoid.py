@@ -1,8 +1,9 @@
 """The whole-body humanoid: its model file, how to add it to a plant, how it stands.
 
-The model is `humanoid/humanoid/planar_humanoid.urdf` beside this module, reached as
+The model is `resources/humanoid/planar_humanoid.urdf` beside this module, reached as
 `package://balance_mpc/humanoid/planar_humanoid.urdf` through the `package.xml` in
-`humanoid/` (the root of the resource package `balance_mpc`). Its header derives every
+`resources/` (the root of the resource package `balance_mpc`; a folder not named after
+this module, so that `balance_mpc.models.humanoid` is one thing to Python and mypy). Its header derives every
 number from Winter's anthropometric table for the body of Table I (H = 1.76 m,
 m = 76 kg). Nothing in it refers to `drake_models` or any other package, so loading it
 needs no network.
@@ -139,7 +140,7 @@ class HumanoidParameters:
 
 def HumanoidPackageXml() -> str:
     """The absolute path of the `package.xml` of the resource package `balance_mpc`."""
-    return str(Path(__file__).resolve().parent / "humanoid" / "package.xml")
+    return str(Path(__file__).resolve().parent / "resources" / "package.xml")
 
 
 def _network_denied() -> bool:
@@ -397,9 +398,9 @@ def StandingPosition(plant: MultibodyPlant, *,
     p_WA = ankle.frame_on_child().CalcPoseInWorld(context).translation()
     feet = [plant.GetBodyByName(name, instance) for name in HumanoidNames.FEET]
     m_f = sum(f.get_mass(context) for f in feet)
-    p_WF = sum(f.get_mass(context) * (f.EvalPoseInWorld(context)
-                                      @ f.CalcCenterOfMassInBodyFrame(context))
-               for f in feet) / m_f
+    p_WF = np.sum([f.get_mass(context) * (f.EvalPoseInWorld(context)
+                                          @ f.CalcCenterOfMassInBodyFrame(context))
+                   for f in feet], axis=0) / m_f
     m = plant.CalcTotalMass(context, [instance])
     m_u = m - m_f
     p_WC = plant.CalcCenterOfMassPositionInWorld(context, [instance])

@@ -2,7 +2,7 @@
 other names, so that the whole-body stack is exercised on a robot it was not tuned on.
 
 `SmallBipedUrdf(parameters)` writes its URDF from the humanoid's
-(`humanoid/humanoid/planar_humanoid.urdf`): every thigh and shank length (joint
+(`resources/humanoid/planar_humanoid.urdf`): every thigh and shank length (joint
 offsets, CoM offsets, capsules) is scaled by `leg_scale`, the legs' and feet's masses
 by `leg_mass_scale` and the trunk's by `trunk_mass_scale` (inertias with them: m L^2
 about the transverse axes), and every link, joint, actuator and frame is renamed
@@ -101,47 +101,66 @@ def _rename(name: str) -> str:
     return f"{side[0]}_{_RENAME.get(base, base)}{rest}"
 
 
+def _child(element: ET.Element, tag: str) -> ET.Element:
+    """The humanoid URDF's `tag` child of `element` (it has one)."""
+    found = element.find(tag)
+    if found is None:
+        raise ValueError(f"planar_humanoid.urdf: <{element.tag}> has no <{tag}>")
+    return found
+
+
+def _attr(element: ET.Element, name: str) -> str:
+    """The humanoid URDF's attribute `name` of `element` (it has it)."""
+    value = element.get(name)
+    if value is None:
+        raise ValueError(f"planar_humanoid.urdf: <{element.tag}> has no {name}=")
+    return value
+
+
 def SmallBipedUrdf(parameters: Optional[SmallBipedParameters] = None) -> str:
     """The small biped's URDF text (see the module docstring)."""
     p = SmallBipedParameters() if parameters is None else parameters
     require(isinstance(p, SmallBipedParameters), "parameters", p,
             "a SmallBipedParameters or None")
-    source = (Path(__file__).resolve().parent / "humanoid" / "humanoid"
+    source = (Path(__file__).resolve().parent / "resources" / "humanoid"
               / "planar_humanoid.urdf").read_text(encoding="utf-8")
     # ElementTree wants the drake: prefix declared; a plain name round-trips it.
     root = ET.fromstring(source.replace("drake:", "drake__"))
     root.set("name", SMALL_BIPED_MODEL)
     s, ms, mt = p.leg_scale, p.leg_mass_scale, p.trunk_mass_scale
     for link in root.iter("link"):
-        kind = _SIDED.match(link.get("name"))
-        kind = kind.group(1) if kind else link.get("name")
+        name = _attr(link, "name")
+        sided = _SIDED.match(name)
+        kind = sided.group(1) if sided else name
         mass_scale = mt if kind == "trunk" else ms
         length_scale = s if kind in ("thigh", "shank") else 1.0
-        inertial = link.find("inertial")
-        mass = inertial.find("mass")
-        mass.set("value", f"{float(mass.get('value')) * mass_scale:.9g}")
-        inertia = inertial.find("inertia")
+        inertial = _child(link, "inertial")
+        mass = _child(inertial, "mass")
+        mass.set("value", f"{float(_attr(mass, 'value')) * mass_scale:.9g}")
+        inertia = _child(inertial, "inertia")
         for axis in ("ixx", "iyy"):
-            inertia.set(axis, f"{float(inertia.get(axis)) * mass_scale * length_scale**2:.9g}")
-        inertia.set("izz", f"{float(inertia.get('izz')) * mass_scale:.9g}")
+            inertia.set(axis,
+                        f"{float(_attr(inertia, axis)) * mass_scale * length_scale**2:.9g}")
+        inertia.set("izz", f"{float(_attr(inertia, 'izz')) * mass_scale:.9g}")
         if length_scale != 1.0:
-            inertial.find("origin").set("xyz", _scale_xyz(inertial.find("origin").get("xyz"),
-                                                          s))
+            origin = _child(inertial, "origin")
+            origin.set("xyz", _scale_xyz(_attr(origin, "xyz"), s))
             for shape in list(link.iter("visual")) + list(link.iter("collision")):
-                shape.find("origin").set("xyz", _scale_xyz(shape.find("origin").get("xyz"),
-                                                           s))
-                capsule = shape.find("geometry").find("capsule")
-                r, length = float(capsule.get("radius")), float(capsule.get("length"))
+                origin = _child(shape, "origin")
+                origin.set("xyz", _scale_xyz(_attr(origin, "xyz"), s))
+                capsule = _child(_child(shape, "geometry"), "capsule")
+                r, length = float(_attr(capsule, "radius")), float(_attr(capsule, "length"))
                 capsule.set("length", f"{s * (length + 2 * r) - 2 * r:.9g}")
     for joint in root.iter("joint"):
-        if joint.get("type") == "revolute" and _SIDED.match(joint.get("name")).group(1) \
-                in ("knee", "ankle"):
-            origin = joint.find("origin")
-            origin.set("xyz", _scale_xyz(origin.get("xyz"), s))
+        sided = _SIDED.match(_attr(joint, "name"))
+        if joint.get("type") == "revolute" and sided and sided.group(1) in ("knee", "ankle"):
+            origin = _child(joint, "origin")
+            origin.set("xyz", _scale_xyz(_attr(origin, "xyz"), s))
     for element in root.iter():
         for attribute in ("name", "link"):
-            if element.tag != "material" and element.get(attribute) is not None:
-                element.set(attribute, _rename(element.get(attribute)))
+            value = element.get(attribute)
+            if element.tag != "material" and value is not None:
+                element.set(attribute, _rename(value))
     header = (f"\n  {SMALL_BIPED_MODEL}.urdf, written by balance_mpc.models.small_biped "
               f"from planar_humanoid.urdf:\n  legs x {s}, leg masses x {ms}, trunk mass "
               f"x {mt}, renamed.\n")

@@ -274,7 +274,7 @@ class _PlanarLeg:
         # The knee branch (rho = +-|rho|, the shank's angle from the thigh): the one
         # within the knee limits; the knee forward of the hip-ankle line if both are;
         # neither: the nearer one, clamped.
-        best = None
+        best: Optional[Tuple[tuple, float]] = None
         for rho in (rho_abs, -rho_abs):
             q2 = self._wrap(1, sg2 * (rho - psi_a + psi_k))
             violation = abs(self._clamp(1, q2)[0] - q2)
@@ -283,6 +283,7 @@ class _PlanarLeg:
             key = (violation, kz * dx - kx * dz <= 0)
             if best is None or key < best[0]:
                 best = (key, q2)
+        assert best is not None  # the loop ran over both branches
         q2, knee_clamped = self._clamp(1, best[1])
         rho = sg2 * q2 + psi_a - psi_k
         sin_rho, cos_rho = math.sin(rho), math.cos(rho)
@@ -469,7 +470,7 @@ class SagittalWholeBodyIk:
         base = self._base
         q[base.indices] = base.coordinates(u, theta)
         ux, uz = float(u[0]), float(u[1])
-        dq_du = None
+        dq_du: Optional[np.ndarray] = None
         if want_derivative:
             dq_du = np.zeros((q.size, 2))
             dq_du[base.indices] = base.dqb_du
@@ -478,7 +479,7 @@ class SagittalWholeBodyIk:
             angles, ok, d = leg.solve(ux, uz, theta, feet[3 * f: 3 * f + 3], want_derivative)
             q[leg.q_index] = angles
             reached.append(ok)
-            if want_derivative:
+            if dq_du is not None:
                 dq_du[leg.q_index] = d
         self._plant.SetPositions(self._context, q)
         com = self._plant.CalcCenterOfMassPositionInWorld(self._context, self._instances)
@@ -526,7 +527,7 @@ class SagittalWholeBodyIk:
         ex, ez = cx - tx, cz - tz
         norm = math.hypot(ex, ez)
         best_q, best_reached = q.copy(), reached
-        G = None
+        G: Optional[np.ndarray] = None
         iterations = 0
         while norm > self.tolerance_m and iterations < max_iterations:
             iterations += 1
@@ -537,6 +538,7 @@ class SagittalWholeBodyIk:
                     _, dq_du, _ = self._evaluate(u, theta, feet, q, want_derivative=True)
                 G = self._com_gain(dq_du)
             # Damped Newton step on the 2x2 system G du = -e, in closed form.
+            assert G is not None
             (g00, g01), (g10, g11) = G
             a00 = g00 * g00 + g10 * g10 + _NEWTON_DAMPING
             a01 = g00 * g01 + g10 * g11
@@ -550,7 +552,7 @@ class SagittalWholeBodyIk:
                 sx, sz = sx * _MAX_STEP_M / step_norm, sz * _MAX_STEP_M / step_norm
             improved = False
             for _ in range(_LINE_SEARCH_HALVINGS):
-                u_try = (u[0] + sx, u[1] + sz)
+                u_try = np.array((u[0] + sx, u[1] + sz))
                 (cx, cz), _, reached = self._evaluate(u_try, theta, feet, q, False)
                 ex_try, ez_try = cx - tx, cz - tz
                 norm_try = math.hypot(ex_try, ez_try)

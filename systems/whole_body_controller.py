@@ -90,9 +90,10 @@ import logging
 import math
 import time
 from dataclasses import dataclass, fields
-from typing import List, Optional, Sequence, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 import osqp
 import scipy.sparse as sp
 from scipy.linalg.lapack import dgesv as _dgesv
@@ -505,7 +506,7 @@ class WholeBodyController(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, *,
                  parameters: Optional[WholeBodyControllerParameters] = None,
-                 nominal_positions: Optional[Sequence[float]] = None,
+                 nominal_positions: Optional[ArrayLike] = None,
                  model_instance: Optional[ModelInstanceIndex] = None,
                  names: Optional[BipedNames] = None,
                  update_period_s: float = 1e-3,
@@ -547,7 +548,7 @@ class WholeBodyController(LeafSystem):
         self._nq, self._nv, self._nu = nq, nv, nu
         q0 = StandingPosition(plant) if nominal_positions is None \
             else np.asarray(nominal_positions, float)
-        require(q0.shape == (nq,) and np.all(np.isfinite(q0)), "nominal_positions",
+        require(q0.shape == (nq,) and bool(np.all(np.isfinite(q0))), "nominal_positions",
                 nominal_positions, f"{nq} finite numbers (the plant's q)")
         self._q_nominal = q0.copy()
         plant.SetPositions(self._context, q0)
