@@ -51,27 +51,57 @@ class PredictionMatrices:
 
     @staticmethod
     def build(dt) -> "PredictionMatrices":
-        """Builds the matrices for intervals `dt` (s), each >= 0."""
+        """Builds the matrices for intervals `dt` (s), each >= 0 (`node_maps` of
+        their node times, nodes 1..n)."""
         dt = np.asarray(dt, dtype=float)
         if dt.ndim != 1 or dt.size < 1 or np.any(dt < 0) or not np.all(np.isfinite(dt)):
             raise ValueError(f"dt must be a non-empty 1-D array of lengths >= 0, got {dt}")
-        n = dt.size
-        S = np.zeros((n, 3, 3))   # S[i] maps x0 to x_{i+1}
-        U = np.zeros((n, 3, n))   # U[i] maps u to x_{i+1}
-        Phi = np.eye(3)
-        Gam = np.zeros((3, n))
-        for i, d in enumerate(dt):
-            A, B = transition(d)
-            Phi = A @ Phi
-            Gam = A @ Gam
-            Gam[:, i] += B
-            S[i], U[i] = Phi, Gam
-        return PredictionMatrices(dt=dt, Sp=S[:, 0, :], Up=U[:, 0, :], Sv=S[:, 1, :],
-                                  Uv=U[:, 1, :], Sa=S[:, 2, :], Ua=U[:, 2, :])
+        S, U = node_maps(np.concatenate([[0.0], np.cumsum(dt)]), dt)
+        return PredictionMatrices(dt=dt, Sp=S[0, 1:], Up=U[0, 1:], Sv=S[1, 1:],
+                                  Uv=U[1, 1:], Sa=S[2, 1:], Ua=U[2, 1:])
 
     @property
     def n(self) -> int:
         return self.dt.size
+
+
+def node_maps(node_times_s: np.ndarray, dt: np.ndarray = None):
+    """The prediction matrices (5)-(7) at every node 0..n of a grid, in closed form.
+
+    With the jerk u_i constant on [tau_i, tau_{i+1}], the k-th derivative at node k'
+    is S[k][k'] . x0 + U[k][k'] . u, where, for an interval i ending at or before
+    tau_k' (a = tau_k' - tau_i, b = tau_k' - tau_{i+1} >= 0):
+
+        U[0][k', i] = (a^3 - b^3) / 6 = dt_i (a^2 + a b + b^2) / 6,
+        U[1][k', i] = (a^2 - b^2) / 2 = dt_i (a + b) / 2,        U[2][k', i] = dt_i,
+
+    zero for a later interval, and S[k][k'] is the row k of A(tau_k') (`transition`).
+    One vectorised evaluation, without the recursion of stacking (5)-(7).
+
+    Args:
+        node_times_s: (n + 1,) node times from 0 (s), non-decreasing.
+        dt: their differences (s), if already at hand.
+
+    Returns:
+        S (3, n + 1, 3) and U (3, n + 1, n).
+    """
+    tau = np.asarray(node_times_s, float)
+    if dt is None:
+        dt = np.diff(tau)
+    a = tau[:, None] - tau[None, :-1]
+    b = tau[:, None] - tau[None, 1:]
+    done = np.arange(tau.size)[:, None] > np.arange(dt.size)[None, :]  # i ends by k'
+    a, b = np.where(done, a, 0.0), np.where(done, np.maximum(b, 0.0), 0.0)
+    U = np.empty((3, tau.size, dt.size))
+    U[2] = np.where(done, dt, 0.0)
+    U[1] = U[2] * (a + b) / 2
+    U[0] = U[2] * (a * a + a * b + b * b) / 6
+    S = np.zeros((3, tau.size, 3))
+    S[0, :, 0] = 1.0
+    S[0, :, 1] = S[1, :, 2] = tau
+    S[0, :, 2] = tau * tau / 2
+    S[1, :, 1] = S[2, :, 2] = 1.0
+    return S, U
 
 
 def cop_coefficients(body: BodyParameters):

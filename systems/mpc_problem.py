@@ -53,35 +53,13 @@ from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_schedule import Schedule, with_weight_shift
+from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S,  # noqa: F401
+                                                  UNLOADED_TOLERANCE_M, MeasuredState,
+                                                  first_liftoff_waits, stance_foot_of,
+                                                  supports)
 
 _FOOT_REGULARISATION = 1e-4  # residual weight on step lengths: makes F-bar unique (m^-1)
 _PADDING_REGULARISATION = 1e-3  # residual weight on padding variables (in no constraint)
-UNLOADED_TOLERANCE_M = 5e-4
-"""A foot lifts off from double support only when the CoP (8) lies in the other sole
-within this (m); else it waits an interval, in which the CoP moves there."""
-LANDING_FREEZE_S = 0.02
-"""A swing with less time left than this (s) is landing: its target and touch-down time
-are frozen, so that no re-plan races the swing-foot interpolator at touch-down."""
-
-
-@dataclass
-class MeasuredState:
-    """What the planner knows at the plan's start.
-
-    Attributes:
-        com: [c, c', c''] (m, m/s, m/s^2).
-        trunk: [theta, theta', theta''] (rad, rad/s, rad/s^2).
-        feet: (2, 3) [x, x', x''] of the LEFT and RIGHT ankles (m, m/s, m/s^2).
-        swing_target_m: the landing x planned last tick for the foot in swing, if any;
-            used only when the swing is about to land.
-    """
-
-    com: np.ndarray
-    trunk: np.ndarray
-    feet: np.ndarray
-    swing_target_m: Optional[float] = None
-
-
 class QpPattern:
     """The sparsity of every QP of one padded `Layout`: P's upper triangle and A.
 
@@ -425,68 +403,10 @@ class MpcProblem:
         return self._shapes[key]
 
     def first_liftoff_waits(self, state: MeasuredState, schedule: Schedule) -> bool:
-        """Whether the schedule's first step, taken from double support now, must wait
-        one interval before lifting off: the CoP now (8), which the state fixes, lies
-        outside the stance sole by more than `UNLOADED_TOLERANCE_M`, so the foot to
-        lift still carries it. (A step that lands within the first interval cannot
-        wait: it lifts off now.)"""
-        if not schedule.steps:
-            return False
-        first = schedule.steps[0]
-        if first.in_progress or first.liftoff_s > 1e-9 or schedule.n < 2 \
-                or schedule.node_times_s[1] >= first.touchdown_s - 1e-6:
-            return False
-        kc, kt = cop_coefficients(self.body)
-        z0 = float(state.com[0] - kc * state.com[2] - kt * state.trunk[2])
-        stance_x = float(state.feet[stance_foot_of(first.foot), 0])
-        outside = max(stance_x + self.body.heel_from_ankle_m - z0,
-                      z0 - stance_x - self.body.toe_from_ankle_m)
-        return outside > UNLOADED_TOLERANCE_M
+        """`supports.first_liftoff_waits` for this problem's body."""
+        return first_liftoff_waits(self.body, state, schedule)
 
-    @staticmethod
-    def supports(schedule: Schedule, state: MeasuredState, layout: "Layout"):
-        """The feet carrying the CoP on each interval, as (column or -1, constant) of
-        their ground x (a landed step's variable, or a foot's measured x).
-
-        Returns:
-            cols, consts: (n, 2) arrays: slot 0 and 1 are the two feet in double
-                support (LEFT, RIGHT), or the stance foot in slot 0 in single support.
-            single: (n,) whether the interval is in single support.
-            rear, front: (n,) slot (0 or 1) of the support's rear and front foot.
-        """
-        times = schedule.node_times_s
-        n = times.size - 1
-        mid = 0.5 * (times[:-1] + times[1:])
-        steps = schedule.steps
-        touch = np.array([s.touchdown_s for s in steps])
-        foot_of = np.array([s.foot for s in steps], dtype=int)
-        # landed[f][i]: the index of foot f's last step landed at or before mid[i], -1.
-        landed = np.full((2, n), -1)
-        for f in (0, 1):
-            idx = np.flatnonzero(foot_of == f)
-            if idx.size:
-                k = np.searchsorted(touch[idx], mid + 1e-12, side="right")
-                landed[f] = np.where(k > 0, idx[np.maximum(k - 1, 0)], -1)
-        col = np.where(landed >= 0, layout.foot(np.maximum(landed, 0)), -1)
-        const = np.where(landed >= 0, 0.0, np.asarray(state.feet, float)[:, 0:1])
-        swing = np.asarray(schedule.swing_of_interval)
-        single = swing >= 0
-        stance = np.where(single, stance_foot_of(foot_of[np.maximum(swing, 0)])
-                          if steps else 0, 0)
-        ii = np.arange(n)
-        cols = np.stack([np.where(single, col[stance, ii], col[0]), col[1]], axis=1)
-        consts = np.stack([np.where(single, const[stance, ii], const[0]), const[1]],
-                          axis=1)
-        # Double support: on known feet, the rear is the one behind (the left on a tie);
-        # after a last step, the step's side is known (schedule.direction), which keeps
-        # the hull of both soles linear.
-        known = (landed[0] < 0) & (landed[1] < 0)
-        last = (landed[1] > landed[0]).astype(int)   # slot of the foot landed last
-        after_step = last if schedule.direction > 0 else 1 - last
-        behind_first = (const[0] <= const[1]).astype(int)  # front slot on known feet
-        front = np.where(single, 0, np.where(known, behind_first, after_step))
-        rear = np.where(single, 0, 1 - front)
-        return cols, consts, single, rear, front
+    supports = staticmethod(supports)
 
     def build(self, state: MeasuredState, schedule: Schedule) -> Qp:
         """The QP for `state` under `schedule` (sparse form: node states are variables).
@@ -749,8 +669,3 @@ class MpcProblem:
         return Qp(P_data=P_data, q=q, const=const, A_data=A_data, l=lo_all, u=hi_all,
                   pattern=pattern, schedule=schedule, layout=L, state=state,
                   row_names=names, x_scale=x_scale, residual=residual)
-
-
-def stance_foot_of(swing_foot: int) -> int:
-    """The stance foot while `swing_foot` swings."""
-    return 1 - swing_foot
