@@ -35,8 +35,9 @@
 Before step 1 the feet_state's in_contact flags are read (`read_contacts`): a foot in
 the air is not support.
 
-With a budget the QP workspaces are one per zero pattern (`QpSolverCache`), and those
-a push tick starts with are set up when the core is made.
+Each QP is the condensed QP (5)-(12) (`planner.condensed_qp`), solved by daqp warm-started
+from the last active set of its gait, an infeasibility believed only when Clarabel
+agrees (`planner.qp_solver`); nothing is set up ahead of the first tick.
 """
 
 from __future__ import annotations
@@ -56,13 +57,15 @@ from balance_mpc.models.lip_flywheel import cop_coefficients, integrate
 from balance_mpc.models.parameters import (CLARABEL_QP_COST, BodyParameters, CostWeights,
                                            MpcParameters)
 from balance_mpc.systems.duration_search import (ResumableSearch, bracketed_sweeps,
-                                                 cold_scan, cold_search, drive)
-from balance_mpc.systems.mpc_problem import LANDING_FREEZE_S, MeasuredState, MpcProblem, Qp
+                                                 cold_search, drive)
+from balance_mpc.systems.mpc_problem import MpcProblem
 from balance_mpc.systems.mpc_schedule import Schedule, build_schedule
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN,
                                       STATUS_NOT_STARTED, STATUS_OK,
                                       STATUS_UNRECOVERABLE, BalancePlan, PlannedStep)
-from balance_mpc.systems.qp_solver import QpSolution, QpSolverCache
+from balance_mpc.systems.planner.condensed_qp import CondensedQp, CondensedQpBuilder
+from balance_mpc.systems.planner.qp_solver import DenseQpSolver, QpSolution
+from balance_mpc.systems.planner.supports import LANDING_FREEZE_S, MeasuredState
 
 _log = logging.getLogger("balance_mpc.planner")
 
@@ -148,7 +151,7 @@ class Candidate:
     d1: float
     d2: float
     schedule: Schedule
-    qp: Optional[Qp]
+    qp: Optional[CondensedQp]
     solution: QpSolution
     search: Optional[DurationSearch] = None
 
@@ -166,7 +169,7 @@ class TickStats:
     """What one tick cost: counts of QPs and their time.
 
     Attributes:
-        qp_solves: QPs built and solved (OSQP, then Clarabel when needed).
+        qp_solves: QPs built and solved (daqp, then Clarabel when needed).
         clarabel_solves: how many of them went to Clarabel.
         qp_time_s: solvers' wall time (s).
         build_time_s: QP building wall time (s).
@@ -201,53 +204,15 @@ class BalanceMpcCore:
         if not isinstance(mpc, MpcParameters):
             raise ParameterError(f"mpc = {mpc!r} must be a MpcParameters")
         self.body, self.weights, self.mpc = body, weights, mpc
+        # The sparse form of the same QP: the Ipopt reference's and the tests' oracle.
         self.problem = MpcProblem(body, weights, mpc)
-        # The real-time iteration's OSQP workspaces are per zero pattern (cheaper
-        # iterations); the converged search keeps one per gait, and its answers.
-        self.solvers = QpSolverCache(zero_patterns=mpc.max_qps_per_tick is not None)
+        self.builder = CondensedQpBuilder(body, weights, mpc)
+        self.solver = DenseQpSolver()
         self.stats = TickStats()
         self._budget: Optional[int] = None
         # The real-time iteration's live search generator, a cache of the one the
         # gait state's DurationSearch describes: (that DurationSearch, its generator).
         self._live: Optional[Tuple[DurationSearch, ResumableSearch]] = None
-        if mpc.max_qps_per_tick is not None:
-            self._prepare_workspaces()
-
-    def _prepare_workspaces(self) -> None:
-        """Sets up the QP workspaces a push from standing needs first, on a body at
-        rest, so that the real-time iteration's push ticks do not pay for their setup
-        (~1 ms each): a workspace is per zero pattern, which the schedule's time grid
-        decides, not the state. They are standing; a step of the nominal duration then
-        the longest, and of the nominal durations; stopping; grouping; and, with
-        either foot first, the cold search's scan (`cold_scan`) at the push tick and
-        at the two swing ticks after it, stepping on and stopping, where the search
-        goes on (about 60 workspaces, ~0.2 s). (Not without a budget: OSQP's scaling
-        is fixed at its setup, and the converged search keeps the answers it has
-        always given, its workspaces set up on the first QP of each kind.)"""
-        at_rest = MeasuredState(com=np.array([self.body.standing_com_from_ankle_m, 0, 0]),
-                                trunk=np.zeros(3), feet=np.zeros((2, 3)))
-        m = self.mpc
-        gait, d = GaitState(), m.step_duration_s
-        schedules = [self.schedule_for(gait, 0.0, 1.0, 1.0, None),
-                     self.schedule_for(gait, 0.0, d, m.max_step_duration_s, RIGHT),
-                     self.schedule_for(gait, 0.0, d, d, RIGHT),
-                     self.schedule_for(gait, 0.0, d, d, RIGHT, False),
-                     self.schedule_for(gait, 0.0, d, d, RIGHT, False, fixed_landing_m=0.0)]
-        lines, _ = cold_scan(*self.duration_bounds(gait, 0.0), True)
-        scan = [p for line in lines for p in line]
-        for foot in (RIGHT, LEFT):
-            schedules += [self.schedule_for(gait, 0.0, d1, d2, foot) for d1, d2 in scan]
-            swing = dataclasses.replace(gait, swing_foot=foot, liftoff_time_s=0.0,
-                                        touchdown_time_s=d)
-            for k in (1, 2):
-                t = k * m.period_s
-                (l1, h1), _ = self.duration_bounds(swing, t)
-                for d1, d2 in scan:
-                    left = float(np.clip(d1 - t, l1, h1))
-                    schedules += [self.schedule_for(swing, t, left, d2, foot, keep)
-                                  for keep in (True, False)]
-        for schedule in schedules:
-            self.solvers.prepare(self.problem.build(at_rest, schedule), schedule.key())
 
     # ---- one QP -----------------------------------------------------------------------
     def schedule_for(self, gait: GaitState, t: float, d1: float, d2: float,
@@ -301,9 +266,9 @@ class BalanceMpcCore:
 
         With a budget (`MpcParameters.max_qps_per_tick`) a QP is not even built when
         the budget is spent (the candidate is a failure, "budget spent"), and Clarabel
-        re-checks an OSQP answer that is not accepted only when the budget has room
-        for it; else that answer is a failure, never a solution. `clarabel=False`
-        leaves that check to a later `recheck`.
+        re-checks a daqp failure only when the budget has room for it; else that
+        answer is a failure, never a solution. `clarabel=False` leaves that check to
+        a later `recheck`.
         """
         why = self.trunk_bound_unreachable(state.trunk, schedule.dt)
         if why:
@@ -314,11 +279,10 @@ class BalanceMpcCore:
             return Candidate(d1, d2, schedule, None, QpSolution(
                 False, None, math.inf, "none", "budget spent", 0, 0.0))
         start = time.perf_counter()
-        qp = self.problem.build(state, schedule)
+        qp = self.builder.build(state, schedule)
         self.stats.build_time_s += time.perf_counter() - start
-        sol = self.solvers.solve(qp, schedule.key(), verify_failure=verify_failure,
-                                 allow_clarabel=clarabel, budget=self.budget_left(),
-                                 real_time=self.in_budgeted_tick)
+        sol = self.solver.solve(qp, schedule.key(), verify_failure=verify_failure,
+                                allow_clarabel=clarabel, budget=self.budget_left())
         self.stats.qp_solves += 1
         self.stats.clarabel_solves += sol.clarabel_solves
         self.stats.qp_time_s += sol.solve_time_s
@@ -420,13 +384,12 @@ class BalanceMpcCore:
         return ""
 
     def recheck(self, cand: Candidate) -> Candidate:
-        """The candidate with its OSQP failure checked by Clarabel, if the budget
+        """The candidate with its daqp failure checked by Clarabel, if the budget
         allows (else unchanged)."""
         if cand.solution.success or cand.qp is None or cand.solution.clarabel_solves \
                 or self.budget_left() < CLARABEL_QP_COST:
             return cand
-        sol = self.solvers.recheck(cand.qp, cand.schedule.key(), cand.solution,
-                                   real_time=self.in_budgeted_tick)
+        sol = self.solver.recheck(cand.qp, cand.schedule.key(), cand.solution)
         self.stats.clarabel_solves += sol.clarabel_solves
         self.stats.qp_time_s += sol.solve_time_s - cand.solution.solve_time_s
         return dataclasses.replace(cand, solution=sol)
@@ -1100,26 +1063,19 @@ class BalanceMpcCore:
     # ---- plans ------------------------------------------------------------------------
     def assemble_plan(self, t: float, cand: Candidate, state: MeasuredState) -> BalancePlan:
         """The BalancePlan of a solved schedule, in absolute times."""
-        sch, x, L = cand.schedule, cand.solution.x, cand.qp.layout
-        n = sch.n
+        sch, x, qp = cand.schedule, cand.solution.x, cand.qp
         dt = sch.dt
-        jc, jt = x[L.jerk(np.arange(n), 0)], x[L.jerk(np.arange(n), 1)]
-        # Re-integrated from the jerks, so that the plan is exactly the piecewise-cubic
-        # motion its jerks define (the QP's node states agree to solver accuracy).
+        jc, jt = qp.jerks(x)
+        # Integrated from the jerks: the plan is exactly the piecewise-cubic motion
+        # its jerks define.
         com = integrate(state.com, jc, dt)
         trunk = integrate(state.trunk, jt, dt)
         kc, kt = cop_coefficients(self.body)
         cop = com[:, 0] - kc * com[:, 2] - kt * trunk[:, 2]
-        qp = cand.qp
-        lo = np.full(n + 1, np.nan)
-        hi = np.full(n + 1, np.nan)
-        ax = qp.constraint_values(x)
-        for name, a, b in qp.row_names:
-            if name == "cop_rear":
-                lo[1:] = cop[1:] - (ax[a:b] - qp.l[a:b])
-            elif name == "cop_front":
-                hi[1:] = cop[1:] + (qp.u[a:b] - ax[a:b])
-        lo[0], hi[0] = lo[1], hi[1]
+        rear, front = qp.support_bounds(x)
+        lo = np.concatenate([rear[:1], rear])   # node k's support: its interval's
+        hi = np.concatenate([front[:1], front])
+        L = qp.layout
         steps = [PlannedStep(s.foot, t + s.liftoff_s, t + s.touchdown_s,
                              float(x[L.foot(j)])) for j, s in enumerate(sch.steps)]
         return BalancePlan(start_time_s=t, node_times_s=t + sch.node_times_s, com=com,

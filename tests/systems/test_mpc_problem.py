@@ -11,6 +11,7 @@ from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParame
 from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore, GaitState
 from balance_mpc.systems.mpc_problem import MeasuredState, MpcProblem
 from balance_mpc.systems.mpc_schedule import build_schedule
+from balance_mpc.systems.planner.qp_solver import solve_clarabel
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
                                       STATUS_UNRECOVERABLE)
 
@@ -29,24 +30,34 @@ def core(alpha3=300.0, **mpc):
 
 
 def converged_core(alpha3=300.0, **mpc):
-    """A core with the converged search (max_qps_per_tick=None), whose QP cache holds
-    one workspace per gait and layout over the whole pattern (the tests below look
-    into it; the real-time iteration's zero-pattern workspaces have tests of their
-    own)."""
+    """A core with the converged search (max_qps_per_tick=None)."""
     return core(alpha3, max_qps_per_tick=None, **mpc)
 
 
+def sparse_reference(c, state, schedule):
+    """The optimal cost of the sparse form of the same QP (`MpcProblem`, node states as
+    variables), by Drake's ClarabelSolver: an independent formulation and solver."""
+    from pydrake.solvers import ClarabelSolver, MathematicalProgram
+    qp = c.problem.build(state, schedule)
+    prog = MathematicalProgram()
+    x = prog.NewContinuousVariables(qp.num_variables, "x")
+    prog.AddQuadraticCost(qp.P, qp.q, qp.const, x, is_convex=True)
+    finite = np.isfinite(qp.l) | np.isfinite(qp.u)
+    prog.AddLinearConstraint(qp.A[finite], qp.l[finite], qp.u[finite], x)
+    result = ClarabelSolver().Solve(prog)
+    return result.is_success(), float(result.get_optimal_cost())
+
+
 @pytest.mark.parametrize("v, d", [(0.3, 0.3), (1.0, 0.23), (1.0, 0.4), (0.8, 0.17)])
-def test_osqp_matches_clarabel(v, d):
-    """The warm-started OSQP fast path and Drake's Clarabel (through the same
-    MathematicalProgram) find the same optimum: cost within 1e-6 relative."""
+def test_production_qp_matches_the_sparse_form(v, d):
+    """The production path (condensed QP, daqp) and the sparse form of the QP solved by
+    Clarabel find the same optimum: cost within 1e-6 relative, constraints met."""
     c = converged_core()
     sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
     cand = c.solve_schedule(standing_state(v), sch)
-    ws = c.solvers.workspace(sch.key(), cand.qp.pattern)
-    ref = ws.solve_drake("clarabel")
-    assert cand.solution.success and ref.success
-    assert cand.solution.cost == pytest.approx(ref.cost, rel=1e-6)
+    ok, cost = sparse_reference(c, standing_state(v), sch)
+    assert cand.solution.success and ok and cand.solution.solver == "daqp"
+    assert cand.solution.cost == pytest.approx(cost, rel=1e-6)
     assert cand.qp.max_violation(cand.solution.x) < 1e-6
 
 
@@ -188,82 +199,23 @@ def test_bad_parameters_refused_at_construction():
 
 
 def test_schedules_beyond_the_padded_shape():
-    """A schedule with more steps than the padded shape allows (0.1 s steps, below
-    min_step_duration_s, as Fig 1 uses) gets its own layout and solves exactly."""
+    """A schedule with more steps than the sparse form's padded shape allows (0.1 s
+    steps, below min_step_duration_s, as Fig 1 uses) solves exactly: the sparse form's
+    optimal cost (its own layout) to 1e-6 relative."""
     c = converged_core()
     sch = c.schedule_for(GaitState(), 0.0, 0.1, 0.1, RIGHT)
     assert len(sch.steps) > c.problem.max_steps
     cand = c.solve_schedule(standing_state(1.0), sch)
-    ws = c.solvers.workspace(sch.key(), cand.qp.pattern)
-    assert cand.solution.success
-    assert cand.solution.cost == pytest.approx(ws.solve_drake("clarabel").cost, rel=1e-6)
-
-
-def test_one_factorisation_per_gait():
-    """Every QP of one gait has the same padded shape and fits the structural pattern:
-    a whole duration scan sets OSQP up once."""
-    c = converged_core()
-    assert len(c.solvers) == 0
-    for d in np.linspace(0.16, 0.55, 25):
-        c.solve_schedule(standing_state(0.9), c.schedule_for(GaitState(), 0.0, d, d, RIGHT))
-    assert len(c.solvers) == 1
-    assert [ws.setups for ws in c.solvers._workspaces.values()] == [1]
-
-
-def test_real_time_iteration_sets_osqp_up_once_per_zero_pattern():
-    """With the real-time iteration's budget the core sets OSQP up, when it is made, for
-    the QPs a push from standing needs first (standing, the probe, stopping, grouping,
-    and the cold search's scan at the push tick and the two swing ticks after it, with
-    either foot first), each pattern once, on a body at rest: those QPs at a pushed
-    state then set nothing up. A scan of other durations sets up one workspace per
-    zero pattern it meets (fewer than its QPs), and scanned again sets nothing up.
-    Each workspace is given only its pattern's entries, and the answers are the
-    whole-pattern workspace's (cost to 1e-6 relative)."""
-    from balance_mpc.systems.duration_search import cold_scan
-    c = core(max_qps_per_tick=6)
-    prepared = len(c.solvers)
-    assert [ws.setups for ws in c.solvers.workspaces] == [1] * prepared
-    lines, _ = cold_scan(*c.duration_bounds(GaitState(), 0.0), True)
-    scan = [p for line in lines for p in line]
-    pushed = standing_state(0.9)
-    for foot in (RIGHT, LEFT):
-        swing = GaitState(swing_foot=foot, liftoff_time_s=0.0, touchdown_time_s=0.3)
-        schedules = [c.schedule_for(GaitState(), 0.0, d1, d2, foot) for d1, d2 in scan]
-        for t in (0.05, 0.1):
-            (lo1, hi1), _ = c.duration_bounds(swing, t)
-            schedules += [c.schedule_for(swing, t, float(np.clip(d1 - t, lo1, hi1)), d2,
-                                         foot, keep)
-                          for d1, d2 in scan for keep in (True, False)]
-        for sch in schedules:
-            with c.tick():
-                assert c.solve_schedule(pushed, sch).qp is not None
-    assert len(c.solvers) == prepared > 5
-    assert sum(ws.setups for ws in c.solvers.workspaces) == prepared
-    full = core()
-    durations = np.linspace(0.16, 0.55, 25)
-    for _ in range(2):
-        for d in durations:
-            sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
-            with c.tick():
-                cand = c.solve_schedule(standing_state(0.9), sch)
-            ref = full.solve_schedule(standing_state(0.9), sch)
-            assert cand.solution.success and ref.solution.success
-            assert cand.cost == pytest.approx(ref.cost, rel=1e-6)
-            ws = c.solvers.workspace_for(cand.qp, sch.key())
-            assert ws._take[1].size == np.count_nonzero(cand.qp.A_data) \
-                < cand.qp.A_data.size / 2
-        if _ == 0:
-            setups = sum(ws.setups for ws in c.solvers.workspaces)
-            assert prepared < len(c.solvers) < prepared + len(durations)
-            assert setups == len(c.solvers)
-    assert sum(ws.setups for ws in c.solvers.workspaces) == setups
+    ok, cost = sparse_reference(c, standing_state(1.0), sch)
+    assert cand.solution.success and ok
+    assert cand.solution.cost == pytest.approx(cost, rel=1e-6)
 
 
 def test_sparse_qp_is_its_residual_form():
     """The QP built into the layout's fixed pattern is the residual form of (21): the
     dense P (from its upper-triangle data) is 2 R'R, q = 2 R'r0, const = |r0|^2, and
     1/2 x'Px + q'x + const = |R x + r0|^2 at any x; every schedule of a gait fills the
-    same pattern (one OSQP setup serves them all)."""
+    same pattern."""
     c = core()
     rng = np.random.default_rng(1)
     for d1, d2, foot in ((0.3, 0.3, RIGHT), (0.17, 0.45, LEFT), (1.0, 1.0, None)):
@@ -318,10 +270,8 @@ def test_trunk_precheck_agrees_with_the_solvers():
         for sch in (c.schedule_for(GaitState(), 0.0, 1.0, 1.0, None),
                     c.schedule_for(GaitState(), 0.0, 0.17, 0.3, RIGHT)):
             why = c.trunk_bound_unreachable(state.trunk, sch.dt)
-            qp = c.problem.build(state, sch)
-            ws = c.solvers.workspace(sch.key(), qp.pattern)
-            ws.set_qp(qp)
-            ref = ws.solve_drake("clarabel")
+            qp = c.builder.build(state, sch)
+            ref = solve_clarabel(qp)
             if why:
                 flagged += 1
                 assert "trunk bound unreachable" in why
@@ -431,12 +381,11 @@ def _swinging_core_within_budget(budget=4):
     return c, plan, gait
 
 
-def _osqp_unsettled():
-    """What `QpSolverCache.solve` returns for a QP that OSQP does not settle in its
-    iterations when the budget leaves Clarabel out."""
-    from balance_mpc.systems.qp_solver import _NOT_RECHECKED, QpSolution
-    return QpSolution(False, None, np.inf, "osqp",
-                      f"maximum iterations reached{_NOT_RECHECKED}", 200, 0.0)
+def _daqp_unsettled():
+    """What `DenseQpSolver.solve` returns for a QP daqp finds infeasible when the
+    budget leaves Clarabel out."""
+    from balance_mpc.systems.planner.qp_solver import _NOT_RECHECKED, QpSolution
+    return QpSolution(False, None, np.inf, "daqp", f"infeasible{_NOT_RECHECKED}", 12, 0.0)
 
 
 def test_push_tick_probe_within_the_budget_has_the_longest_later_steps():
@@ -458,21 +407,21 @@ def test_push_tick_probe_within_the_budget_has_the_longest_later_steps():
 
 
 def test_single_support_tick_rechecks_the_other_schedule_before_failing():
-    """In a swing, within the budget: when OSQP settles neither schedule (stepping on,
+    """In a swing, within the budget: when daqp settles neither schedule (stepping on,
     stopping after this step) and Clarabel finds the searched one infeasible, Clarabel
     checks the other before the tick is declared infeasible; the plan is then the
     other's, within the budget, and the failure's status no longer says "not
     re-checked"."""
-    from balance_mpc.systems.qp_solver import QpSolution
+    from balance_mpc.systems.planner.qp_solver import QpSolution
     c, plan, gait = _swinging_core_within_budget()
-    real_solve = c.solvers.solve
+    real_solve = c.solver.solve
 
-    def osqp_unsettled(qp, key, **kwargs):
+    def daqp_unsettled(qp, key, **kwargs):
         if kwargs.get("allow_clarabel", True):
             return real_solve(qp, key, **kwargs)
-        return _osqp_unsettled()
+        return _daqp_unsettled()
 
-    c.solvers.solve = osqp_unsettled
+    c.solver.solve = daqp_unsettled
     rechecked = []
     real_recheck = c.recheck
 
@@ -481,8 +430,8 @@ def test_single_support_tick_rechecks_the_other_schedule_before_failing():
         if len(rechecked) == 1:
             c.stats.clarabel_solves += 1  # as a Clarabel solve would count
             return cand.__class__(cand.d1, cand.d2, cand.schedule, cand.qp, QpSolution(
-                False, None, np.inf, "osqp+clarabel",
-                "osqp: maximum iterations reached; clarabel: PrimalInfeasible", 200, 0.0,
+                False, None, np.inf, "daqp+clarabel",
+                "daqp: infeasible; clarabel: PrimalInfeasible", 12, 0.0,
                 clarabel_solves=1))
         return real_recheck(cand)
 
@@ -495,47 +444,47 @@ def test_single_support_tick_rechecks_the_other_schedule_before_failing():
 
 
 def test_single_support_tick_does_not_let_a_schedule_win_by_default():
-    """In a swing, within the budget: when OSQP settles the searched schedule but not
+    """In a swing, within the budget: when daqp settles the searched schedule but not
     the other (stepping on, or stopping after this step), Clarabel checks the other
-    before the two are compared, so that the decision is the one made when OSQP
+    before the two are compared, so that the decision is the one made when daqp
     settles both. On this state stopping wins; left unchecked, stepping on would win
     by default."""
     decisions, rechecked = {}, []
-    for osqp_settles_both in (True, False):
+    for daqp_settles_both in (True, False):
         c, plan, gait = _swinging_core_within_budget()
         searched = gait.search.keep_stepping
-        real_solve, real_recheck = c.solvers.solve, c.recheck
+        real_solve, real_recheck = c.solver.solve, c.recheck
 
-        def solve(qp, key, settles=osqp_settles_both, searched=searched,
+        def solve(qp, key, settles=daqp_settles_both, searched=searched,
                   real_solve=real_solve, **kwargs):
             if not settles and not kwargs.get("allow_clarabel", True) \
                     and qp.schedule.keep_stepping != searched:
-                return _osqp_unsettled()
+                return _daqp_unsettled()
             return real_solve(qp, key, **kwargs)
 
-        def recheck(cand, settles=osqp_settles_both, real_recheck=real_recheck):
+        def recheck(cand, settles=daqp_settles_both, real_recheck=real_recheck):
             rechecked.append((settles, cand.schedule.keep_stepping))
             return real_recheck(cand)
 
-        c.solvers.solve, c.recheck = solve, recheck
+        c.solver.solve, c.recheck = solve, recheck
         new, g = c.plan(0.15, [X0 + 0.1, 0.5, 0.0], np.zeros(3),
                         np.array([0, 0, 0, 1, 0.02, 0.3, 0, 0.0]), gait, plan)
         assert new.status == STATUS_OK, new.status
         assert c.stats.budget_used <= 4
-        decisions[osqp_settles_both] = g.keep_stepping
+        decisions[daqp_settles_both] = g.keep_stepping
     assert decisions[True] is False  # the state: stopping after this step wins
     assert decisions[False] is decisions[True], decisions
     assert (False, not searched) in rechecked, rechecked
 
 
 def test_recheck_drops_the_not_rechecked_note():
-    """An OSQP failure left for later says so; once Clarabel has checked it, the
+    """A daqp failure left for later says so; once Clarabel has checked it, the
     status says what both solvers found, without the note."""
     c = core()
     sch = c.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT)
     cand = c.solve_schedule(standing_state(0.3), sch)
-    unsettled = _osqp_unsettled()
-    sol = c.solvers.recheck(cand.qp, sch.key(), unsettled, real_time=True)
+    unsettled = _daqp_unsettled()
+    sol = c.solver.recheck(cand.qp, sch.key(), unsettled)
     assert sol.success and sol.clarabel_solves == 1
     # An infeasible QP: the standing schedule 1 m behind the CoM at 3 m/s.
     hopeless = MeasuredState(com=np.array([1.0, 3.0, 0.0]), trunk=np.zeros(3),
@@ -543,10 +492,10 @@ def test_recheck_drops_the_not_rechecked_note():
     stand = c.schedule_for(GaitState(), 0.0, 1.0, 1.0, None)
     bad = c.solve_schedule(hopeless, stand, clarabel=False, verify_failure=False)
     assert bad.qp is not None and not bad.solution.success, bad.solution.status
-    out = c.solvers.recheck(bad.qp, stand.key(), unsettled, real_time=True)
+    out = c.solver.recheck(bad.qp, stand.key(), unsettled)
     assert not out.success and out.clarabel_solves == 1
     assert "not re-checked" not in out.status and out.status.startswith(
-        "osqp: maximum iterations reached; clarabel:"), out.status
+        "daqp: infeasible; clarabel:"), out.status
 
 
 def test_swing_tick_evaluates_the_other_schedule_at_its_own_durations():

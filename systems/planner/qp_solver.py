@@ -1,0 +1,191 @@
+"""Solving the planner's condensed QPs: daqp, with Clarabel as the second opinion.
+
+daqp (a dual active-set method for dense QPs) solves each `CondensedQp` exactly on its
+active set: the answer meets every constraint to daqp's primal tolerance (1e-6 here,
+physical units; an accepted answer is checked) and is the optimum of that set. It is
+warm-started from the last solution's active set of QPs of the same gait and row
+blocks (`schedule.key()` and the QP's row layout), which saves iterations when the
+active set changes little from one QP to the next.
+
+An infeasibility is believed only when a second solver agrees: when daqp reports one
+(or fails otherwise), Clarabel (an interior-point method, the `clarabel` package
+called directly on the same dense QP) solves it; a Clarabel solution is taken as the
+answer. Under the planner's budget of QP solves per tick a Clarabel solve counts
+`CLARABEL_QP_COST` and may be left for later (`recheck`): a daqp failure is then a
+failure, never a solution.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Dict, Optional
+
+import clarabel
+import daqp
+import numpy as np
+import scipy.sparse as sp
+
+from balance_mpc.models.parameters import CLARABEL_QP_COST
+from balance_mpc.systems.planner.condensed_qp import EQUALITY, CondensedQp
+
+DAQP_SETTINGS = dict(primal_tol=1e-6, dual_tol=1e-12, iter_limit=1000)
+"""daqp's tolerances (its defaults): constraints met to 1e-6, multipliers' signs to
+1e-12; an active set is found in a median of ~10 iterations on the Fig 5 run's QPs."""
+
+FEASIBILITY_TOL = 1e-5
+"""Largest violation (physical units) of an accepted solution, either solver's."""
+
+_ACTIVE = 1  # daqp's sense bit: a row starts in the active set
+_NOT_RECHECKED = " (not re-checked: no Clarabel in the budget)"
+
+
+@dataclass
+class QpSolution:
+    """Result of one QP solve.
+
+    Attributes:
+        success: whether a solution meeting the constraints was found.
+        x: the solution (None when not successful).
+        cost: the optimal cost (21), the constant included (inf when unsuccessful).
+        solver: which solver produced it ("daqp", "clarabel", ...).
+        status: the solver's own status text.
+        iterations: solver iterations (-1 if unknown).
+        solve_time_s: wall time (s).
+        violation: the first solver's worst violation at its answer (physical
+            units); nan when it had no answer (an infeasibility verdict).
+        clarabel_solves: Clarabel solves it took (0 or 1).
+    """
+
+    success: bool
+    x: Optional[np.ndarray]
+    cost: float
+    solver: str
+    status: str
+    iterations: int
+    solve_time_s: float
+    violation: float = float("nan")
+    clarabel_solves: int = 0
+
+
+class DenseQpSolver:
+    """daqp on condensed QPs, warm-started per gait, Clarabel's check on failures."""
+
+    def __init__(self):
+        # Per (gait key, row layout): the active rows of the last solution.
+        self._active: Dict[tuple, np.ndarray] = {}
+
+    @staticmethod
+    def _shape_key(qp: CondensedQp, key: tuple) -> tuple:
+        return (key, qp.num_variables, tuple(qp.row_names))
+
+    def solve_daqp(self, qp: CondensedQp, warm_key: Optional[tuple] = None) -> QpSolution:
+        """daqp on `qp`, warm-started from the active set kept under `warm_key` (cold
+        without one) and keeping its own there."""
+        start = time.perf_counter()
+        sense = qp.sense
+        active = self._active.get(warm_key) if warm_key is not None else None
+        if active is not None:
+            sense = sense | np.where(active, _ACTIVE, 0).astype(np.int32)
+        x, _, flag, info = daqp.solve(qp.H, qp.f, qp.A, qp.u, qp.l, sense,
+                                      **DAQP_SETTINGS)
+        if active is not None and not (flag == 1 and np.all(np.isfinite(x))):
+            # A warm active set can be singular in this QP: a cold start then.
+            x, _, flag, info = daqp.solve(qp.H, qp.f, qp.A, qp.u, qp.l, qp.sense,
+                                          **DAQP_SETTINGS)
+        elapsed = time.perf_counter() - start
+        iterations = int(info["iterations"])
+        if flag == 1 and np.all(np.isfinite(x)):
+            x = np.asarray(x, float)
+            violation = qp.max_violation(x)
+            if violation <= FEASIBILITY_TOL:
+                if warm_key is not None:
+                    self._active[warm_key] = (info["lam"] != 0.0) & (qp.sense != EQUALITY)
+                return QpSolution(True, x, qp.cost(x), "daqp", "optimal", iterations,
+                                  elapsed, violation)
+            return QpSolution(False, None, math.inf, "daqp",
+                              f"optimal (violation {violation:.1e})", iterations, elapsed,
+                              violation)
+        # -1: infeasible; anything else (cycling, iteration limit, ...) had an answer
+        # daqp could not finish.
+        status = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
+                  -5: "nonconvex", -6: "initial active set infeasible"}.get(
+                      int(flag), f"exit flag {int(flag)}")
+        return QpSolution(False, None, math.inf, "daqp", status, iterations, elapsed,
+                          float("nan") if flag == -1 else math.inf)
+
+    def solve(self, qp: CondensedQp, key: tuple, *, verify_failure: bool = True,
+              allow_clarabel: bool = True, budget: float = math.inf) -> QpSolution:
+        """Solves `qp` with daqp; a failure goes to Clarabel when allowed.
+
+        Args:
+            qp: the QP.
+            key: its gait's key (`Schedule.key`): the warm start comes from the last
+                QP of that gait and row layout.
+            verify_failure: re-solve with Clarabel when daqp reports the QP
+                infeasible, before reporting a failure (daqp's other failures always
+                go to Clarabel when it is allowed).
+            allow_clarabel: whether Clarabel may be called at all; when not, a daqp
+                failure is returned as a failure, not re-checked.
+            budget: what this solve may cost, in QP solves: daqp counts 1 and a
+                Clarabel solve `CLARABEL_QP_COST`; a Clarabel solve the budget has no
+                room for is left out.
+        """
+        sol = self.solve_daqp(qp, self._shape_key(qp, key))
+        if sol.success:
+            return sol
+        if not allow_clarabel or budget - 1 < CLARABEL_QP_COST:
+            sol.status = f"{sol.status}{_NOT_RECHECKED}"
+            return sol
+        if verify_failure or not math.isnan(sol.violation):
+            return self._clarabel(qp, sol)
+        return sol
+
+    def recheck(self, qp: CondensedQp, key: tuple, sol: QpSolution) -> QpSolution:
+        """Clarabel on a QP daqp (`sol`, from `solve(..., allow_clarabel=False)`) did not
+        solve: the check `solve` would have made, made later."""
+        if sol.success or sol.clarabel_solves:
+            return sol
+        return self._clarabel(qp, replace(sol, status=sol.status.replace(_NOT_RECHECKED,
+                                                                         "")))
+
+    @staticmethod
+    def _clarabel(qp: CondensedQp, sol: QpSolution) -> QpSolution:
+        second = solve_clarabel(qp)
+        second.solve_time_s += sol.solve_time_s
+        second.clarabel_solves = 1
+        second.violation = sol.violation
+        if second.success:
+            return second
+        return QpSolution(False, None, math.inf, "daqp+clarabel",
+                          f"daqp: {sol.status}; clarabel: {second.status}",
+                          sol.iterations, second.solve_time_s, sol.violation, 1)
+
+
+_CLARABEL_SETTINGS = clarabel.DefaultSettings()
+_CLARABEL_SETTINGS.verbose = False
+
+
+def solve_clarabel(qp: CondensedQp) -> QpSolution:
+    """Clarabel (the `clarabel` package) on the dense QP: A z + s = b with s in the zero
+    cone for the equality rows, then in the nonnegative cone for A z <= u and
+    -A z <= -l (finite bounds only). Successful when Clarabel solves it and the
+    solution meets every constraint to `FEASIBILITY_TOL`."""
+    start = time.perf_counter()
+    eq = qp.sense == EQUALITY
+    up = ~eq & np.isfinite(qp.u)
+    lo = ~eq & np.isfinite(qp.l)
+    A = sp.csc_matrix(np.concatenate([qp.A[eq], qp.A[up], -qp.A[lo]]))
+    b = np.concatenate([qp.u[eq], qp.u[up], -qp.l[lo]])
+    cones = [cone for cone, size in ((clarabel.ZeroConeT, int(eq.sum())),
+                                     (clarabel.NonnegativeConeT, int(up.sum() + lo.sum())))
+             for cone in ([cone(size)] if size else [])]
+    result = clarabel.DefaultSolver(qp.P_upper_csc, qp.f, A, b, cones,
+                                    _CLARABEL_SETTINGS).solve()
+    status = str(result.status)
+    x = np.asarray(result.x, float)
+    ok = status in ("Solved", "AlmostSolved") and bool(np.all(np.isfinite(x))) \
+        and qp.max_violation(x) <= FEASIBILITY_TOL
+    return QpSolution(ok, x if ok else None, qp.cost(x) if ok else math.inf, "clarabel",
+                      status, int(result.iterations), time.perf_counter() - start)
