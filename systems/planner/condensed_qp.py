@@ -62,18 +62,26 @@ class CondensedLayout:
 
 @dataclass
 class GridMaps:
-    """The affine maps of one time grid, at nodes 0..n, from z = [jc, jt, F].
+    """The node quantities of one time grid as rows over the jerks [jc, jt] (2 n).
+
+    Every row of the QP that involves the motion is a weight times one of these rows
+    plus landing terms: the QP is gathered from them (`CondensedQpBuilder.build`).
+    Sections of `Q` (each over nodes 0..n unless said), at `offset[name]`: "zero" (one
+    zero row), "Z" the CoP (8), "c" and "c1" the CoM and its velocity, "th", "th1"
+    and "th2" the trunk angle, rate and acceleration, "jc" and "jt" the jerks
+    themselves (n rows each).
 
     Attributes:
         S: (3, n + 1, 3) maps of an axis' initial state to its k-th derivative.
         U: (3, n + 1, n) maps of its jerks.
-        Zu: (n + 1, 2 n) map of [jc, jt] to the CoP (8) (kc, kt of `cop_coefficients`).
+        Q: (rows, 2 n) the node quantities' maps.
+        offset: {section: first row in Q}.
     """
 
     S: np.ndarray
     U: np.ndarray
-    Zu: np.ndarray
-
+    Q: np.ndarray
+    offset: dict
 
 @dataclass(eq=False)
 class CondensedQp:
@@ -192,15 +200,43 @@ class CondensedQpBuilder:
         found = self._grids.get(key)
         if found is None:
             S, U = node_maps(node_times_s, dt)
-            Zu = np.concatenate([U[0] - self.kc * U[2], -self.kt * U[2]], 1)
-            found = GridMaps(S, U, Zu)
+            n = dt.size
+            zero = np.zeros((n + 1, n))
+            eye = np.eye(n)
+            sections = (
+                ("zero", np.zeros((1, 2 * n))),
+                ("Z", np.hstack([U[0] - self.kc * U[2], -self.kt * U[2]])),
+                ("c", np.hstack([U[0], zero])), ("c1", np.hstack([U[1], zero])),
+                ("th", np.hstack([zero, U[0]])), ("th1", np.hstack([zero, U[1]])),
+                ("th2", np.hstack([zero, U[2]])),
+                ("jc", np.hstack([eye, eye * 0])), ("jt", np.hstack([eye * 0, eye])))
+            offset, start = {}, 0
+            for name, rows in sections:
+                offset[name] = start
+                start += rows.shape[0]
+            found = GridMaps(S, U, np.concatenate([r for _, r in sections]), offset)
             if len(self._grids) >= self.MAX_GRIDS:
                 del self._grids[next(iter(self._grids))]
             self._grids[key] = found
         return found
 
+    def free_motion(self, g: GridMaps, state: MeasuredState) -> np.ndarray:
+        """The node quantities of `g.Q` with zero jerks, from the state (its sections'
+        values; zero for "zero", "jc" and "jt")."""
+        n = g.U.shape[2]
+        c_free = g.S @ np.asarray(state.com, float)
+        t_free = g.S @ np.asarray(state.trunk, float)
+        return np.concatenate([[0.0], c_free[0] - self.kc * c_free[2] - self.kt * t_free[2],
+                               c_free[0], c_free[1], t_free[0], t_free[1], t_free[2],
+                               np.zeros(2 * n)])
+
     def build(self, state: MeasuredState, schedule: Schedule) -> CondensedQp:
         """The condensed QP for `state` under `schedule`.
+
+        Each residual of the cost and each constraint row is a weight times a node
+        quantity of the grid (a row of `GridMaps.Q`, its free motion from the state
+        moved into the constant or the bounds) plus landing terms; the rows are
+        gathered in one indexing of Q.
 
         A step from double support whose foot still carries the CoP gets a weight
         shift (`with_weight_shift`): the QP, and so the plan, carries that schedule.
@@ -214,14 +250,9 @@ class CondensedQpBuilder:
         L = CondensedLayout(n, M)
         nz = L.nx
         g = self.grid_maps(times, dt)
-        S, U = g.S, g.U
-        com = np.asarray(state.com, float)
-        trunk = np.asarray(state.trunk, float)
-        # Free motion from the state, at nodes 0..n: k-th derivatives (3, n + 1).
-        c_free, t_free = S @ com, S @ trunk
-        z_free = c_free[0] - self.kc * c_free[2] - self.kt * t_free[2]
-        Z = np.zeros((n + 1, nz))
-        Z[:, :2 * n] = g.Zu
+        off = g.offset
+        qf = self.free_motion(g, state)
+        nodes = np.arange(1, n + 1)
         T = self.mpc.period_s
         cols, consts, single, rear, front = supports(schedule, state, L)
         ii = np.arange(n)
@@ -230,84 +261,62 @@ class CondensedQpBuilder:
         on_ground = np.stack([np.ones(n, bool), ~single], 1)
         share = np.where(on_ground, 1.0 / on_ground.sum(1, keepdims=True), 0.0)
         s_mid = np.sum(share * (consts + b.sole_center_from_ankle_m), 1)
-
-        # ---- Cost residuals (21) ---------------------------------------------------
-        wq = np.sqrt(dt / T)
         steps = self._steps(schedule, state, L)
-        R_rows, r_rows = [], []
-        Rv = np.zeros((2 * n, nz))     # c', theta' at nodes 1..n
-        Rv[:n, :n] = (wq / w.alpha1)[:, None] * U[1, 1:]
-        Rv[n:, n:2 * n] = (wq / w.alpha2)[:, None] * U[1, 1:]
-        R_rows.append(Rv)
-        r_rows.append(np.concatenate([wq / w.alpha1 * c_free[1, 1:],
-                                      wq / w.alpha2 * t_free[1, 1:]]))
-        Rj = np.zeros((2 * n, nz))     # the jerks
-        Rj[ii, ii] = wq / w.alpha4
-        Rj[n + ii, n + ii] = wq / w.alpha5
-        R_rows.append(Rj)
-        r_rows.append(np.zeros(2 * n))
-        z6 = wq / w.alpha6              # |Z - F|: the CoP from the support's centre
-        Rz = z6[:, None] * Z[1:]
+
+        # ---- Cost residuals (21): w (Q[src] z + qf[src]) + landing terms + r0 ------
+        wq = np.sqrt(dt / T)
+        res = _Rows()
+        res.add("velocity", off["c1"] + nodes, wq / w.alpha1)
+        res.add("trunk_rate", off["th1"] + nodes, wq / w.alpha2)
+        res.add("com_jerk", off["jc"] + ii, wq / w.alpha4)
+        res.add("trunk_jerk", off["jt"] + ii, wq / w.alpha5)
+        z6 = wq / w.alpha6            # |Z - F|: the CoP from the support's centre
+        k = res.add("cop", off["Z"] + nodes, z6, lo=-z6 * s_mid)
         for slot in (0, 1):
             has = (cols[:, slot] >= 0) & on_ground[:, slot]
-            Rz[ii[has], cols[has, slot]] -= z6[has] * share[has, slot]
-        R_rows.append(Rz)
-        r_rows.append(z6 * (z_free[1:] - s_mid))
-        frozen, fixed = [], []
+            res.feet(k + ii[has], cols[has, slot], -z6[has] * share[has, slot])
+        peak = frozen = fixed = None
         if steps is not None:
             col, prev, p0c, v0, a0, D, swing, frozen_target = steps
-            has_prev = prev >= 0
-            Rf = np.zeros((col.size, nz))   # step lengths, regularised
-            Rf[np.arange(col.size), col] = FOOT_REGULARISATION
-            Rf[np.flatnonzero(has_prev), prev[has_prev]] = -FOOT_REGULARISATION
-            R_rows.append(Rf)
-            r_rows.append(-FOOT_REGULARISATION * p0c)
-            frozen = [(c_, x_) for c_, x_ in zip(col, frozen_target) if np.isfinite(x_)]
+            has_prev = np.flatnonzero(prev >= 0)
+            k = res.add("step_length", np.zeros(M, int), 0.0,
+                        lo=-FOOT_REGULARISATION * p0c)
+            res.feet(k + np.arange(M), col, np.full(M, FOOT_REGULARISATION))
+            res.feet(k + has_prev, prev[has_prev], np.full(has_prev.size,
+                                                           -FOOT_REGULARISATION))
+            frozen = np.flatnonzero(np.isfinite(frozen_target))
+            fixed = [(j, s.fixed_landing_m) for j, s in enumerate(schedule.steps)
+                     if s.fixed_landing_m is not None]
             if np.any(swing):
                 sw = np.flatnonzero(swing)
                 Dc = D[sw, None, None]
                 ge = self._energy_map_1s * np.concatenate(
                     [Dc ** -1.5, Dc ** -0.5, Dc ** 0.5, Dc ** -1.5], 2)
-                scale = 1.0 / (w.alpha3 * np.sqrt(T))
-                R_rows.append(self._step_rows(scale * ge, col[sw], prev[sw], nz))
-                r_rows.append((scale * (ge[:, :, 0] * p0c[sw, None]
-                                        + ge[:, :, 1] * v0[sw, None]
-                                        + ge[:, :, 2] * a0[sw, None])).ravel())
+                ge = ge / (w.alpha3 * np.sqrt(T))
+                k = res.add("swing", np.zeros(ge.shape[0] * ge.shape[1], int), 0.0,
+                            lo=(ge[:, :, 0] * p0c[sw, None] + ge[:, :, 1] * v0[sw, None]
+                                + ge[:, :, 2] * a0[sw, None]).ravel())
+                self._step_feet(res, k, ge, col[sw], prev[sw])
                 gp = self._peak_map_1s * np.concatenate(
                     [Dc ** -2, Dc ** -1, np.ones_like(Dc), Dc ** -2], 2)
-                peak = (self._step_rows(gp, col[sw], prev[sw], nz),
+                peak = (gp, col[sw], prev[sw],
                         (gp[:, :, 0] * p0c[sw, None] + gp[:, :, 1] * v0[sw, None]
                          + gp[:, :, 2] * a0[sw, None]).ravel())
-            else:
-                peak = None
-            fixed = [(int(L.foot(j)), s.fixed_landing_m) for j, s in
-                     enumerate(schedule.steps) if s.fixed_landing_m is not None]
-        else:
-            peak = None
-        R = np.concatenate(R_rows)
-        r = np.concatenate(r_rows)
+        R, r0, _, _, _ = res.assemble(g.Q, qf, nz)
+        r = r0
         H = 2.0 * (R.T @ R)
         f = 2.0 * (R.T @ r)
         const = float(r @ r)
 
-        # ---- Constraints -----------------------------------------------------------
-        blocks = []   # (name, rows (k, nz), lo, hi, equality)
-
-        def add(name, rows, lo, hi, equality=False):
-            blocks.append((name, rows, np.broadcast_to(lo, rows.shape[:1]),
-                           np.broadcast_to(hi, rows.shape[:1]), equality))
-
-        def minus_feet(rows, row_idx, col_):
-            has = col_ >= 0
-            rows[row_idx[has], col_[has]] -= 1.0
-            return rows
-
+        # ---- Constraints: lo <= Q[src] z + qf[src] + landing terms <= hi -----------
         heel, toe = b.heel_from_ankle_m, b.toe_from_ankle_m
+        con = _Rows()
         # (17) the CoP at the intervals' ends, in the interval's support.
-        add("cop_rear", minus_feet(Z[1:].copy(), ii, rear_col),
-            rear_c + heel - z_free[1:], np.inf)
-        add("cop_front", minus_feet(Z[1:].copy(), ii, front_col),
-            -np.inf, front_c + toe - z_free[1:])
+        for name, edge, lo, hi in (("cop_rear", rear_col, rear_c + heel, np.inf),
+                                   ("cop_front", front_col, -np.inf, front_c + toe)):
+            k = con.add(name, off["Z"] + nodes, 1.0, lo, hi)
+            has = edge >= 0
+            con.feet(k + ii[has], edge[has], -1.0)
         # ... and at their starts where the support changes (see MpcProblem.build):
         # not at the plan's start (the measured CoP), not at a foot-to-foot transfer,
         # not where the edge is the previous interval's.
@@ -320,87 +329,76 @@ class CondensedQpBuilder:
             free = transfer.copy()
             free[1:] |= (edge[1:] == edge[:-1]) & (edge_c[1:] == edge_c[:-1])
             free[0] = True
-            k = np.flatnonzero(~free)
-            if k.size:
-                rows = minus_feet(Z[k].copy(), np.arange(k.size), edge[k])
-                if lo is not None:
-                    add(name, rows, lo[k] - z_free[k], np.inf)
-                else:
-                    add(name, rows, -np.inf, hi[k] - z_free[k])
+            i = np.flatnonzero(~free)
+            if i.size:
+                k = con.add(name, off["Z"] + i, 1.0, -np.inf if lo is None else lo[i],
+                            np.inf if hi is None else hi[i])
+                has = edge[i] >= 0
+                con.feet(k + np.flatnonzero(has), edge[i][has], -1.0)
         after_step = ~single & ((cols[:, 0] >= 0) | (cols[:, 1] >= 0))
         if np.any(after_step):
             i = int(np.flatnonzero(after_step)[-1])
-            row = np.zeros((1, nz))
-            if front_col[i] >= 0:
-                row[0, front_col[i]] += 1.0
-            if rear_col[i] >= 0:
-                row[0, rear_col[i]] -= 1.0
-            if np.any(row):
-                add("feet_order", row, rear_c[i] - front_c[i], np.inf)
-        for name, pinned in (("landing_frozen", frozen), ("landing_fixed", fixed)):
-            for c_, x_ in pinned:
-                row = np.zeros((1, nz))
-                row[0, c_] = 1.0
-                add(name, row, x_, x_, equality=True)
+            entries = [(c_, v_) for c_, v_ in ((front_col[i], 1.0), (rear_col[i], -1.0))
+                       if c_ >= 0]
+            k = con.add("feet_order", np.zeros(1, int), 1.0, rear_c[i] - front_c[i],
+                        np.inf)
+            con.feet(np.full(len(entries), k), np.array([c_ for c_, _ in entries]),
+                     np.array([v_ for _, v_ in entries]))
+        if frozen is not None and frozen.size:
+            k = con.add("landing_frozen", np.zeros(frozen.size, int), 1.0,
+                        frozen_target[frozen], frozen_target[frozen], equality=True)
+            con.feet(k + np.arange(frozen.size), col[frozen], 1.0)
+        if fixed:
+            j = np.array([j for j, _ in fixed])
+            x = np.array([x for _, x in fixed], float)
+            k = con.add("landing_fixed", np.zeros(j.size, int), 1.0, x, x, equality=True)
+            con.feet(k + np.arange(j.size), L.foot(j), 1.0)
         # (13), (14) the trunk.
         if self.mpc.hip_strategy:
-            rows = np.zeros((n, nz))
-            rows[:, n:2 * n] = U[0, 1:]
-            add("trunk_angle", rows, b.theta_min_rad - t_free[0, 1:],
-                b.theta_max_rad - t_free[0, 1:])
-            rows = np.zeros((n, nz))
-            rows[:, n:2 * n] = b.trunk_inertia_kgm2 * U[2, 1:]
-            torque = b.trunk_inertia_kgm2 * t_free[2, 1:]
-            add("hip_torque", rows, -b.hip_torque_max_Nm - torque,
-                b.hip_torque_max_Nm - torque)
+            con.add("trunk_angle", off["th"] + nodes, 1.0, b.theta_min_rad,
+                    b.theta_max_rad)
+            con.add("hip_torque", off["th2"] + nodes, b.trunk_inertia_kgm2,
+                    -b.hip_torque_max_Nm, b.hip_torque_max_Nm)
         else:
-            rows = np.zeros((n, nz))
-            rows[ii, n + ii] = 1.0
-            add("trunk_locked", rows, 0.0, 0.0, equality=True)
+            con.add("trunk_locked", off["jt"] + ii, 1.0, 0.0, 0.0, equality=True)
         # (15) the reach: grounded feet at the intervals' ends, landing feet at
         # their touch-down.
-        nodes = np.repeat(np.arange(1, n + 1)[:, None], 2, 1)
-        r_node, r_col, r_c = nodes[on_ground], cols[on_ground], consts[on_ground]
-        td = [(k, int(L.foot(j))) for j, k in enumerate(schedule.touchdown_node) if k >= 1]
+        r_node = np.repeat(nodes[:, None], 2, 1)[on_ground]
+        r_col, r_c = cols[on_ground], consts[on_ground]
+        td = [(k_, int(L.foot(j))) for j, k_ in enumerate(schedule.touchdown_node)
+              if k_ >= 1]
         if td:
-            r_node = np.concatenate([r_node, [k for k, _ in td]])
+            r_node = np.concatenate([r_node, [k_ for k_, _ in td]])
             r_col = np.concatenate([r_col, [c_ for _, c_ in td]])
             r_c = np.concatenate([r_c, np.zeros(len(td))])
-        rows = np.zeros((r_node.size, nz))
-        rows[:, :n] = U[0, r_node]
-        minus_feet(rows, np.arange(r_node.size), r_col)
         lmax = b.leg_reach_max_m
-        add("leg_reach", rows, r_c - lmax - c_free[0, r_node], r_c + lmax - c_free[0, r_node])
+        k = con.add("leg_reach", off["c"] + r_node, 1.0, r_c - lmax, r_c + lmax)
+        has = r_col >= 0
+        con.feet(k + np.flatnonzero(has), r_col[has], -1.0)
         # (16) the swing-foot acceleration.
         if peak is not None:
+            gp, pcol, pprev, cc = peak
             amax = b.swing_acceleration_max_mps2
-            add("swing_acceleration", peak[0], -amax - peak[1], amax - peak[1])
-
-        names, start = [], 0
-        for name, rows, _, _, _ in blocks:
-            names.append((name, start, start + rows.shape[0]))
-            start += rows.shape[0]
-        A = np.concatenate([bl[1] for bl in blocks])
-        lo = np.concatenate([bl[2] for bl in blocks])
-        hi = np.concatenate([bl[3] for bl in blocks])
-        sense = np.concatenate([np.full(bl[1].shape[0], EQUALITY if bl[4] else 0,
-                                        dtype=np.int32) for bl in blocks])
+            k = con.add("swing_acceleration", np.zeros(cc.size, int), 1.0, -amax - cc,
+                        amax - cc)
+            self._step_feet(con, k, gp, pcol, pprev)
+        A, _, lo, hi, sense = con.assemble(g.Q, qf, nz)
         support = (np.where(rear_col >= 0, rear_col, nz), rear_c + heel,
                    np.where(front_col >= 0, front_col, nz), front_c + toe)
         return CondensedQp(H=H, f=f, const=const, A=A, l=lo, u=hi, sense=sense, R=R, r=r,
-                           schedule=schedule, state=state, layout=L, row_names=names,
+                           schedule=schedule, state=state, layout=L, row_names=con.names,
                            support=support)
 
     @staticmethod
-    def _step_rows(gmap: np.ndarray, col: np.ndarray, prev: np.ndarray, nz: int):
-        """Rows gmap[:, :, 3] F_j + gmap[:, :, 0] F_prev (no F_prev where prev < 0):
-        (steps * k, nz)."""
-        s, k, _ = gmap.shape
-        rows = np.zeros((s, k, nz))
-        rows[np.arange(s), :, col] = gmap[:, :, 3]
+    def _step_feet(rows: "_Rows", k: int, gmap: np.ndarray, col: np.ndarray,
+                   prev: np.ndarray) -> None:
+        """The landing terms gmap[:, :, 3] F_j + gmap[:, :, 0] F_prev (none where
+        prev < 0) of the rows from k on, steps * points of them."""
+        s, m, _ = gmap.shape
+        idx = k + np.arange(s * m).reshape(s, m)
+        rows.feet(idx.ravel(), np.repeat(col, m), gmap[:, :, 3].ravel())
         has = np.flatnonzero(prev >= 0)
-        rows[has, :, prev[has]] += gmap[has, :, 0]
-        return rows.reshape(s * k, nz)
+        rows.feet(idx[has].ravel(), np.repeat(prev[has], m), gmap[has, :, 0].ravel())
 
     def _steps(self, schedule: Schedule, state: MeasuredState, L: CondensedLayout):
         """Per step: (column, the previous step's column or -1, swing start p0 (the
@@ -432,3 +430,56 @@ class CondensedQpBuilder:
         col, prev, p0c, v0, a0, D, swing, frozen = (np.array(x) for x in zip(*out))
         return col.astype(int), prev.astype(int), p0c, v0, a0, D, swing.astype(bool), \
             frozen.astype(float)
+
+
+def _vector(x, k: int) -> np.ndarray:
+    """x as a (k,) array: itself if it is one, else k copies of the number."""
+    if isinstance(x, np.ndarray) and x.ndim == 1:
+        return x
+    return np.full(k, float(x))
+
+
+class _Rows:
+    """Rows weight * (Q[src] z + qf[src]) + landing terms, gathered block by block, with
+    bounds lo <= row <= hi (a residual's constant goes in lo)."""
+
+    def __init__(self):
+        self.src, self.weight, self.lo, self.hi, self.eq = [], [], [], [], []
+        self.names = []
+        self.count = 0
+        self.f_rows, self.f_cols, self.f_vals = [], [], []
+
+    def add(self, name, src, weight, lo=0.0, hi=np.inf, equality=False) -> int:
+        """A block of rows, one per entry of `src`; returns its first row."""
+        k, start = src.size, self.count
+        self.src.append(src)
+        self.weight.append(_vector(weight, k))
+        self.lo.append(_vector(lo, k))
+        self.hi.append(_vector(hi, k))
+        self.eq.append(np.full(k, EQUALITY if equality else 0, dtype=np.int32))
+        self.names.append((name, start, start + k))
+        self.count += k
+        return start
+
+    def feet(self, rows, cols, vals) -> None:
+        """Landing terms: vals at (rows, cols); each (row, column) at most once."""
+        rows = np.asarray(rows)
+        self.f_rows.append(rows)
+        self.f_cols.append(np.asarray(cols))
+        self.f_vals.append(_vector(vals, rows.size))
+
+    def assemble(self, Q: np.ndarray, qf: np.ndarray, nz: int):
+        """(A, constant, lo, hi, sense): the rows over z, each row's constant
+        weight * qf[src] subtracted from its bounds (lo - constant, hi - constant);
+        for residuals, the constant plus lo."""
+        src = np.concatenate(self.src)
+        wt = np.concatenate(self.weight)
+        A = np.zeros((src.size, nz))
+        n2 = Q.shape[1]
+        A[:, :n2] = wt[:, None] * Q[src]
+        if self.f_rows:
+            A[np.concatenate(self.f_rows), np.concatenate(self.f_cols)] += \
+                np.concatenate(self.f_vals)
+        c = wt * qf[src]
+        lo, hi = np.concatenate(self.lo), np.concatenate(self.hi)
+        return A, c + lo, lo - c, hi - c, np.concatenate(self.eq)

@@ -197,9 +197,9 @@ def test_grid_maps_are_kept_per_grid(converged):
 def test_mathematical_program_gives_daqps_answer(converged):
     """The QP as a MathematicalProgram (`to_mathematical_program`), solved by Drake's
     OsqpSolver, ClarabelSolver and IpoptSolver, has daqp's optimum: cost to 1e-6
-    relative (OSQP at tight tolerances: 1e-5), landings to 1e-3 m. (Ipopt keeps the
-    bounds exact, bound_relax_factor = 0: its default relaxation by 1e-8 ends this QP
-    in an error status at the optimum.)"""
+    relative (OSQP at tight tolerances and Ipopt: 1e-5), landings to 1e-3 m. (Drake's
+    Ipopt approximates the Hessian by limited-memory BFGS, which stalls near 1e-6 in
+    dual infeasibility on this QP: it stops at tol = 1e-5.)"""
     from pydrake.solvers import (ClarabelSolver, IpoptSolver, OsqpSolver, SolverOptions)
     c = converged
     for s, sch in ((state(0.9), c.schedule_for(GaitState(), 0.0, 0.3, 0.4, RIGHT)),
@@ -209,11 +209,12 @@ def test_mathematical_program_gives_daqps_answer(converged):
         assert sol.success
         prog, z = qp.to_mathematical_program()
         feet = qp.layout.foot(np.arange(qp.layout.M))
-        for solver, rel in ((ClarabelSolver(), 1e-6), (IpoptSolver(), 1e-6),
+        for solver, rel in ((ClarabelSolver(), 1e-6), (IpoptSolver(), 1e-5),
                             (OsqpSolver(), 1e-5)):
             options = SolverOptions()
             if isinstance(solver, IpoptSolver):
-                options.SetOption(IpoptSolver.id(), "bound_relax_factor", 0.0)
+                options.SetOption(IpoptSolver.id(), "tol", 1e-5)
+                options.SetOption(IpoptSolver.id(), "dual_inf_tol", 1e-4)
             if isinstance(solver, OsqpSolver):
                 for k, v in (("eps_abs", 1e-9), ("eps_rel", 1e-9), ("max_iter", 100000),
                              ("polishing", 1)):
