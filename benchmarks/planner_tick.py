@@ -1,30 +1,28 @@
-"""Planner time per tick on the Fig 5 recovery, as ratios measured in one run.
+"""Planner time on the Fig 5 recovery, against a frozen copy of an older package.
 
-    python benchmarks/planner_tick.py [--repeats 3] [--ipopt-ticks 4] [--baseline DIR]
+    python benchmarks/planner_tick.py [--baseline-commit 08131d7] [--repeats 5]
+        [--ipopt-ticks 1] [--horizons 25,50,100,200]
 
-1. Runs the Fig 5 scenario (1.5 m g forward, 0.05 s) on the reduced model once, and
-   records the planner's inputs at every tick.
-2. Replays those ticks, each `--repeats` times (medians over the repeats), with:
-   - the production tick: durations optimised by the real-time iteration
-     (`MpcParameters.max_qps_per_tick`, 4 by default), persistent warm-started OSQP;
-   - the fixed-duration tick (durations not optimised: the plain QP path);
-   - rebuilding everything every tick (a new core, its construction timed too: new
-     MathematicalPrograms and OSQP workspaces, no warm start);
-   - per QP, on the QP each tick chose: the persistent OSQP update+solve, Drake's
-     OsqpSolver through MathematicalProgram (set up anew each solve), and Clarabel;
-   - the Ipopt reference of the durations (systems/step_timing_reference.py) on a few
-     stepping ticks;
-   - with `--baseline DIR` (another checkout, e.g. `git worktree add /tmp/old HEAD~1`),
-     that checkout's planner core (systems/mpc_problem.py, qp_solver.py, mpc_core.py)
-     on the same ticks in the same process, repeats interleaved with this one's, and
-     the ratios of medians and p95 (this / baseline);
-   - the converged search (`MpcParameters.max_qps_per_tick = None`: every tick
-     searches the durations to convergence) on its own run's ticks, interleaved
-     likewise; `--budget N` sets the production tick's max_qps_per_tick instead of
-     the default (0: None, the converged search, and then nothing alongside).
-For each: max, p95 and median tick, ticks under the paper's 10 ms, and QP solves per
-tick (a Clarabel solve counted CLARABEL_QP_COST). Prints medians and p95 in ms and every figure as a ratio to the production tick's
-median measured in the same run. Not a test: nothing here passes or fails.
+The baseline is `git archive <commit>` of models/, systems/ and diagrams/, its imports
+renamed to `balance_mpc_<commit>` so that it runs in this process beside this version
+(as `benchmarks/whole_body_rtf.py --baseline` runs an older package, there in a child
+process); every measurement alternates the two, so that both see the same load.
+Prints, beside the paper's 10 ms, in ms and as ratios this / baseline:
+
+1. The fixed-timing QP (state and grid in, solution out; plan assembly excluded) on
+   the schedule of every tick of the Fig 5 run (durations fixed): build and solve,
+   medians over the ticks of the median of `--repeats`; and the QP sizes.
+2. The production tick (`MpcParameters()`: the real-time iteration, 4 QPs a tick), each
+   package replaying its own closed loop's ticks `--repeats` times: median and p95
+   over the ticks, and the median over the repeats of each repeat's slowest tick (the
+   push ticks are the slowest).
+3. The converged search (`max_qps_per_tick=None`) on single-support ticks, against
+   the Ipopt reference of the same tick (`step_timing_reference`, this package's).
+4. Growth with the number of nodes N (`--horizons`): the production tick's median on
+   the first ticks of the run at each N, and the log-log slope fitted to them.
+5. Construction of a planner core.
+
+Not a test: nothing here passes or fails.
 """
 
 from __future__ import annotations
@@ -32,249 +30,258 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
-import importlib.util
+import importlib
+import io
+import re
+import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation
-from balance_mpc.diagrams.scenario import Scenario
-from balance_mpc.models.parameters import CLARABEL_QP_COST, MpcParameters
-from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore, TickStats
-from balance_mpc.systems.mpc_problem import MeasuredState
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_S = 10e-3   # the paper's "less than 10 ms" for the nonlinear scheme
 
 
-def record_ticks(scenario: Scenario):
-    """The planner inputs of every tick of one closed-loop run."""
+def package(name: str) -> SimpleNamespace:
+    """What the benchmark uses of one package (`balance_mpc` or a frozen copy)."""
+    get = lambda m: importlib.import_module(f"{name}.{m}")  # noqa: E731
+    core = get("systems.mpc_core")
+    return SimpleNamespace(
+        name=name, core=core.BalanceMpcCore, GaitState=core.GaitState,
+        DOUBLE_SUPPORT=core.DOUBLE_SUPPORT, parameters=get("models.parameters"),
+        MeasuredState=get("systems.mpc_problem").MeasuredState,
+        Scenario=get("diagrams.scenario").Scenario,
+        simulation=get("diagrams.reduced_model").MakeReducedModelSimulation)
+
+
+def frozen_package(commit: str) -> SimpleNamespace:
+    """The package at `commit`, renamed `balance_mpc_<commit>`, imported from a copy."""
+    name = f"balance_mpc_{commit}"
+    target = Path(tempfile.mkdtemp(prefix="planner_tick_")) / name
+    data = subprocess.run(["git", "-C", str(ROOT), "archive", commit, "models", "systems",
+                           "diagrams"], check=True, capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+        tar.extractall(target, filter="data")
+    (target / "__init__.py").write_text("")
+    for path in target.rglob("*.py"):
+        path.write_text(re.sub(r"\bbalance_mpc\.", f"{name}.", path.read_text()))
+    sys.path.insert(0, str(target.parent))
+    return package(name)
+
+
+def convert(obj, pkg):
+    """A parameter dataclass of this package as the same class of `pkg` (the fields
+    both have)."""
+    cls = getattr(pkg.parameters, type(obj).__name__)
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: v for k, v in dataclasses.asdict(obj).items() if k in names})
+
+
+def params(pkg, mpc=None):
+    """(body, weights, mpc) of the Fig 5 scenario, as `pkg`'s classes."""
+    sc = pkg.Scenario()
+    return sc.body, sc.weights, sc.mpc if mpc is None else convert(mpc, pkg)
+
+
+def record_ticks(pkg, mpc=None):
+    """The planner inputs of every tick of the Fig 5 closed loop with `pkg`."""
     from pydrake.systems.analysis import Simulator
-    sim = MakeReducedModelSimulation(scenario)
-    core = sim.planner.core
-    ticks = []
+    sc = pkg.Scenario()
+    if mpc is not None:
+        sc = dataclasses.replace(sc, mpc=convert(mpc, pkg))
+    sim = pkg.simulation(sc)
+    core, ticks = sim.planner.core, []
     original = core.plan
 
-    def recording_plan(t, com, trunk, feet, gait, last_plan=None):
+    def recording(t, com, trunk, feet, gait, last_plan=None):
         ticks.append((t, np.array(com), np.array(trunk), np.array(feet),
                       copy.deepcopy(gait), last_plan))
         return original(t, com, trunk, feet, gait, last_plan)
 
-    core.plan = recording_plan
+    core.plan = recording
     simulator = Simulator(sim.diagram)
     simulator.get_mutable_integrator().set_target_accuracy(1e-9)
-    simulator.AdvanceTo(scenario.duration_s)
+    simulator.AdvanceTo(sc.duration_s)
     return ticks
 
 
-def time_ticks(make_core, ticks, repeats):
-    """Median over repeats of each tick's wall time (s), and the last core."""
-    medians, cores = time_interleaved({"": make_core}, ticks, repeats)
-    return medians[""], cores[""]
+def replay(make_core, ticks):
+    """Wall time (s) of each tick replayed on a fresh core."""
+    core = make_core()
+    out = np.zeros(len(ticks))
+    for i, (t, com, trunk, feet, gait, last) in enumerate(ticks):
+        start = time.perf_counter()
+        core.plan(t, com, trunk, feet, gait, last)
+        out[i] = time.perf_counter() - start
+    return out
 
 
-def time_interleaved(makers, ticks, repeats):
-    """Like `time_ticks` for several cores, their repeats interleaved (so that the
-    machine's load drifts alike for all): ({name: per-tick medians (s)}, {name: core})."""
-    per = {name: np.zeros((repeats, len(OWN_TICKS.get(name, ticks)))) for name in makers}
-    cores = {}
-    QPS.clear()
+def fixed_timing_qps(pkg, ticks):
+    """Per tick: (state, schedule) of the tick's fixed-duration schedule."""
+    core = pkg.core(*params(pkg))
+    out = []
+    for (t, com, trunk, feet, gait, _) in ticks:
+        g = core.advance_gait(gait, t)
+        f = feet.reshape(2, 4)
+        swinging = g.swing_foot != pkg.DOUBLE_SUPPORT
+        st = pkg.MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
+                               swing_target_m=g.target_m if swinging else None)
+        foot = g.swing_foot if swinging else core.choose_swing_foot(f[:, 0], com, g)
+        d1 = max(1e-3, g.touchdown_time_s - t) if swinging else 0.3
+        out.append((st, core.schedule_for(g, t, d1, 0.3, foot)))
+    return out
+
+
+def time_qps(pkg, qps, repeats):
+    """(build (s), solve (s), sizes) per QP, medians over repeats; the solver is the
+    package's production one (warm starts as in a run: QPs in the run's order)."""
+    core = pkg.core(*params(pkg))
+    if hasattr(core, "builder"):
+        build = core.builder.build
+        solve = lambda qp, key: core.solver.solve(qp, key)  # noqa: E731
+    else:   # the sparse QP, its OSQP cache (the real-time iteration's kind)
+        build = core.problem.build
+        solve = lambda qp, key: core.solvers.solve(qp, key, real_time=True)  # noqa: E731
+    b = np.zeros((repeats, len(qps)))
+    s = np.zeros((repeats, len(qps)))
+    sizes = []
     for r in range(repeats):
-        for name, make_core in makers.items():
-            core = cores[name] = make_core()
-            own = OWN_TICKS.get(name, ticks)
-            if per[name].shape[1] != len(own):
-                per[name] = np.zeros((repeats, len(own)))
-            counts = QPS.setdefault(name, np.zeros(len(own)))
-            for i, (t, com, trunk, feet, gait, last) in enumerate(own):
-                start = time.perf_counter()
-                core.plan(t, com, trunk, feet, gait, last)
-                per[name][r, i] = time.perf_counter() - start
-                st = core.stats
-                counts[i] = st.qp_solves + CLARABEL_QP_COST * getattr(
-                    st, "clarabel_solves", 0)
-    return {name: np.median(x, axis=0) for name, x in per.items()}, cores
+        for i, (st, sch) in enumerate(qps):
+            t0 = time.perf_counter()
+            qp = build(st, sch)
+            t1 = time.perf_counter()
+            solve(qp, sch.key())
+            s[r, i] = time.perf_counter() - t1
+            b[r, i] = t1 - t0
+            if r == 0:
+                sizes.append((qp.num_variables, qp.num_constraints))
+    return np.median(b, 0), np.median(s, 0), np.array(sizes)
 
 
-OWN_TICKS = {}
-"""{name: ticks recorded in that core's own closed loop} (the real-time iteration
-carries its search in the gait state, so it replays its own run's inputs)."""
-
-QPS = {}
-"""{name: QP solves of each tick (a Clarabel solve counted CLARABEL_QP_COST), from the
-last repeat of `time_interleaved` (a baseline without Clarabel counts: OSQP only)."""
+def ms(x) -> str:
+    return f"{x * 1e3:8.3f} ms"
 
 
-def load_baseline_core(checkout: str):
-    """`BalanceMpcCore` of another checkout's systems/{mpc_problem, qp_solver,
-    mpc_core}.py, imported beside this one's (the rest of the package is shared)."""
-    names = ("mpc_problem", "qp_solver", "mpc_core")
-    saved = {n: sys.modules.get(f"balance_mpc.systems.{n}") for n in names}
-    try:
-        for n in names:
-            full = f"balance_mpc.systems.{n}"
-            spec = importlib.util.spec_from_file_location(
-                full, Path(checkout) / "systems" / f"{n}.py")
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[full] = module   # what the next module's imports bind to
-            spec.loader.exec_module(module)
-        return module.BalanceMpcCore
-    finally:
-        for n, m in saved.items():
-            sys.modules[f"balance_mpc.systems.{n}"] = m
+def line(label, this, base=None):
+    ratio = f"   x{this / base:6.3f} of baseline ({ms(base).strip()})" if base else ""
+    print(f"  {label:52s} {ms(this)}  ({this / PAPER_S:6.3f} of 10 ms){ratio}")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--ipopt-ticks", type=int, default=4)
-    ap.add_argument("--baseline", default=None,
-                    help="another checkout whose planner core to time alongside")
-    ap.add_argument("--budget", type=int, default=None,
-                    help="max_qps_per_tick of the production tick (default: "
-                         "MpcParameters' own; 0: None, the converged search)")
+    ap.add_argument("--baseline-commit", default="08131d7")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--ipopt-ticks", type=int, default=1)
+    ap.add_argument("--horizons", default="25,50,100,200")
     args = ap.parse_args()
-    sc = Scenario()
-    if args.budget is not None:
-        sc = dataclasses.replace(sc, mpc=dataclasses.replace(
-            sc.mpc, max_qps_per_tick=args.budget or None))
-    budget = sc.mpc.max_qps_per_tick
-    converged_mpc = dataclasses.replace(sc.mpc, max_qps_per_tick=None)
-    ticks = record_ticks(sc)
-    stepping = [i for i, tk in enumerate(ticks) if tk[4].swing_foot != DOUBLE_SUPPORT]
-    print(f"Fig 5 run: {len(ticks)} ticks, {len(stepping)} in single support")
+    this = package("balance_mpc")
+    base = frozen_package(args.baseline_commit)
+    pkgs = {"this": this, "baseline": base}
+    print(f"this: {ROOT}; baseline: {args.baseline_commit} (frozen copy, same process)")
 
-    makers = {"this": lambda: BalanceMpcCore(sc.body, sc.weights, sc.mpc)}
-    if budget is not None:
-        makers["converged"] = lambda: BalanceMpcCore(sc.body, sc.weights, converged_mpc)
-        OWN_TICKS["converged"] = record_ticks(dataclasses.replace(sc, mpc=converged_mpc))
-    if args.baseline:
-        Baseline = load_baseline_core(args.baseline)
-        makers["baseline"] = lambda: Baseline(sc.body, sc.weights, sc.mpc)
-    medians, _ = time_interleaved(makers, ticks, args.repeats)
-    qps = dict(QPS)
-    prod = medians["this"]
-    fixed_mpc = MpcParameters(optimize_durations=False)
-    fixed, _ = time_ticks(lambda: BalanceMpcCore(sc.body, sc.weights, fixed_mpc), ticks,
-                          args.repeats)
-    # Rebuild every tick: a fresh core (programs, workspaces) for each tick.
-    # Timed with the core's construction: with a budget the core sets its first OSQP
-    # workspaces up when it is made, which is part of rebuilding.
-    rebuild = np.zeros(len(ticks))
-    for i, (t, com, trunk, feet, gait, last) in enumerate(ticks):
-        start = time.perf_counter()
-        fresh = BalanceMpcCore(sc.body, sc.weights, sc.mpc)
-        fresh.plan(t, com, trunk, feet, gait, last)
-        rebuild[i] = time.perf_counter() - start
+    # 1. The fixed-timing QP.
+    ticks = {k: record_ticks(p) for k, p in pkgs.items()}
+    print(f"Fig 5 run: {len(ticks['this'])} ticks (baseline's run: "
+          f"{len(ticks['baseline'])})")
+    qps = {k: fixed_timing_qps(p, ticks["this"]) for k, p in pkgs.items()}
+    res = {k: time_qps(p, qps[k], args.repeats) for k, p in pkgs.items()}
+    print("1. Fixed-timing QP on each tick's schedule (medians over the ticks):")
+    for i, label in ((0, "build"), (1, "solve")):
+        line(label, np.median(res["this"][i]), np.median(res["baseline"][i]))
+    line("build + solve", np.median(res["this"][0] + res["this"][1]),
+         np.median(res["baseline"][0] + res["baseline"][1]))
+    for k in pkgs:
+        sz = res[k][2]
+        print(f"  QP size ({k}): {int(np.median(sz[:, 0]))} variables, "
+              f"{int(np.median(sz[:, 1]))} constraint rows (median; range "
+              f"{sz[:, 0].min()}-{sz[:, 0].max()} / {sz[:, 1].min()}-{sz[:, 1].max()})")
 
-    base = np.median(prod)
+    # 2. The production tick, each package on its own run's ticks.
+    per = {k: np.zeros((args.repeats, len(ticks[k]))) for k in pkgs}
+    for r in range(args.repeats):
+        for k, p in pkgs.items():
+            per[k][r] = replay(lambda p=p: p.core(*params(p)), ticks[k])
+    print(f"2. Production tick (real-time iteration; per-tick medians of {args.repeats} "
+          "replays):")
+    med = {k: np.median(v, 0) for k, v in per.items()}
+    line("median tick", np.median(med["this"]), np.median(med["baseline"]))
+    line("p95 tick", np.percentile(med["this"], 95), np.percentile(med["baseline"], 95))
+    slow = {k: np.median(v.max(1)) for k, v in per.items()}
+    line(f"slowest tick of a replay (median of {args.repeats})", slow["this"],
+         slow["baseline"])
 
-    def row(name, x, idx=None):
-        x = np.asarray(x if idx is None else x[idx])
-        med, p95 = np.median(x), np.percentile(x, 95)
-        print(f"  {name:58s} median {med * 1e3:8.2f} ms  p95 {p95 * 1e3:8.2f} ms  "
-              f"(median x{med / base:6.2f})")
+    # 3. The converged search against Ipopt.
+    if args.ipopt_ticks > 0:
+        converged_against_ipopt(this, base, args.ipopt_ticks)
+    growth_and_construction(this, base, pkgs, ticks, args)
 
-    print("Per tick (all ticks; ratios to the production tick's median):")
-    row("production: durations optimised, warm OSQP", prod)
-    row("fixed durations (the QP path)", fixed)
-    row("rebuild every tick (new programs and workspaces)", rebuild)
-    print("Per tick, single-support ticks only:")
-    row("production", prod, stepping)
-    row("fixed durations", fixed, stepping)
-    row("rebuild every tick", rebuild, stepping)
-    bound = 10e-3  # the paper's "less than 10 ms" for the nonlinear scheme
-    print(f"Production ticks under the paper's 10 ms: {int(np.sum(prod < bound))} of "
-          f"{len(prod)}; the slowest: " + ", ".join(
-              f"t = {ticks[i][0]:.2f} s {prod[i] * 1e3:.1f} ms (x{prod[i] / base:.0f})"
-              for i in np.argsort(-prod)[:5]))
-    print("Every tick (max, p95, ticks under 10 ms; QPs per tick, Clarabel counted "
-          f"{CLARABEL_QP_COST}):")
-    production = "converged search every tick" if budget is None else \
-        f"real-time iteration, max_qps_per_tick={budget}"
-    for name, label in (("this", f"production ({production})"),
-                        ("converged", "converged search every tick (None)"),
-                        ("baseline", f"baseline {args.baseline}")):
-        if name not in medians:
-            continue
-        x, q = medians[name], qps[name]
-        own = OWN_TICKS.get(name, ticks)
-        print(f"  {label:58s} max {x.max() * 1e3:7.2f} ms  p95 "
-              f"{np.percentile(x, 95) * 1e3:7.2f} ms  median {np.median(x) * 1e3:6.2f} ms"
-              f"  under 10 ms: {int(np.sum(x < bound))} of {len(x)}  QPs/tick median "
-              f"{np.median(q):.0f} max {q.max():.0f}")
-        if name != "this":
-            print(f"    {name} / production: max x{x.max() / prod.max():.3f}, p95 x"
-                  f"{np.percentile(x, 95) / np.percentile(prod, 95):.3f}, median x"
-                  f"{np.median(x) / np.median(prod):.3f}; slowest: " + ", ".join(
-                      f"t = {own[i][0]:.2f} s {x[i] * 1e3:.1f} ms ({q[i]:.0f} QPs)"
-                      for i in np.argsort(-x)[:4]))
-    if args.baseline:
-        old = medians["baseline"]
-        print(f"Against the baseline {args.baseline} (same ticks, interleaved repeats):")
-        for name, idx in (("all ticks", None), ("single-support ticks", stepping)):
-            a = prod if idx is None else prod[idx]
-            b = old if idx is None else old[idx]
-            row(f"baseline production, {name}", b)
-            print(f"    this / baseline, {name}: median x{np.median(a) / np.median(b):.2f},"
-                  f" p95 x{np.percentile(a, 95) / np.percentile(b, 95):.2f}")
 
-    # Per-QP comparison on the QP each tick chose.
-    build, warm, drake_osqp, clarabel, sizes = [], [], [], [], []
-    # The converged search's core: one workspace per gait over the whole pattern.
-    qcore = BalanceMpcCore(sc.body, sc.weights, converged_mpc)
-    for (t, com, trunk, feet, gait, last) in ticks:
-        qcore.plan(t, com, trunk, feet, gait, last)
-    for (t, com, trunk, feet, gait, _) in ticks:
-        g = qcore.advance_gait(gait, t)
+def converged_against_ipopt(this, base, count):
+    """Section 3: the converged search's tick, this and baseline, against Ipopt."""
+    from balance_mpc.systems.step_timing_reference import solve_durations_with_ipopt
+    conv_mpc = dataclasses.replace(this.Scenario().mpc, max_qps_per_tick=None)
+    conv_ticks = record_ticks(this, conv_mpc)
+    stepping = [tk for tk in conv_ticks if tk[4].swing_foot != this.DOUBLE_SUPPORT]
+    core = this.core(*params(this, conv_mpc))
+    bcore = base.core(*params(base, conv_mpc))
+    conv, bconv, ipopt, agree = [], [], [], []
+    for (t, com, trunk, feet, gait, last) in stepping[1:1 + count]:
+        for c, out in ((core, conv), (bcore, bconv)):
+            start = time.perf_counter()
+            plan, _ = c.plan(t, com, trunk, feet, gait, last)
+            out.append(time.perf_counter() - start)
+        g = core.advance_gait(gait, t)
         f = feet.reshape(2, 4)
-        st = MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
-                           swing_target_m=g.target_m if g.swing_foot >= 0 else None)
-        foot = g.swing_foot if g.swing_foot >= 0 else qcore.choose_swing_foot(
-            f[:, 0], com, g)
-        d1 = max(1e-3, g.touchdown_time_s - t) if g.swing_foot >= 0 else 0.3
-        sch = qcore.schedule_for(g, t, d1, 0.3, foot)
-        qcore.stats = TickStats()  # a fresh budget for each QP timed here
-        cand = qcore.solve_schedule(st, sch, d1, 0.3)
-        ws = qcore.solvers.workspace(sch.key(), cand.qp.pattern)
-        sizes.append((cand.qp.num_variables, cand.qp.num_constraints))
+        st = this.MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
+                                swing_target_m=g.target_m)
         start = time.perf_counter()
-        qp = qcore.problem.build(st, sch)
-        built = time.perf_counter()
-        ws.set_qp(qp)
-        ws.solve_osqp()
-        warm.append(time.perf_counter() - built)
-        build.append(built - start)
-        ws.sync_program()
-        drake_osqp.append(ws.solve_drake("osqp").solve_time_s)
-        clarabel.append(ws.solve_drake("clarabel").solve_time_s)
-    nv = np.array(sizes)
-    print(f"One QP (the tick's schedule): {int(np.median(nv[:, 0]))} variables, "
-          f"{int(np.median(nv[:, 1]))} constraints (median; range "
-          f"{nv[:, 0].min()}-{nv[:, 0].max()} / {nv[:, 1].min()}-{nv[:, 1].max()})")
-    row("QP: build (MpcProblem.build)", build)
-    row("QP: persistent OSQP, update + warm solve", warm)
-    row("QP: Drake OsqpSolver via MathematicalProgram (new setup)", drake_osqp)
-    row("QP: Drake ClarabelSolver via MathematicalProgram (fallback)", clarabel)
-
-    try:
-        from balance_mpc.systems.step_timing_reference import solve_durations_with_ipopt
-    except ImportError as e:
-        print(f"Ipopt reference not available: {e}")
-        return
-    ipopt = []
-    for i in stepping[:args.ipopt_ticks]:
-        t, com, trunk, feet, gait, last = ticks[i]
-        g = qcore.advance_gait(gait, t)
-        if g.swing_foot < 0:
-            continue
-        f = feet.reshape(2, 4)
-        st = MeasuredState(com=com, trunk=trunk, feet=f[:, :3].copy(),
-                           swing_target_m=g.target_m)
-        start = time.perf_counter()
-        solve_durations_with_ipopt(qcore, st, g, t, g.swing_foot)
+        ref = solve_durations_with_ipopt(core, st, g, t, g.swing_foot,
+                                         keep_stepping=g.keep_stepping)
         ipopt.append(time.perf_counter() - start)
-    if ipopt:
-        row(f"Ipopt reference of the durations ({len(ipopt)} ticks)", ipopt)
+        agree.append(abs(plan.steps[0].touchdown_time_s - t - ref.d1))
+    print(f"3. Converged search on {len(conv)} single-support tick(s), against Ipopt:")
+    line("converged search tick", np.median(conv), np.median(bconv))
+    line("Ipopt reference (same ticks)", np.median(ipopt))
+    print(f"  Ipopt / converged search: x{np.median(ipopt) / np.median(conv):.0f} "
+          f"(baseline x{np.median(ipopt) / np.median(bconv):.0f}); |D1 - Ipopt's D1| "
+          f"max {max(agree):.4f} s")
+
+
+def growth_and_construction(this, base, pkgs, ticks, args):
+    """Sections 4 and 5."""
+    horizons = [int(x) for x in args.horizons.split(",")]
+    first = ticks["this"][:12]
+    growth = {k: [] for k in pkgs}
+    print("4. Production tick against the horizon N (median over the run's first "
+          f"{len(first)} ticks, {args.repeats} replays):")
+    for N in horizons:
+        mpc_n = dataclasses.replace(this.Scenario().mpc, horizon_intervals=N)
+        for k, p in pkgs.items():
+            rows = [replay(lambda p=p, m=mpc_n: p.core(*params(p, m)), first)
+                    for _ in range(args.repeats)]
+            growth[k].append(np.median(np.median(rows, 0)))
+        line(f"N = {N}", growth["this"][-1], growth["baseline"][-1])
+    for k in pkgs:
+        slope = np.polyfit(np.log(horizons), np.log(growth[k]), 1)[0]
+        tail = np.log(growth[k][-1] / growth[k][-2]) / np.log(horizons[-1] / horizons[-2])
+        print(f"  {k}: fitted log-log exponent {slope:.2f} "
+              f"(N = {horizons[-2]} to {horizons[-1]}: {tail:.2f})")
+
+    # 5. Construction.
+    build = {k: [] for k in pkgs}
+    for _ in range(args.repeats):
+        for k, p in pkgs.items():
+            b, w, m = params(p)
+            start = time.perf_counter()
+            p.core(b, w, m)
+            build[k].append(time.perf_counter() - start)
+    print("5. Construction of a planner core (median):")
+    line("BalanceMpcCore(...)", np.median(build["this"]), np.median(build["baseline"]))
 
 
 if __name__ == "__main__":
