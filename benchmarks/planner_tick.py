@@ -22,26 +22,35 @@ Prints, beside the paper's 10 ms, in ms and as ratios this / baseline:
    the first ticks of the run at each N, and the log-log slope fitted to them.
 5. Construction of a planner core.
 
+BLAS runs on one thread (OPENBLAS_NUM_THREADS=1 unless set): the planner is one
+control loop, and on this 2-core machine shared with other work numpy's threaded
+products of the condensed QP's small matrices cost up to 15x their single-thread time.
+
 Not a test: nothing here passes or fails.
 """
 
 from __future__ import annotations
 
-import argparse
-import copy
-import dataclasses
-import importlib
-import io
-import re
-import subprocess
-import sys
-import tarfile
-import tempfile
-import time
-from pathlib import Path
-from types import SimpleNamespace
+import os
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")   # before numpy is imported
+
+import argparse  # noqa: E402
+import copy  # noqa: E402
+import dataclasses  # noqa: E402
+import importlib  # noqa: E402
+import io  # noqa: E402
+import re  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tarfile  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_S = 10e-3   # the paper's "less than 10 ms" for the nonlinear scheme

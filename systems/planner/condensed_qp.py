@@ -12,10 +12,11 @@ intervals a node joins; (13), (14) the trunk; (15) the reach, for grounded feet 
 landing foot at touch-down; (16) the swing-foot acceleration at PEAK_FRACTIONS; the
 swing cost by Gauss-Legendre quadrature; the weight shift (`first_liftoff_waits`).
 
-Everything that depends on the grid alone (the maps of c, c', c'', theta, theta',
-theta'' and the CoP at the nodes) is computed once per grid and kept (`GridMaps`, a
-small cache per builder): a duration changes the grid after its touch-down, and the
-state only the constants of the bounds and of the residuals.
+Everything that depends on the grid alone (the maps of c, c', theta, theta', theta''
+and the CoP at the nodes) is computed once per grid and kept (`GridMaps`, a bounded
+cache per builder): a duration changes the grid after its touch-down, and the state
+only the constants of the bounds and of the residuals. Every residual and row is then
+one of those maps, weighted, plus landing terms (`_Rows`), gathered in one indexing.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients, node_maps
@@ -96,8 +98,8 @@ class CondensedQp:
         layout: where each quantity sits in z.
         row_names: [(name, start, stop)] per row block.
         support: (rear column, rear offset, front column, front offset) (n,) each: the
-            CoP's support on each interval, x[column] (0 where the column is -1) plus
-            the offset, the sole's heel and toe included.
+            CoP's support on each interval is z[column] plus the offset, the sole's
+            heel and toe included (a measured foot's column is nz, read as 0).
     """
 
     H: np.ndarray
@@ -148,7 +150,6 @@ class CondensedQp:
     @functools.cached_property
     def P_upper_csc(self):
         """H's upper triangle as a scipy CSC matrix (for sparse solvers)."""
-        import scipy.sparse as sp
         return sp.csc_matrix(np.triu(self.H))
 
     def to_mathematical_program(self):
