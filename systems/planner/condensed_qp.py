@@ -433,33 +433,22 @@ class CondensedQpBuilder:
             frozen.astype(float)
 
 
-def _vector(x, k: int) -> np.ndarray:
-    """x as a (k,) array: itself if it is one, else k copies of the number."""
-    if isinstance(x, np.ndarray) and x.ndim == 1:
-        return x
-    return np.full(k, float(x))
-
-
 class _Rows:
     """Rows weight * (Q[src] z + qf[src]) + landing terms, gathered block by block, with
     bounds lo <= row <= hi (a residual's constant goes in lo)."""
 
     def __init__(self):
-        self.src, self.weight, self.lo, self.hi, self.eq = [], [], [], [], []
+        self.blocks = []   # (src, weight, lo, hi, equality, start): numbers or arrays
         self.names = []
         self.count = 0
         self.f_rows, self.f_cols, self.f_vals = [], [], []
 
     def add(self, name, src, weight, lo=0.0, hi=np.inf, equality=False) -> int:
         """A block of rows, one per entry of `src`; returns its first row."""
-        k, start = src.size, self.count
-        self.src.append(src)
-        self.weight.append(_vector(weight, k))
-        self.lo.append(_vector(lo, k))
-        self.hi.append(_vector(hi, k))
-        self.eq.append(np.full(k, EQUALITY if equality else 0, dtype=np.int32))
-        self.names.append((name, start, start + k))
-        self.count += k
+        start = self.count
+        self.blocks.append((src, weight, lo, hi, equality, start))
+        self.names.append((name, start, start + src.size))
+        self.count += src.size
         return start
 
     def feet(self, rows, cols, vals) -> None:
@@ -467,20 +456,26 @@ class _Rows:
         rows = np.asarray(rows)
         self.f_rows.append(rows)
         self.f_cols.append(np.asarray(cols))
-        self.f_vals.append(_vector(vals, rows.size))
+        self.f_vals.append(vals if isinstance(vals, np.ndarray)
+                           else np.full(rows.size, float(vals)))
 
     def assemble(self, Q: np.ndarray, qf: np.ndarray, nz: int):
         """(A, constant, lo, hi, sense): the rows over z, each row's constant
         weight * qf[src] subtracted from its bounds (lo - constant, hi - constant);
         for residuals, the constant plus lo."""
-        src = np.concatenate(self.src)
-        wt = np.concatenate(self.weight)
-        A = np.zeros((src.size, nz))
-        n2 = Q.shape[1]
-        A[:, :n2] = wt[:, None] * Q[src]
+        m = self.count
+        src = np.empty(m, dtype=np.intp)
+        wt, lo, hi = np.empty(m), np.empty(m), np.empty(m)
+        sense = np.zeros(m, dtype=np.int32)
+        for s_, w_, l_, h_, eq, k in self.blocks:
+            e = k + s_.size
+            src[k:e], wt[k:e], lo[k:e], hi[k:e] = s_, w_, l_, h_
+            if eq:
+                sense[k:e] = EQUALITY
+        A = np.zeros((m, nz))
+        A[:, :Q.shape[1]] = wt[:, None] * Q[src]
         if self.f_rows:
             A[np.concatenate(self.f_rows), np.concatenate(self.f_cols)] += \
                 np.concatenate(self.f_vals)
         c = wt * qf[src]
-        lo, hi = np.concatenate(self.lo), np.concatenate(self.hi)
-        return A, c + lo, lo - c, hi - c, np.concatenate(self.eq)
+        return A, c + lo, lo - c, hi - c, sense
