@@ -1066,10 +1066,11 @@ class BalanceMpcCore:
         sch, x, qp = cand.schedule, cand.solution.x, cand.qp
         dt = sch.dt
         jc, jt = qp.jerks(x)
-        # Integrated from the jerks: the plan is exactly the piecewise-cubic motion
-        # its jerks define.
-        com = integrate(state.com, jc, dt)
-        trunk = integrate(state.trunk, jt, dt)
+        # The piecewise-cubic motion the jerks define, at the nodes (the grid's
+        # prediction matrices, kept by the builder).
+        g = self.builder.grid_maps(sch.node_times_s, dt)
+        com = (g.S @ np.asarray(state.com, float) + g.U @ jc).T
+        trunk = (g.S @ np.asarray(state.trunk, float) + g.U @ jt).T
         kc, kt = cop_coefficients(self.body)
         cop = com[:, 0] - kc * com[:, 2] - kt * trunk[:, 2]
         rear, front = qp.support_bounds(x)

@@ -241,3 +241,19 @@ def test_clarabel_on_the_dense_qp_agrees_with_daqp(converged):
     a, b = DenseQpSolver().solve_daqp(qp), solve_clarabel(qp)
     assert not a.success and a.status == "infeasible" and np.isnan(a.violation)
     assert not b.success and b.status == "PrimalInfeasible"
+
+
+def test_plan_states_are_the_recursion_of_its_jerks(converged):
+    """The plan assembled from a solved QP has, at every node, the CoM and trunk states
+    an independent step-by-step integration of its jerks gives (to 1e-12), and its
+    support bounds contain its CoP at the nodes (to the solver's 1e-6)."""
+    c = converged
+    s = state(0.9)
+    cand = c.solve_schedule(s, c.schedule_for(GaitState(), 0.0, 0.3, 0.4, RIGHT))
+    plan = c.assemble_plan(0.0, cand, s)
+    dt = np.diff(plan.node_times_s)
+    np.testing.assert_allclose(plan.com, integrate(s.com, plan.com_jerk, dt), atol=1e-12)
+    np.testing.assert_allclose(plan.trunk, integrate(s.trunk, plan.trunk_jerk, dt),
+                               atol=1e-12)
+    assert np.all(plan.cop[1:] >= plan.support_min[1:] - 1e-6)
+    assert np.all(plan.cop[1:] <= plan.support_max[1:] + 1e-6)
