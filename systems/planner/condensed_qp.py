@@ -118,6 +118,17 @@ class CondensedQp:
     support: tuple
 
     @property
+    def P(self) -> np.ndarray:
+        """H, under the name of the QP form min 1/2 x'Px + q'x + const (the sparse
+        `mpc_problem.Qp`'s), so that code written for either reads both."""
+        return self.H
+
+    @property
+    def q(self) -> np.ndarray:
+        """f (see `P`)."""
+        return self.f
+
+    @property
     def num_variables(self) -> int:
         return self.layout.nx
 

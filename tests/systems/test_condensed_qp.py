@@ -257,3 +257,13 @@ def test_plan_states_are_the_recursion_of_its_jerks(converged):
                                atol=1e-12)
     assert np.all(plan.cop[1:] >= plan.support_min[1:] - 1e-6)
     assert np.all(plan.cop[1:] <= plan.support_max[1:] + 1e-6)
+
+
+def test_the_exact_cost_check_reads_the_condensed_qp(converged):
+    """The reference's independent check (`exact_qp_solution`: Clarabel through Drake on
+    the QP's P, q, A, l, u) solves the condensed QP too, to daqp's cost (1e-7)."""
+    c = converged
+    sch = c.schedule_for(GaitState(), 0.0, 0.3, 0.4, RIGHT)
+    cand = c.solve_schedule(state(0.9), sch)
+    cost, x = exact_qp_solution(cand.qp)
+    assert x is not None and cost == pytest.approx(cand.cost, rel=1e-7)
