@@ -35,9 +35,9 @@
 Before step 1 the feet_state's in_contact flags are read (`read_contacts`): a foot in
 the air is not support.
 
-Each QP is the condensed QP (5)-(12) (`planner.condensed_qp`), solved by daqp warm-started
-from the last active set of its gait, an infeasibility believed only when Clarabel
-agrees (`planner.qp_solver`); nothing is set up ahead of the first tick.
+Each QP is the condensed QP (5)-(12) (`planner.condensed_qp`), solved by daqp, an
+infeasibility believed only when Clarabel agrees (`planner.qp_solver`); nothing is set
+up ahead of the first tick.
 """
 
 from __future__ import annotations

@@ -2,10 +2,11 @@
 
 daqp (a dual active-set method for dense QPs) solves each `CondensedQp` exactly on its
 active set: the answer meets every constraint to daqp's primal tolerance (1e-6 here,
-physical units; an accepted answer is checked) and is the optimum of that set. It is
-warm-started from the last solution's active set of QPs of the same gait and row
-blocks (`schedule.key()` and the QP's row layout), which saves iterations when the
-active set changes little from one QP to the next.
+physical units; an accepted answer is checked) and is the optimum of that set. It
+starts cold: on the 122 QPs of a Fig 5 run's production ticks a cold solve takes a
+median of 1 iteration (mean 2.3, at most 42) and 0.038 ms, and a start from the last
+active set of the same gait and row layout saved 0.2 iterations on average and cost
+0.009 ms more (the active set to pass).
 
 An infeasibility is believed only when a second solver agrees: when daqp reports one
 (or fails otherwise), Clarabel (an interior-point method, the `clarabel` package
@@ -20,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Dict, Optional
+from typing import Optional
 
 import clarabel
 import daqp
@@ -37,7 +38,6 @@ DAQP_SETTINGS = dict(primal_tol=1e-6, dual_tol=1e-12, iter_limit=1000)
 FEASIBILITY_TOL = 1e-5
 """Largest violation (physical units) of an accepted solution, either solver's."""
 
-_ACTIVE = 1  # daqp's sense bit: a row starts in the active set
 _NOT_RECHECKED = " (not re-checked: no Clarabel in the budget)"
 
 
@@ -70,38 +70,20 @@ class QpSolution:
 
 
 class DenseQpSolver:
-    """daqp on condensed QPs, warm-started per gait, Clarabel's check on failures."""
-
-    def __init__(self):
-        # Per (gait key, row layout): the active rows of the last solution.
-        self._active: Dict[tuple, np.ndarray] = {}
+    """daqp on condensed QPs, Clarabel's check on failures."""
 
     @staticmethod
-    def _shape_key(qp: CondensedQp, key: tuple) -> tuple:
-        return (key, qp.num_variables, tuple(qp.row_names))
-
-    def solve_daqp(self, qp: CondensedQp, warm_key: Optional[tuple] = None) -> QpSolution:
-        """daqp on `qp`, warm-started from the active set kept under `warm_key` (cold
-        without one) and keeping its own there."""
+    def solve_daqp(qp: CondensedQp) -> QpSolution:
+        """daqp on `qp` (a cold start)."""
         start = time.perf_counter()
-        sense = qp.sense
-        active = self._active.get(warm_key) if warm_key is not None else None
-        if active is not None:
-            sense = sense | np.where(active, _ACTIVE, 0).astype(np.int32)
-        x, _, flag, info = daqp.solve(qp.H, qp.f, qp.A, qp.u, qp.l, sense,
+        x, _, flag, info = daqp.solve(qp.H, qp.f, qp.A, qp.u, qp.l, qp.sense,
                                       **DAQP_SETTINGS)
-        if active is not None and not (flag == 1 and np.all(np.isfinite(x))):
-            # A warm active set can be singular in this QP: a cold start then.
-            x, _, flag, info = daqp.solve(qp.H, qp.f, qp.A, qp.u, qp.l, qp.sense,
-                                          **DAQP_SETTINGS)
         elapsed = time.perf_counter() - start
         iterations = int(info["iterations"])
         if flag == 1 and np.all(np.isfinite(x)):
             x = np.asarray(x, float)
             violation = qp.max_violation(x)
             if violation <= FEASIBILITY_TOL:
-                if warm_key is not None:
-                    self._active[warm_key] = (info["lam"] != 0.0) & (qp.sense != EQUALITY)
                 return QpSolution(True, x, qp.cost(x), "daqp", "optimal", iterations,
                                   elapsed, violation)
             return QpSolution(False, None, math.inf, "daqp",
@@ -121,8 +103,8 @@ class DenseQpSolver:
 
         Args:
             qp: the QP.
-            key: its gait's key (`Schedule.key`): the warm start comes from the last
-                QP of that gait and row layout.
+            key: its gait's key (`Schedule.key`; kept in the interface of a solver
+                with a state per gait, unused by daqp's cold starts).
             verify_failure: re-solve with Clarabel when daqp reports the QP
                 infeasible, before reporting a failure (daqp's other failures always
                 go to Clarabel when it is allowed).
@@ -132,7 +114,7 @@ class DenseQpSolver:
                 Clarabel solve `CLARABEL_QP_COST`; a Clarabel solve the budget has no
                 room for is left out.
         """
-        sol = self.solve_daqp(qp, self._shape_key(qp, key))
+        sol = self.solve_daqp(qp)
         if sol.success:
             return sol
         if not allow_clarabel or budget - 1 < CLARABEL_QP_COST:

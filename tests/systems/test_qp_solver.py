@@ -66,18 +66,6 @@ def test_daqp_solutions_are_clarabels(solved):
     assert daqp_solved >= 20
 
 
-def test_warm_start_gives_the_cold_answer(solved):
-    """daqp warm-started from the last active set of a gait (the planner's order of
-    QPs) finds the cold solve's optimum on every QP: cost to 1e-10 relative."""
-    warm = DenseQpSolver()
-    for qp, key, _ in solved:
-        a = warm.solve(qp, key, allow_clarabel=False)
-        b = DenseQpSolver().solve_daqp(qp)
-        assert a.success == b.success
-        if a.success:
-            assert a.cost == pytest.approx(b.cost, rel=1e-10, abs=1e-12)
-
-
 def hopeless_qp():
     """The standing QP 1 m behind the CoM at 3 m/s: infeasible."""
     core = BalanceMpcCore(B, CostWeights(), MpcParameters())
