@@ -18,6 +18,7 @@ Acc = S_a x0 + U_a u: the matrices of (5)-(7). U_* are lower triangular.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -65,7 +66,7 @@ class PredictionMatrices:
         return self.dt.size
 
 
-def node_maps(node_times_s: np.ndarray, dt: np.ndarray = None):
+def node_maps(node_times_s: np.ndarray, dt: Optional[np.ndarray] = None):
     """The prediction matrices (5)-(7) at every node 0..n of a grid, in closed form.
 
     With the jerk u_i constant on [tau_i, tau_{i+1}], the k-th derivative at node k'

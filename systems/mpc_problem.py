@@ -221,7 +221,8 @@ class Layout:
     constraint), so that every QP of a gait has one shape and one warm workspace.
     """
 
-    def __init__(self, n: int, M: int, n_max: int = None, M_max: int = None):
+    def __init__(self, n: int, M: int, n_max: Optional[int] = None,
+                 M_max: Optional[int] = None):
         self.n, self.M = n, M
         self.n_max = n if n_max is None else max(n, n_max)
         self.M_max = M if M_max is None else max(M, M_max)
@@ -264,8 +265,8 @@ class MpcProblem:
         self.max_steps = int(np.ceil(H / mpc.min_step_duration_s)) + 2
         self.max_intervals = mpc.horizon_intervals + self.max_steps
         # Row blocks and patterns per padded layout (see row_layout, shape).
-        self._shapes = {}
-        self._index_cache = {}
+        self._shapes: dict = {}
+        self._index_cache: dict = {}
         # The swing maps' value at D = 1 s; their columns scale as [D^-2, D^-1, 1, D^-2]
         # (x'' of a quintic over p0, v0, a0, pf: dimensional analysis), so one
         # evaluation serves every duration.
@@ -301,7 +302,7 @@ class MpcProblem:
         A workspace set up with them never needs a new factorisation pattern: each tick
         is an update of values only.
         """
-        if n is None:
+        if n is None or M is None:
             n, M = self.max_intervals, self.max_steps
         off, max_rows = self.row_layout(n, M)
         L = Layout(n, M, n, M)
@@ -532,53 +533,53 @@ class MpcProblem:
             return c, v
 
         if steps:
-            col, prev, p0c, v0, a0, D = (np.array(x) for x in zip(*steps))
+            s_col, s_prev, s_p0c, s_v0, s_a0, s_D = (np.array(x) for x in zip(*steps))
             # Step-length regularisation (tiny): keeps F-bar unique without alpha3.
             eps = np.full((len(steps), 1), _FOOT_REGULARISATION)
-            c, v = step_rows(col, prev, eps, -eps)
+            c, v = step_rows(s_col, s_prev, eps, -eps)
             m_cols.append(c)
             m_vals.append(v)
-            m_r0.append(-_FOOT_REGULARISATION * p0c)
+            m_r0.append(-_FOOT_REGULARISATION * s_p0c)
             if swings:
                 sw = np.array(swings)
-                col, prev, p0c, v0, a0, D = col[sw], prev[sw], p0c[sw], v0[sw], \
-                    a0[sw], D[sw]
-                Dc = D[:, None, None]
+                s_col, s_prev, s_p0c = s_col[sw], s_prev[sw], s_p0c[sw]
+                s_v0, s_a0, s_D = s_v0[sw], s_a0[sw], s_D[sw]
+                Dc = s_D[:, None, None]
                 g = self._energy_map_1s * np.concatenate(
                     [Dc ** -1.5, Dc ** -0.5, Dc ** 0.5, Dc ** -1.5], 2)
                 scale = 1.0 / (w.alpha3 * np.sqrt(T))
-                c, v = step_rows(col, prev, scale * g[:, :, 3], scale * g[:, :, 0])
+                c, v = step_rows(s_col, s_prev, scale * g[:, :, 3], scale * g[:, :, 0])
                 m_cols.append(c)
                 m_vals.append(v)
-                m_r0.append((scale * (g[:, :, 0] * p0c[:, None] + g[:, :, 1] * v0[:, None]
-                                      + g[:, :, 2] * a0[:, None])).ravel())
+                m_r0.append((scale * (g[:, :, 0] * s_p0c[:, None] + g[:, :, 1] * s_v0[:, None]
+                                      + g[:, :, 2] * s_a0[:, None])).ravel())
                 g = self._peak_map_1s * np.concatenate(
                     [Dc ** -2, Dc ** -1, np.ones_like(Dc), Dc ** -2], 2)
-                swing_bound = (col, prev, g[:, :, 0], g[:, :, 3],
-                               g[:, :, 0] * p0c[:, None] + g[:, :, 1] * v0[:, None]
-                               + g[:, :, 2] * a0[:, None])
+                swing_bound = (s_col, s_prev, g[:, :, 0], g[:, :, 3],
+                               g[:, :, 0] * s_p0c[:, None] + g[:, :, 1] * s_v0[:, None]
+                               + g[:, :, 2] * s_a0[:, None])
 
-        m_cols, m_vals = np.concatenate(m_cols), np.concatenate(m_vals)
-        m_r0 = np.concatenate(m_r0)
+        mc, mv = np.concatenate(m_cols), np.concatenate(m_vals)
+        mr0 = np.concatenate(m_r0)
         # P = 2 R'R: one-entry rows fill the diagonal; the others every pair (k, l) of
         # their entries with col_k <= col_l (the upper triangle; k = l the diagonal).
-        ci, cj = m_cols[:, :, None], m_cols[:, None, :]
+        ci, cj = mc[:, :, None], mc[:, None, :]
         upper = ci <= cj
-        vv = 2.0 * m_vals[:, :, None] * m_vals[:, None, :]
+        vv = 2.0 * mv[:, :, None] * mv[:, None, :]
         p_rows = np.concatenate([s_cols, np.broadcast_to(ci, upper.shape)[upper]])
         p_cols = np.concatenate([s_cols, np.broadcast_to(cj, upper.shape)[upper]])
         P_data = pattern.p_data(p_rows, p_cols,
                                 np.concatenate([2.0 * s_vals ** 2, vv[upper]]))
         # q = 2 R'r0 (the one-entry rows have r0 = 0), const = |r0|^2.
-        q = np.bincount(m_cols.ravel(), weights=(2.0 * m_vals * m_r0[:, None]).ravel(),
+        q = np.bincount(mc.ravel(), weights=(2.0 * mv * mr0[:, None]).ravel(),
                         minlength=nx)
-        const = float(m_r0 @ m_r0)
+        const = float(mr0 @ mr0)
         n_s = s_cols.size
         residual = (np.concatenate([np.arange(n_s),
-                                    n_s + np.repeat(np.arange(m_r0.size), 5)]),
-                    np.concatenate([s_cols, m_cols.ravel()]),
-                    np.concatenate([s_vals, m_vals.ravel()]),
-                    np.concatenate([np.zeros(n_s), m_r0]))
+                                    n_s + np.repeat(np.arange(mr0.size), 5)]),
+                    np.concatenate([s_cols, mc.ravel()]),
+                    np.concatenate([s_vals, mv.ravel()]),
+                    np.concatenate([np.zeros(n_s), mr0]))
 
         # ---- Constraints ---------------------------------------------------------------
         # (17) CoP in the support polygon: Z - rear >= heel, Z - front <= toe.
@@ -642,25 +643,25 @@ class MpcProblem:
                 r_node.append([k])
                 r_col.append([int(L.foot(j))])
                 r_c.append([0.0])
-        r_node, r_col = np.concatenate(r_node), np.concatenate(r_col)
+        reach_nodes, reach_cols = np.concatenate(r_node), np.concatenate(r_col)
         rc = np.concatenate(r_c)
-        k = r_node.size
-        has = r_col >= 0
+        k = reach_nodes.size
+        has = reach_cols >= 0
         lmax = b.leg_reach_max_m
         add_rows("leg_reach", k, np.concatenate([np.arange(k), np.flatnonzero(has)]),
-                 np.concatenate([L.state(r_node, 0), r_col[has]]),
+                 np.concatenate([L.state(reach_nodes, 0), reach_cols[has]]),
                  np.concatenate([np.ones(k), -np.ones(int(has.sum()))]),
                  rc - lmax, rc + lmax)
         # (16) swing-foot acceleration.
         if swings:
             amax = b.swing_acceleration_max_mps2
-            col, prev, g0, g3, cc = swing_bound
+            s_col, s_prev, g0, g3, cc = swing_bound
             nf = g0.shape[1]
-            rows = np.arange(col.size * nf)
-            has = np.repeat(prev >= 0, nf)
+            rows = np.arange(s_col.size * nf)
+            has = np.repeat(s_prev >= 0, nf)
             cc = cc.ravel()
             add_rows("swing_acceleration", cc.size, np.concatenate([rows, rows[has]]),
-                     np.concatenate([np.repeat(col, nf), np.repeat(prev, nf)[has]]),
+                     np.concatenate([np.repeat(s_col, nf), np.repeat(s_prev, nf)[has]]),
                      np.concatenate([g3.ravel(), g0.ravel()[has]]), -amax - cc, amax - cc)
 
         A_data = pattern.a_data(np.concatenate(ar), np.concatenate(ac), np.concatenate(av))

@@ -204,7 +204,7 @@ class CondensedQpBuilder:
         # (x'' of a quintic over p0, v0, a0, pf: dimensional analysis).
         self._peak_map_1s = quintic.acceleration_map(quintic.PEAK_FRACTIONS, 1.0)
         self._energy_map_1s = quintic.acceleration_energy_map(1.0)
-        self._grids = {}
+        self._grids: dict = {}
 
     def grid_maps(self, node_times_s: np.ndarray, dt: np.ndarray) -> GridMaps:
         """The maps of one grid (`GridMaps`), computed on its first use and kept."""
@@ -349,10 +349,10 @@ class CondensedQpBuilder:
                 con.feet(k + np.flatnonzero(has), edge[i][has], -1.0)
         after_step = ~single & ((cols[:, 0] >= 0) | (cols[:, 1] >= 0))
         if np.any(after_step):
-            i = int(np.flatnonzero(after_step)[-1])
-            entries = [(c_, v_) for c_, v_ in ((front_col[i], 1.0), (rear_col[i], -1.0))
+            last = int(np.flatnonzero(after_step)[-1])
+            entries = [(c_, v_) for c_, v_ in ((front_col[last], 1.0), (rear_col[last], -1.0))
                        if c_ >= 0]
-            k = con.add("feet_order", np.zeros(1, int), 1.0, rear_c[i] - front_c[i],
+            k = con.add("feet_order", np.zeros(1, int), 1.0, rear_c[last] - front_c[last],
                         np.inf)
             con.feet(np.full(len(entries), k), np.array([c_ for c_, _ in entries]),
                      np.array([v_ for _, v_ in entries]))
@@ -439,9 +439,9 @@ class CondensedQpBuilder:
                     else float(state.feet[s.foot, 0])
             swing = np.isnan(frozen) and self.weights.alpha3 is not None
             out.append((col, prev, p0c, v0, a0, D, swing, frozen))
-        col, prev, p0c, v0, a0, D, swing, frozen = (np.array(x) for x in zip(*out))
-        return col.astype(int), prev.astype(int), p0c, v0, a0, D, swing.astype(bool), \
-            frozen.astype(float)
+        cols, prevs, p0cs, v0s, a0s, Ds, swings, frozens = (np.array(x) for x in zip(*out))
+        return cols.astype(int), prevs.astype(int), p0cs, v0s, a0s, Ds, swings.astype(bool), \
+            frozens.astype(float)
 
 
 class _Rows:
