@@ -161,6 +161,7 @@ class Candidate:
 
     def landing_m(self, j: int) -> float:
         """Where the schedule's step j lands in the solution (m); a solved candidate."""
+        assert self.qp is not None and self.solution.x is not None, "not solved"
         return float(self.solution.x[self.qp.layout.foot(j)])
 
 
@@ -624,7 +625,7 @@ class BalanceMpcCore:
         # The centre is what the tick will most likely execute: a failure OSQP did not
         # settle is checked by Clarabel, so that a poorer point of the search does not
         # win by default.
-        best = evaluate(*center, verify=True)
+        best = evaluate(center[0], center[1], verify=True)
         if best is None:  # no budget at all: nothing evaluated
             return None
         live = self._resume(search)
@@ -638,9 +639,11 @@ class BalanceMpcCore:
                     break
                 restarted = True
                 answer = live.answer
+                assert answer is not None  # a search that is done has its answer
                 search = self.new_search(gait, t, keep, answer, direction=search.direction)
                 live = self._resume(search)
-            c = evaluate(*clip(live.pending), verify=True)
+            d1, d2 = clip(live.pending)
+            c = evaluate(d1, d2, verify=True)
             if c is None:
                 break
             if not settled(c) and not first_point:
@@ -653,7 +656,7 @@ class BalanceMpcCore:
             # Nothing solved by OSQP: Clarabel checks the centre before the tick fails.
             best = self.recheck(cache[key(*center)])
         next_center = (best.d1 + elapsed, best.d2)
-        if live.done:
+        if live.done and live.answer is not None:
             next_center = live.answer
         carried = dataclasses.replace(search, center_s=next_center,
                                       values=tuple(live.values))
@@ -695,6 +698,7 @@ class BalanceMpcCore:
         if len(cand.schedule.steps) < 2 or not cand.schedule.keep_stepping:
             return 0.0
         s1 = cand.schedule.steps[1]
+        assert cand.qp is not None
         start = cand.qp.state.feet[s1.foot, 0] if s1.previous_step is None \
             else cand.landing_m(s1.previous_step)
         return abs(cand.landing_m(1) - start)
@@ -1064,6 +1068,7 @@ class BalanceMpcCore:
     def assemble_plan(self, t: float, cand: Candidate, state: MeasuredState) -> BalancePlan:
         """The BalancePlan of a solved schedule, in absolute times."""
         sch, x, qp = cand.schedule, cand.solution.x, cand.qp
+        assert qp is not None and x is not None, "assemble_plan needs a solved candidate"
         dt = sch.dt
         jc, jt = qp.jerks(x)
         # The piecewise-cubic motion the jerks define, at the nodes (the grid's

@@ -197,12 +197,12 @@ def build_schedule(*, horizon_intervals: int, period_s: float,
             k += 1
         if end - times[-1] > _SNAP:
             times.append(end)
-    times = np.array(times)
+    node_times = np.array(times)
     touchdown_node = []
     for s in steps:
         if s.touchdown_s <= H - T + _SNAP:
-            k = int(np.argmin(np.abs(times - s.touchdown_s)))
-            s.touchdown_s = float(times[k])  # a touch-down snapped onto a node
+            k = int(np.argmin(np.abs(node_times - s.touchdown_s)))
+            s.touchdown_s = float(node_times[k])  # a touch-down snapped onto a node
             touchdown_node.append(k)
         else:
             touchdown_node.append(-1)
@@ -210,6 +210,6 @@ def build_schedule(*, horizon_intervals: int, period_s: float,
     for a, b in zip(steps[:-1], steps[1:]):
         if not b.in_progress:
             b.liftoff_s = a.touchdown_s
-    return Schedule(steps, times, swing_of_intervals(times, steps), touchdown_node,
+    return Schedule(steps, node_times, swing_of_intervals(node_times, steps), touchdown_node,
                     keep_stepping=keep_stepping and len(steps) > 1,
                     direction=1 if direction >= 0 else -1)

@@ -44,3 +44,4 @@ def test_ci_runs_every_step_through_the_bookkeeping():
     assert text.rstrip().endswith("ci_finish")
     # Once without -e, so that the files the wheel must ship are proven to be in it.
     assert "pip install -q '.[test]'" in text and "installed without -e" in text
+    assert 'ci_step "python$v: mypy" typecheck' in text
