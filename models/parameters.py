@@ -19,11 +19,9 @@ GRAVITY = 9.81
 
 
 CLARABEL_QP_COST = 1
-"""What one Clarabel solve counts for in `MpcParameters.max_qps_per_tick`, in QP solves.
-Under a budget Clarabel is called directly (`QpWorkspace.solve_clarabel`), and on the
-QPs of the Fig 5 run it takes 1.1x the median warm-started OSQP solve (medians measured
-in one run; Drake's ClarabelSolver, used without a budget, takes 3.4x the direct
-call)."""
+"""What one Clarabel solve counts for in `MpcParameters.max_qps_per_tick`, in QP solves:
+the second check of a daqp infeasibility, on the same condensed QP
+(`balance_mpc.systems.planner.qp_solver`; its cost: benchmarks/README.md)."""
 
 
 def _finite(x) -> bool:

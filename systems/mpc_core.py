@@ -22,13 +22,13 @@
    With `max_qps_per_tick = None` every tick runs that search to convergence
    (`optimize_durations`): a bounded 1-D search on each duration in turn (Brent's
    method, after a coarse scan at a push; one Newton step per duration in later
-   ticks), each evaluation a warm-started OSQP solve of the QP for those durations.
+   ticks), each evaluation a daqp solve of the condensed QP for those durations.
    `systems/step_timing_reference.py` solves the same nonlinear problem with Ipopt,
    for checking.
 5. A tick whose QP cannot be solved keeps the last solved plan ("kept_last_plan"),
    flags it and logs a line. It is "unrecoverable" instead when a bound that holds for
    every schedule (`reach_lost`) shows the CoM leaving the legs' reach before a foot can
-   land, the tick's QPs agreeing (an OSQP failure re-checked by Clarabel as far as the
+   land, the tick's QPs agreeing (a daqp failure re-checked by Clarabel as far as the
    budget allows); or when no solved plan covers its time (a plan that was never
    solved, cost NaN, is never kept).
 
@@ -249,7 +249,7 @@ class BalanceMpcCore:
     @property
     def in_budgeted_tick(self) -> bool:
         """Inside a tick of the real-time iteration (`tick()` with a budget): its QPs
-        go to Clarabel called directly (`QpSolverCache.solve(..., real_time=True)`)."""
+        re-check daqp failures with Clarabel only as far as the budget allows."""
         return self._budget is not None
 
     def budget_left(self) -> float:
@@ -441,7 +441,7 @@ class BalanceMpcCore:
             if k not in cache:
                 sch = self.schedule_for(gait, t, d1, d2, first_foot, keep_stepping,
                                         direction=direction)
-                # A failed OSQP solve is re-checked (Clarabel) even inside the search:
+                # A failed daqp solve is re-checked (Clarabel) even inside the search:
                 # taken as infeasible, a spurious failure steers it to a wrong basin.
                 # (So the search's answer needs no second check.)
                 cache[k] = self.solve_schedule(state, sch, d1, d2, verify_failure=True)
@@ -558,7 +558,7 @@ class BalanceMpcCore:
         scan and Brent sweeps, or warm Brent sweeps) goes on from where it stopped,
         each point it asks for solved at this tick's state, while the budget lasts.
         When it ends, its answer is the next centre and a warm search around it
-        starts, so that the durations keep following a moving state. A point OSQP
+        starts, so that the durations keep following a moving state. A point daqp
         does not settle is re-checked by Clarabel as in the converged search; when
         the budget has no room for that, the point waits for the next tick (or, if it
         was this tick's first, and so can never fit, counts as infeasible). On a state
@@ -622,7 +622,7 @@ class BalanceMpcCore:
         if first is not None:
             cache[key(first.d1, first.d2)] = first
             center = (first.d1, first.d2)
-        # The centre is what the tick will most likely execute: a failure OSQP did not
+        # The centre is what the tick will most likely execute: a failure daqp did not
         # settle is checked by Clarabel, so that a poorer point of the search does not
         # win by default.
         best = evaluate(center[0], center[1], verify=True)
@@ -653,7 +653,7 @@ class BalanceMpcCore:
             if value(c) < value(best):
                 best = c
         if not best.solution.success:
-            # Nothing solved by OSQP: Clarabel checks the centre before the tick fails.
+            # Nothing solved by daqp: Clarabel checks the centre before the tick fails.
             best = self.recheck(cache[key(*center)])
         next_center = (best.d1 + elapsed, best.d2)
         if live.done and live.answer is not None:
@@ -942,7 +942,7 @@ class BalanceMpcCore:
 
         In single support: the searched schedule (stepping on, or stopping after this
         step) at the search's centre, and the other at its own last durations
-        (`DurationSearch.other_s`), both by OSQP alone; what OSQP does not settle is
+        (`DurationSearch.other_s`), both by daqp alone; what daqp does not settle is
         then checked by Clarabel (the searched schedule first), so that neither wins by
         default; the better (by `decide`'s rule) gets the rest of the budget in
         `iterate_durations` (a warm search of it starts, from its own durations, if it
@@ -972,7 +972,7 @@ class BalanceMpcCore:
             o1, o2 = (d1, d2) if search.other_s is None else (
                 float(np.clip(search.other_s[0] - elapsed, lo1, hi1)),
                 float(np.clip(search.other_s[1], lo2, hi2)))
-            # OSQP alone first; Clarabel checks below what OSQP does not settle.
+            # daqp alone first; Clarabel checks below what daqp does not settle.
             searched = self.solve_schedule(state, self.schedule_for(
                 gait, t, d1, d2, foot, search.keep_stepping, direction=search.direction),
                 d1, d2, clarabel=False)
@@ -986,7 +986,7 @@ class BalanceMpcCore:
             stop = searched if not search.keep_stepping else self.solve_schedule(
                 state, self.schedule_for(gait, t, o1, o2, foot, False, direction=side),
                 o1, o2, clarabel=False)
-            # Clarabel checks what OSQP did not settle, the searched schedule first, as
+            # Clarabel checks what daqp did not settle, the searched schedule first, as
             # far as the budget has room: the tick fails only if both are infeasible,
             # and neither wins only because the other was not settled (at the Fig 4
             # push's last swing tick the two cost within 0.1 %). (`recheck` leaves a
@@ -1008,7 +1008,7 @@ class BalanceMpcCore:
             elif not keep_wins:
                 search = dataclasses.replace(search, direction=side)
             return self.iterate_durations(state, gait, t, foot, search, first=winner)
-        # Standing's OSQP failure is checked by Clarabel, except an infeasibility
+        # Standing's daqp failure is checked by Clarabel, except an infeasibility
         # (no answer in 200 iterations) when a step would be taken anyway: at a push
         # standing is infeasible, and no Clarabel solve is spent on confirming it.
         stand = self.solve_schedule(state, self.schedule_for(gait, t, 1.0, 1.0, None),
@@ -1023,13 +1023,13 @@ class BalanceMpcCore:
         d, d2 = m.step_duration_s, m.max_step_duration_s
         probe = self.solve_schedule(state, self.schedule_for(gait, t, d, d2, foot), d, d2,
                                     clarabel=False)
-        found_point = not math.isnan(stand.solution.violation)  # OSQP had an answer
+        found_point = not math.isnan(stand.solution.violation)  # daqp had an answer
 
         def step_pays(c: Candidate) -> bool:
             return c.solution.success and self.first_length(c, feet_x) >= threshold
 
         if not stand.solution.success and not found_point and not probe.solution.success:
-            # Neither settled in OSQP's iterations, standing without even an answer:
+            # Neither settled in daqp's iterations, standing without even an answer:
             # at a push the step is the likely way out, so Clarabel checks it first.
             probe = self.recheck(probe)
         if not stand.solution.success and (found_point or not step_pays(probe)):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from balance_mpc.diagrams.figures import test_mode
+from balance_mpc.diagrams import figures
 from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation, simulate_reduced
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.errors import ParameterError
@@ -155,7 +155,7 @@ def test_cop_stays_in_the_support_of_the_feet_in_contact_every_millisecond(
     push = PushParameters(magnitude_body_weights=abs(magnitude),
                           direction_W=[1.0 if magnitude >= 0 else -1.0, 0.0, 0.0])
     r = simulate_reduced(Scenario(push=push, initial_com_velocity_mps=velocity,
-                                  duration_s=1.5 if test_mode() else 3.0),
+                                  duration_s=1.5 if figures.test_mode() else 3.0),
                          log_period_s=1e-3)
     assert np.allclose(np.diff(r.times_s), 1e-3)
     outside, liftoffs = _support_and_liftoffs(r)
