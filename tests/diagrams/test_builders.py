@@ -175,15 +175,8 @@ def _push_small_biped(magnitude_body_weights: float, direction: float,
     plant.SetDefaultPositions(InitialPositions(
         plant, body, names=names, initial_guess=plant.GetDefaultPositions()))
     stack = AddWholeBodyBalanceController(builder, plant, body=body, names=names)
-    trunk = plant.GetBodyByName(names.trunk)
-    context = plant.CreateDefaultContext()
-    p_TQ = trunk.EvalPoseInWorld(context).inverse() @ \
-        plant.CalcCenterOfMassPositionInWorld(context)
-    push = builder.AddSystem(PushSource(
-        PushParameters(magnitude_body_weights, 0.05, 0.1, [direction, 0.0, 0.0]),
-        body.mass_kg, plant=plant, body_index=trunk.index(), p_BoBq_B=p_TQ))
-    builder.Connect(push.get_spatial_forces_output_port(),
-                    plant.get_applied_spatial_force_input_port())
+    _add_push_at_com(builder, plant, plant.GetBodyByName(names.trunk), PushParameters(
+        magnitude_body_weights, 0.05, 0.1, [direction, 0.0, 0.0]), body.mass_kg)
     trunk_log = LogVectorOutput(stack.estimator.get_trunk_state_output_port(), builder,
                                 0.01)
     diagram = builder.Build()
@@ -201,6 +194,17 @@ def _push_small_biped(magnitude_body_weights: float, direction: float,
             StepsTaken(stack.plan_logger.FindRecords(root)), (feet[0], feet[4]))
 
 
+def _add_push_at_com(builder, plant, trunk, push: PushParameters, mass_kg: float):
+    """A PushSource applying `push` to `trunk` at the standing CoM, wired to the plant."""
+    context = plant.CreateDefaultContext()
+    p_TQ = trunk.EvalPoseInWorld(context).inverse() @ \
+        plant.CalcCenterOfMassPositionInWorld(context)
+    source = builder.AddSystem(PushSource(push, mass_kg, plant=plant,
+                                          body_index=trunk.index(), p_BoBq_B=p_TQ))
+    builder.Connect(source.get_spatial_forces_output_port(),
+                    plant.get_applied_spatial_force_input_port())
+
+
 def _push_humanoid(mpc=None, duration_s=2.0):
     """The Fig 4 push (1.5 m g, 0.05 s, at the CoM) on the humanoid under
     AddWholeBodyBalanceController(mpc=mpc); returns (fall reason or "", steps, the
@@ -211,12 +215,7 @@ def _push_humanoid(mpc=None, duration_s=2.0):
     stack = AddWholeBodyBalanceController(builder, plant, body=body, mpc=mpc)
     trunk = plant.GetBodyByName("trunk")
     context = plant.CreateDefaultContext()
-    p_TQ = trunk.EvalPoseInWorld(context).inverse() @ \
-        plant.CalcCenterOfMassPositionInWorld(context)
-    push = builder.AddSystem(PushSource(PushParameters(), body.mass_kg, plant=plant,
-                                        p_BoBq_B=p_TQ))
-    builder.Connect(push.get_spatial_forces_output_port(),
-                    plant.get_applied_spatial_force_input_port())
+    _add_push_at_com(builder, plant, trunk, PushParameters(), body.mass_kg)
     trunk_log = LogVectorOutput(stack.estimator.get_trunk_state_output_port(), builder,
                                 0.01)
     diagram = builder.Build()
