@@ -182,20 +182,17 @@ class MpcParameters:
             the whole-body sweep, 75 instead of 58 meet every Fig 4 criterion).
         step_cost_margin: a step is taken (or stepping goes on) only if it lowers the
             optimal cost (21) by more than this fraction of the cost without it.
-        duration_tolerance_s: the accuracy to which the converged search
-            (`BalanceMpcCore.optimize_durations`) locates the optimal durations (s).
-        max_qps_per_tick: an integer (4, the default): the real-time iteration
-            (`BalanceMpcCore.decide_within_budget`), at most this many QP solves per
-            tick, a Clarabel solve counting as `CLARABEL_QP_COST` of them (called
-            directly, `qp_solver.QpWorkspace.solve_clarabel`): a count, not a
-            wall-clock deadline, so that a run does not depend on the machine's
-            load. The search goes on over the following ticks from where it stopped
-            (on a state that holds still it ends at the converged search's answer).
-            At least 1 + CLARABEL_QP_COST. 4 keeps the Fig 5 ticks at a median of
-            3-4 ms and a p95 of 6-8 ms (`benchmarks/planner_tick.py`). None: every tick
-            searches the durations to convergence
-            (`BalanceMpcCore.optimize_durations`), the reference the real-time
-            iteration is checked against (up to 0.4 s on a push tick).
+        duration_tolerance_s: the accuracy to which the duration search
+            (`BalanceMpcCore.iterate_durations`) locates the optimal durations (s).
+        max_qps_per_tick: the budget of the planner's one decision rule and duration
+            search (`BalanceMpcCore.decide`): at most this many QP solves per tick, a
+            Clarabel solve counting as `CLARABEL_QP_COST` of them; a count, not a
+            wall-clock deadline, so that a run does not depend on the machine's load.
+            An integer >= 1 + CLARABEL_QP_COST (4, the default): the search goes on
+            over the following ticks from where it stopped (on a state that holds
+            still it ends at the converged answer). None: no limit, every search
+            driven to its end in its tick (the converged search, checked against
+            Ipopt by `step_timing_reference`; up to 0.4 s on a push tick).
     """
 
     horizon_intervals: int = 20

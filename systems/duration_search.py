@@ -1,10 +1,10 @@
 """The duration search as generators: one optimal cost at a time, so that it can pause.
 
-`BalanceMpcCore.optimize_durations` searches (D1, D2) to convergence in one tick: a
-coarse scan, then Brent's method on each duration in turn. The same search written as
-a generator yields each point it needs, (d1, d2), and is sent that point's value: a
-caller can drive it to the end at once (the converged search) or a few points a tick
-(a real-time iteration that converges over ticks on a state that holds still).
+The planner's duration search (`BalanceMpcCore.iterate_durations`) over (D1, D2): a
+coarse scan, then Brent's method on each duration in turn. Written as a generator it
+yields each point it needs, (d1, d2), and is sent that point's value: a caller drives
+it to the end at once (no budget: the converged search) or a few points a tick (a
+budget of QP solves per tick; it converges over ticks on a state that holds still).
 
 `bounded_brent` is scipy's `minimize_scalar(method="bounded")` (Brent's method on an
 interval: golden sections and parabolic steps), operation for operation, so that the
@@ -138,7 +138,7 @@ def bounded_brent(lo: float, hi: float, xatol: float, maxiter: int = 500
 
 def cold_search(b1: Tuple[float, float], b2: Tuple[float, float], tol: float,
                 keep_stepping: bool) -> Generator[Point, float, Point]:
-    """The converged search of `optimize_durations` from a cold scan, as a generator:
+    """The duration search from a cold scan, as a generator:
     yields each (d1, d2) whose value it needs and is sent it (repeats included: the
     caller caches); returns the best (d1, d2).
 
@@ -215,16 +215,6 @@ def bracketed_sweeps(starts: List[Point], b1: Tuple[float, float],
         results.append(((yield (d1, d2)), d1, d2))
     _, d1, d2 = min(results)
     return d1, d2
-
-
-def drive(search: Generator[Point, float, Point], value) -> Point:
-    """Runs a search generator to its end with `value(d1, d2)`; its answer."""
-    try:
-        p = next(search)
-        while True:
-            p = search.send(value(*p))
-    except StopIteration as done:
-        return done.value
 
 
 class ResumableSearch:

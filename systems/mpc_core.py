@@ -3,28 +3,26 @@
 `BalanceMpcCore.plan()` is one tick of the MPC scheme, testable without a Simulator:
 
 1. The gait state (which foot swings, since when, until when) is advanced: a swing whose
-   touch-down time has passed has landed.
-2. In single support the step in progress continues; the time it has left (D1) and the
-   duration of the next steps (D2) are optimised (section III), or fixed.
+   touch-down time has passed has landed; if the plan stepped on, the next step lifts
+   off there.
+2. In single support the step in progress continues; stepping on after it is compared
+   with stopping after it, and the time it has left (D1) and the duration of the next
+   steps (D2) are optimised (section III), or fixed.
 3. In double support the planner considers a step now. If the optimal first step is
    shorter than `step_threshold_m`, no step is taken and the standing schedule (both feet
    on the ground) is used instead.
-4. The durations are found by a real-time iteration, by default
-   (`MpcParameters.max_qps_per_tick = 4`; `decide_within_budget`,
-   `iterate_durations`): each tick makes at most that many QP solves (a Clarabel solve
-   counting `CLARABEL_QP_COST`). The search, written as a generator
-   (`duration_search`), is carried from tick to tick as data (`DurationSearch` in the
-   GaitState: how it was made and the values it has been sent, from which it is
-   replayed) and driven a few points a tick at each tick's state: a cold search from a
-   push, then warm searches around each answer. On a state that holds still it ends
-   at the converged search's answer (tested on the five reference states against
-   Ipopt).
-   With `max_qps_per_tick = None` every tick runs that search to convergence
-   (`optimize_durations`): a bounded 1-D search on each duration in turn (Brent's
-   method, after a coarse scan at a push; one Newton step per duration in later
-   ticks), each evaluation a daqp solve of the condensed QP for those durations.
-   `systems/step_timing_reference.py` solves the same nonlinear problem with Ipopt,
-   for checking.
+4. One decision rule (`decide`) and one duration search (`iterate_durations`), driven
+   by a budget of QP solves per tick (`MpcParameters.max_qps_per_tick`, 4 by default;
+   a Clarabel solve counts `CLARABEL_QP_COST`). The search, a coarse scan then
+   Brent's method on each duration in turn written as a generator
+   (`duration_search`), is carried from tick to tick as data (`DurationSearch` in
+   the GaitState: how it was made and the values it has been sent, from which it is
+   replayed) and driven as far as the budget goes at each tick's state: a cold search
+   from a push, then warm searches around each answer. With no budget (None) every
+   search is driven to its end in its tick: the converged search, which
+   `systems/step_timing_reference.py` checks against Ipopt on the same nonlinear
+   problem; with a budget, on a state that holds still, the search ends at the same
+   answer over several ticks.
 5. A tick whose QP cannot be solved keeps the last solved plan ("kept_last_plan"),
    flags it and logs a line. It is "unrecoverable" instead when a bound that holds for
    every schedule (`reach_lost`) shows the CoM leaving the legs' reach before a foot can
@@ -57,7 +55,7 @@ from balance_mpc.models.lip_flywheel import cop_coefficients, integrate
 from balance_mpc.models.parameters import (CLARABEL_QP_COST, BodyParameters, CostWeights,
                                            MpcParameters)
 from balance_mpc.systems.duration_search import (ResumableSearch, bracketed_sweeps,
-                                                 cold_search, drive)
+                                                 cold_search)
 from balance_mpc.systems.mpc_problem import MpcProblem
 from balance_mpc.systems.mpc_schedule import Schedule, build_schedule
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN,
@@ -78,13 +76,13 @@ _REACH_MARGIN_M = 1e-4  # see BalanceMpcCore.reach_lost
 
 @dataclass(frozen=True)
 class DurationSearch:
-    """The real-time iteration's duration search, carried from tick to tick as data.
+    """The duration search, carried from tick to tick as data.
 
     The search is one of `duration_search`'s generators: a cold search (`cold`: the
-    coarse scan and the bracketed Brent sweeps of `optimize_durations`'s cold tick)
-    or a warm one (bracketed Brent sweeps around `origin_s`), made in terms of the
-    first step's total duration from lift-off, so that its points stay put while the
-    step runs. What it has been sent so far (`values`) remakes it on any tick
+    coarse scan and the bracketed Brent sweeps) or a warm one (bracketed Brent sweeps
+    around `origin_s`), made in terms of the first step's total duration from its
+    lift-off (`GaitState.liftoff_time_s`), so that its points stay put while the step
+    runs. What it has been sent so far (`values`) remakes it on any tick
     (`ResumableSearch.replay`); the core keeps the live generator as a cache only.
 
     Attributes:
@@ -123,8 +121,10 @@ class GaitState:
         target_m: where it is planned to land (m).
         next_swing_foot: the foot that steps first from double support with the feet
             together.
-        durations_s: the last optimal (D1 as a total step duration, D2) (s), the warm
-            start of the duration search.
+        durations_s: the last optimal (D1, D2) (s), the warm start of the duration
+            search: D1 the swing's whole duration from its lift-off
+            (`liftoff_time_s`) to its touch-down, D2 a later step's, from its lift-off
+            at the previous touch-down to its own.
         keep_stepping: whether the other foot lifts off when this swing lands.
         next_target_m: where that next step is planned to land (m).
         grouping: whether the swing in progress is the final grouping step.
@@ -411,121 +411,14 @@ class BalanceMpcCore:
             lo1, hi1 = m.min_step_duration_s, m.max_step_duration_s
         return (lo1, hi1), (m.min_step_duration_s, m.max_step_duration_s)
 
-    def optimize_durations(self, state: MeasuredState, gait: GaitState, t: float,
-                           first_foot: int, guess: Optional[Tuple[float, float]] = None,
-                           cold_scan: bool = False, keep_stepping: bool = True,
-                           direction: int = 1) -> Candidate:
-        """The production path: Brent's method on D1 then D2 then D1, warm-started QPs.
-
-        Args:
-            state: measured state.
-            gait: gait state (after advancing it to t).
-            t: time (s).
-            first_foot: the foot of the first step.
-            guess: starting (d1_left, d2) (s); defaults to the gait's last optimum.
-            cold_scan: first scan a coarse grid of equal durations to find the basin
-                (used when there is no previous optimum to start from).
-            keep_stepping: the schedule keeps stepping after the first step (else D2
-                plays no part and only D1 is searched).
-            direction: side of a last step (see build_schedule).
-
-        Returns:
-            The best Candidate found.
-        """
-        (lo1, hi1), (lo2, hi2) = self.duration_bounds(gait, t)
-        tol = self.mpc.duration_tolerance_s
-        cache = {}
-
-        def evaluate(d1, d2) -> Candidate:
-            k = (round(d1, 9), round(d2, 9))
-            if k not in cache:
-                sch = self.schedule_for(gait, t, d1, d2, first_foot, keep_stepping,
-                                        direction=direction)
-                # A failed daqp solve is re-checked (Clarabel) even inside the search:
-                # taken as infeasible, a spurious failure steers it to a wrong basin.
-                # (So the search's answer needs no second check.)
-                cache[k] = self.solve_schedule(state, sch, d1, d2, verify_failure=True)
-            return cache[k]
-
-        def value(d1, d2) -> float:
-            c = evaluate(d1, d2).cost
-            # The 1e-9/s term only breaks ties (a swing whose timing does not matter
-            # lands sooner); it is far below the QP's accuracy.
-            return (c if math.isfinite(c) else _INFEASIBLE_COST) + 1e-9 * d1
-
-        if guess is None:
-            elapsed = t - gait.liftoff_time_s if gait.swing_foot != DOUBLE_SUPPORT else 0
-            guess = (gait.durations_s[0] - elapsed, gait.durations_s[1])
-        d1 = float(np.clip(guess[0], lo1, hi1))
-        d2 = float(np.clip(guess[1], lo2, hi2))
-        if cold_scan:
-            # The scan and the bracketed Brent searches (duration_search.cold_search),
-            # driven to the end.
-            return evaluate(*drive(cold_search((lo1, hi1), (lo2, hi2), tol,
-                                               keep_stepping), value))
-        # Warm: the optimum moves little in one tick, so one Newton step per duration
-        # from a 3-point parabola (about 6 QPs) tracks it; the bracketed search below
-        # is the fallback when the step is too long.
-        stepped = self._newton_durations(value, d1, d2, (lo1, hi1), (lo2, hi2),
-                                         keep_stepping)
-        if stepped is not None:
-            return evaluate(*stepped)
-        # Brent in a bracket around the last tick's optimum, widened to the whole range
-        # when the optimum lands on the bracket's edge; D1, then D2.
-        return evaluate(*drive(bracketed_sweeps(
-            [(d1, d2)], (lo1, hi1), (lo2, hi2), tol, _WARM_BRACKET_S,
-            (0, 1) if keep_stepping else (0,)), value))
-
-    @staticmethod
-    def _newton_durations(value, d1, d2, b1, b2, both: bool, h: float = 0.01,
-                          max_step: float = 0.03):
-        """One safeguarded Newton step on each duration, or None to fall back.
-
-        The optimal cost at x - h, x, x + h (clipped to the bounds) defines a parabola;
-        where it is convex the step goes to its vertex, projected onto the bounds, else
-        to the better neighbour. The best point evaluated is returned; None when the
-        step is longer than max_step (the optimum moved far: a bracketed search should
-        find it) or a point is infeasible.
-        """
-        f0 = value(d1, d2)
-        if f0 >= _INFEASIBLE_COST:
-            return None
-        point, best_f = [d1, d2], f0
-        for k, (lo, hi) in enumerate((b1, b2) if both else (b1,)):
-            x = point[k]
-            if hi - lo < 2 * h:
-                continue
-            # Three points h apart around x, shifted inside the bounds at a bound.
-            xm = float(np.clip(x - h, lo, hi - 2 * h))
-            xc, xp = xm + h, xm + 2 * h
-            def args(v, k=k):
-                return (v, point[1]) if k == 0 else (point[0], v)
-            fm, fc, fp = value(*args(xm)), value(*args(xc)), value(*args(xp))
-            if max(fm, fc, fp) >= _INFEASIBLE_COST:
-                return None
-            # The parabola through them: convex -> its vertex, projected onto the
-            # bounds; flat or concave -> the best of the three.
-            curvature = (fp - 2 * fc + fm) / h**2
-            if curvature > 1e-9:
-                slope = (fp - fm) / (2 * h)  # at xc
-                x_new = float(np.clip(xc - slope / curvature, lo, hi))
-                if abs(x_new - x) > max_step:
-                    return None  # far, and not against a bound: search instead
-            else:
-                x_new = min(((fm, xm), (fc, xc), (fp, xp)))[1]
-            f_new = value(*args(x_new))
-            for xv, fv in ((x_new, f_new), (xm, fm), (xc, fc), (xp, fp)):
-                if fv < best_f:
-                    best_f, point[k] = fv, xv
-        return tuple(point)
-
-    # ---- durations, real-time iteration ----------------------------------------------
+    # ---- the duration search ---------------------------------------------------------
     def new_search(self, gait: GaitState, t: float, keep_stepping: bool,
                    center_s: Tuple[float, float], cold: bool = False,
                    direction: int = 1) -> DurationSearch:
-        """A duration search for the real-time iteration, made at time t: cold (the
-        scan and sweeps of a push) or warm (sweeps around `center_s`, which is also
-        its first incumbent), in terms of the first step's total duration (s)."""
+        """A duration search made at time t: cold (the scan and sweeps of a push) or
+        warm (sweeps around `center_s`, which is also its first incumbent), in terms
+        of the first step's total duration from its lift-off (`GaitState.liftoff_time_s`)
+        and D2 (s)."""
         (lo1, hi1), b2 = self.duration_bounds(gait, t)
         elapsed = t - gait.liftoff_time_s if gait.swing_foot != DOUBLE_SUPPORT else 0.0
         return DurationSearch(keep_stepping, (float(center_s[0]), float(center_s[1])),
@@ -551,23 +444,31 @@ class BalanceMpcCore:
                           first_foot: int, search: DurationSearch,
                           first: Optional[Candidate] = None,
                           reserve: int = 0) -> Optional[Candidate]:
-        """One tick of the real-time iteration on the durations, within the budget.
+        """One tick of the duration search, within the tick's budget of QP solves.
 
         The search's centre (its best point known) is evaluated (or `first`, the
         caller's evaluation of it, is used); then the search (`DurationSearch`: a cold
-        scan and Brent sweeps, or warm Brent sweeps) goes on from where it stopped,
-        each point it asks for solved at this tick's state, while the budget lasts.
-        When it ends, its answer is the next centre and a warm search around it
-        starts, so that the durations keep following a moving state. A point daqp
-        does not settle is re-checked by Clarabel as in the converged search; when
-        the budget has no room for that, the point waits for the next tick (or, if it
-        was this tick's first, and so can never fit, counts as infeasible). On a state
-        that holds still the search so asks for the converged search's points and
-        ends at its answer.
+        scan and Brent sweeps, or warm Brent sweeps; `duration_search`) goes on from
+        where it stopped, each point it asks for solved at this tick's state, while
+        the budget lasts. A point daqp does not settle is re-checked by Clarabel;
+        when the budget has no room for that, the point waits for the next tick (or,
+        if it was this tick's first, and so can never fit, counts as infeasible).
+        When the search ends its answer is the next centre, and a warm search around
+        it starts (with a budget, in this tick with what is left; without, on the
+        next tick), so that the durations keep following a moving state.
+
+        Without a budget (`MpcParameters.max_qps_per_tick = None`, or outside
+        `tick()`) the search is so driven to its end in one call: the converged
+        search, which `step_timing_reference` checks against Ipopt. With a budget, on
+        a state that holds still, it asks for the same points over several ticks and
+        ends at the same answer.
 
         Args:
-            state, gait, t, first_foot: as for `optimize_durations`.
-            search: where the last tick stopped.
+            state: measured state.
+            gait: gait state (after advancing it to t).
+            t: time (s).
+            first_foot: the foot of the first step.
+            search: where the last tick stopped (`new_search` for a new one).
             first: the centre, already solved (saves a QP).
             reserve: QP solves of the budget to leave to the caller.
 
@@ -614,7 +515,7 @@ class BalanceMpcCore:
             return c.cost + 1e-9 * c.d1
 
         def search_value(c: Candidate) -> float:
-            # optimize_durations' value: the search needs a number for a failure.
+            # The search needs a number for a failure.
             cost = c.cost if c.solution.success else _INFEASIBLE_COST
             return cost + 1e-9 * c.d1
 
@@ -630,12 +531,14 @@ class BalanceMpcCore:
             return None
         live = self._resume(search)
         first_point, restarted = True, False
+        unbounded = math.isinf(self.budget_left())
         while affordable():
             if live.done:
                 # The search has ended: its answer is the centre, and a warm search
                 # around it follows the state from here (one a tick: on a state that
-                # holds still the next would ask for the same, cached, points).
-                if restarted:
+                # holds still the next would ask for the same, cached, points; and
+                # without a budget not in the tick that converged).
+                if restarted or (unbounded and not first_point):
                     break
                 restarted = True
                 answer = live.answer
@@ -652,6 +555,8 @@ class BalanceMpcCore:
             live.feed(search_value(c))
             if value(c) < value(best):
                 best = c
+        if unbounded and live.done and key(*clip(live.answer)) in cache:
+            best = cache[key(*clip(live.answer))]  # the converged search's answer
         if not best.solution.success:
             # Nothing solved by daqp: Clarabel checks the centre before the tick fails.
             best = self.recheck(cache[key(*center)])
@@ -663,20 +568,6 @@ class BalanceMpcCore:
         self._live = (carried, live)
         best.search = carried
         return best
-
-    def solve_step(self, state: MeasuredState, gait: GaitState, t: float,
-                   first_foot: int, cold: bool, keep_stepping: bool = True,
-                   direction: int = 1) -> Candidate:
-        """A stepping schedule, with optimised or fixed durations."""
-        m = self.mpc
-        if m.optimize_durations:
-            return self.optimize_durations(state, gait, t, first_foot, cold_scan=cold,
-                                           keep_stepping=keep_stepping,
-                                           direction=direction)
-        d1 = self.fixed_time_left(gait, t)
-        sch = self.schedule_for(gait, t, d1, m.step_duration_s, first_foot, keep_stepping,
-                                direction=direction)
-        return self.solve_schedule(state, sch, d1, m.step_duration_s)
 
     def fixed_time_left(self, gait: GaitState, t: float) -> float:
         """Time left in the first step when durations are not optimised (s)."""
@@ -857,61 +748,146 @@ class BalanceMpcCore:
 
     def decide(self, state: MeasuredState, gait: GaitState, t: float, com: np.ndarray,
                feet_x: np.ndarray) -> Optional[Candidate]:
-        """Chooses and solves this tick's schedule.
+        """Chooses and solves this tick's schedule, within the tick's budget of QP
+        solves (`MpcParameters.max_qps_per_tick`; None: no limit, each duration
+        search driven to its end).
 
-        A step is taken, or stepping goes on after the swing in progress, only if it is
-        at least `step_threshold_m` long and lowers the optimal cost by more than the
-        fraction `step_cost_margin` (or if not stepping is infeasible). With a budget
-        (`MpcParameters.max_qps_per_tick`) this is `decide_within_budget`; without,
-        the durations are searched to convergence every tick.
+        A step is taken, or stepping goes on after the swing in progress, only if it
+        is at least `step_threshold_m` long and lowers the optimal cost by more than
+        the fraction `step_cost_margin` (`better`; or if not stepping is infeasible).
+        In single support the schedules compared are stepping on and stopping after
+        this step (`_decide_in_swing`); in double support a step now and standing, or
+        a grouping step (`_decide_in_double_support`). The durations of the schedule
+        that wins are searched (`iterate_durations`) with what the budget leaves;
+        without `optimize_durations` they are fixed (`fixed_time_left`,
+        `step_duration_s`) and nothing is searched; without `stepping` the plan
+        stands.
         """
-        m = self.mpc
-        if m.max_qps_per_tick is not None and m.optimize_durations and m.stepping:
-            return self.decide_within_budget(state, gait, t, com, feet_x)
-        threshold = m.step_threshold_m
-        better = self.better
-
+        if not self.mpc.stepping:
+            return self.standing(state, gait, t)
         if gait.swing_foot != DOUBLE_SUPPORT:
-            stance_x = feet_x[1 - gait.swing_foot]
-            if gait.grouping:
-                d1 = max(1e-3, gait.touchdown_time_s - t)  # a grouping step keeps its time
-                return self.solve_schedule(state, self.schedule_for(
-                    gait, t, d1, d1, gait.swing_foot, False,
-                    fixed_landing_m=float(stance_x)), d1, d1)
-            keep = self.solve_step(state, gait, t, gait.swing_foot, cold=False)
-            side = 1
-            if keep.solution.success:
-                side = 1 if keep.landing_m(0) >= stance_x else -1
-            # Stopping after this step, first at the same landing time: if even that
-            # beats stepping on, or stepping on is not worth it, optimise its timing.
-            stop = self.solve_schedule(state, self.schedule_for(
-                gait, t, keep.d1 or self.fixed_time_left(gait, t), keep.d2 or 0.3,
-                gait.swing_foot, False, direction=side), keep.d1, keep.d2)
-            if self.second_length(keep) >= threshold and better(keep, stop):
-                return keep
-            if m.optimize_durations:
-                optimised = self.solve_step(state, gait, t, gait.swing_foot, cold=False,
-                                            keep_stepping=False, direction=side)
-                if optimised.solution.success and (not stop.solution.success
-                                                   or optimised.cost <= stop.cost):
-                    stop = optimised
-            return stop if stop.solution.success else keep
-        stand = self.standing(state, gait, t)
-        if not m.stepping:
-            return stand
-        foot = self.choose_swing_foot(feet_x, com, gait)
-        step = None
+            return self._decide_in_swing(state, gait, t, feet_x)
+        return self._decide_in_double_support(state, gait, t, com, feet_x)
+
+    def _decide_in_swing(self, state: MeasuredState, gait: GaitState, t: float,
+                         feet_x: np.ndarray) -> Optional[Candidate]:
+        """`decide` in single support: the searched schedule (stepping on, or stopping
+        after this step) at the search's centre, and the other at its own last
+        durations (`DurationSearch.other_s`), both by daqp alone; what daqp does not
+        settle is then checked by Clarabel (the searched schedule first), so that
+        neither wins by default; the better gets the rest of the budget in
+        `iterate_durations` (a warm search of it starts, from its own durations, if
+        it was the other)."""
+        m = self.mpc
+        foot = gait.swing_foot
+        stance_x = feet_x[1 - foot]
+        if gait.grouping:
+            d1 = max(1e-3, gait.touchdown_time_s - t)  # a grouping step keeps its time
+            return self.solve_schedule(state, self.schedule_for(
+                gait, t, d1, d1, foot, False, fixed_landing_m=float(stance_x)), d1, d1)
+        elapsed = t - gait.liftoff_time_s
         if m.optimize_durations:
-            # A cheap first look with the nominal duration: a step that does not pay
-            # then is not searched for.
-            d = m.step_duration_s
-            probe = self.solve_schedule(state, self.schedule_for(gait, t, d, d, foot), d, d)
-            if stand.solution.success and (self.first_length(probe, feet_x)
-                                           < 0.5 * threshold or not better(probe, stand)):
-                step = probe
-        if step is None:
-            step = self.solve_step(state, gait, t, foot, cold=True)
-        if self.first_length(step, feet_x) >= threshold and better(step, stand):
+            search = gait.search or self.new_search(
+                gait, t, True, (gait.durations_s[0], gait.durations_s[1]))
+            (lo1, hi1), (lo2, hi2) = self.duration_bounds(gait, t)
+            d1 = float(np.clip(search.center_s[0] - elapsed, lo1, hi1))
+            d2 = float(np.clip(search.center_s[1], lo2, hi2))
+            # The other schedule at its own last durations (at first, the searched one's).
+            o1, o2 = (d1, d2) if search.other_s is None else (
+                float(np.clip(search.other_s[0] - elapsed, lo1, hi1)),
+                float(np.clip(search.other_s[1], lo2, hi2)))
+        else:
+            search = DurationSearch(True, (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0)))
+            d1 = o1 = self.fixed_time_left(gait, t)
+            d2 = o2 = m.step_duration_s
+        # daqp alone first; Clarabel checks below what daqp does not settle.
+        searched = self.solve_schedule(state, self.schedule_for(
+            gait, t, d1, d2, foot, search.keep_stepping, direction=search.direction),
+            d1, d2, clarabel=False)
+        keep = searched if search.keep_stepping else self.solve_schedule(
+            state, self.schedule_for(gait, t, o1, o2, foot, True),
+            o1, o2, clarabel=False)
+        side = search.direction
+        if keep.solution.success:
+            side = 1 if keep.landing_m(0) >= stance_x else -1
+        stop = searched if not search.keep_stepping else self.solve_schedule(
+            state, self.schedule_for(gait, t, o1, o2, foot, False, direction=side),
+            o1, o2, clarabel=False)
+        # Clarabel checks what daqp did not settle, the searched schedule first, as far
+        # as the budget has room: the tick fails only if both are infeasible, and
+        # neither wins only because the other was not settled (at the Fig 4 push's
+        # last swing tick the two cost within 0.1 %). (`recheck` leaves a solved or
+        # already checked candidate as it is.)
+        if search.keep_stepping:
+            keep, stop = self.recheck(keep), self.recheck(stop)
+        else:
+            stop = self.recheck(stop)
+            keep = self.recheck(keep)
+        keep_wins = self.second_length(keep) >= m.step_threshold_m and self.better(
+            keep, stop)
+        winner = keep if keep_wins else stop
+        if not winner.solution.success:
+            return keep if keep.solution.success else stop
+        if not m.optimize_durations:
+            return winner
+        if keep_wins != search.keep_stepping:
+            search = dataclasses.replace(self.new_search(
+                gait, t, keep_wins, (o1 + elapsed, o2), direction=side),
+                other_s=(d1 + elapsed, d2))
+        elif not keep_wins:
+            search = dataclasses.replace(search, direction=side)
+        return self.iterate_durations(state, gait, t, foot, search, first=winner)
+
+    def _decide_in_double_support(self, state: MeasuredState, gait: GaitState,
+                                  t: float, com: np.ndarray,
+                                  feet_x: np.ndarray) -> Optional[Candidate]:
+        """`decide` in double support: standing, and a step of the nominal duration
+        followed by the longest allowed (the probe); if the step may pay, a cold
+        search starts (`iterate_durations`), the step is taken now if the best point
+        evaluated pays, and the search goes on over the following ticks while the
+        step runs; if no step pays, a grouping step or standing
+        (`grouping_or_standing`)."""
+        m = self.mpc
+        threshold = m.step_threshold_m
+        # Standing's daqp failure is checked by Clarabel, except an infeasibility
+        # (no answer in 200 iterations) when a step would be taken anyway: at a push
+        # standing is infeasible, and no Clarabel solve is spent on confirming it.
+        stand = self.solve_schedule(state, self.schedule_for(gait, t, 1.0, 1.0, None),
+                                    clarabel=False)
+        foot = self.choose_swing_foot(feet_x, com, gait)
+        # The probe: a first step of the nominal duration, every later one as long as
+        # allowed (a point of the cold scan's second line). A plan whose second step
+        # is as quick as the first commits the swing to a quick second step that a
+        # few search points a tick do not undo in time; the long one leaves stopping
+        # after this step open (the converged answer on the Fig 4 push is
+        # D2 = 0.59 s). With fixed durations every step lasts step_duration_s.
+        d = m.step_duration_s
+        d2 = m.max_step_duration_s if m.optimize_durations else d
+        probe = self.solve_schedule(state, self.schedule_for(gait, t, d, d2, foot), d, d2,
+                                    clarabel=False)
+        found_point = not math.isnan(stand.solution.violation)  # daqp had an answer
+
+        def step_pays(c: Candidate) -> bool:
+            return c.solution.success and self.first_length(c, feet_x) >= threshold
+
+        if not stand.solution.success and not found_point and not probe.solution.success:
+            # Neither settled in daqp's iterations, standing without even an answer:
+            # at a push the step is the likely way out, so Clarabel checks it first.
+            probe = self.recheck(probe)
+        if not stand.solution.success and (found_point or not step_pays(probe)):
+            stand = self.recheck(stand)
+        if stand.solution.success:
+            # Neither wins by default: a probe daqp did not settle is checked too.
+            probe = self.recheck(probe)
+        step = probe
+        if m.optimize_durations and not (stand.solution.success and (
+                self.first_length(probe, feet_x) < 0.5 * threshold
+                or not self.better(probe, stand))):
+            search = self.new_search(gait, t, True, (d, d2), cold=True)
+            reserve = 1 if self.may_group(com, feet_x) else 0  # for the grouping step
+            step = self.iterate_durations(state, gait, t, foot, search, first=probe,
+                                          reserve=reserve) or probe
+        if self.first_length(step, feet_x) >= threshold and self.better(step, stand):
             return step
         return self.grouping_or_standing(state, gait, t, com, feet_x, stand, step)
 
@@ -935,115 +911,6 @@ class BalanceMpcCore:
             if group.solution.success:
                 return group
         return stand if stand.solution.success else step
-
-    def decide_within_budget(self, state: MeasuredState, gait: GaitState, t: float,
-                             com: np.ndarray, feet_x: np.ndarray) -> Optional[Candidate]:
-        """`decide` as a real-time iteration: at most `max_qps_per_tick` QP solves.
-
-        In single support: the searched schedule (stepping on, or stopping after this
-        step) at the search's centre, and the other at its own last durations
-        (`DurationSearch.other_s`), both by daqp alone; what daqp does not settle is
-        then checked by Clarabel (the searched schedule first), so that neither wins by
-        default; the better (by `decide`'s rule) gets the rest of the budget in
-        `iterate_durations` (a warm search of it starts, from its own durations, if it
-        was the other).
-        In double support: standing, and a step of the nominal duration followed by
-        the longest allowed; if the step may pay, a cold search starts
-        (`iterate_durations`), the step is taken now if the best point evaluated
-        pays, and the search goes on over the following ticks while the step runs.
-        """
-        m = self.mpc
-        threshold = m.step_threshold_m
-        better = self.better
-        if gait.swing_foot != DOUBLE_SUPPORT:
-            foot = gait.swing_foot
-            stance_x = feet_x[1 - foot]
-            if gait.grouping:
-                d1 = max(1e-3, gait.touchdown_time_s - t)  # a grouping step keeps its time
-                return self.solve_schedule(state, self.schedule_for(
-                    gait, t, d1, d1, foot, False, fixed_landing_m=float(stance_x)), d1, d1)
-            search = gait.search or self.new_search(
-                gait, t, True, (gait.durations_s[0], gait.durations_s[1]))
-            (lo1, hi1), (lo2, hi2) = self.duration_bounds(gait, t)
-            elapsed = t - gait.liftoff_time_s
-            d1 = float(np.clip(search.center_s[0] - elapsed, lo1, hi1))
-            d2 = float(np.clip(search.center_s[1], lo2, hi2))
-            # The other schedule at its own last durations (at first, the searched one's).
-            o1, o2 = (d1, d2) if search.other_s is None else (
-                float(np.clip(search.other_s[0] - elapsed, lo1, hi1)),
-                float(np.clip(search.other_s[1], lo2, hi2)))
-            # daqp alone first; Clarabel checks below what daqp does not settle.
-            searched = self.solve_schedule(state, self.schedule_for(
-                gait, t, d1, d2, foot, search.keep_stepping, direction=search.direction),
-                d1, d2, clarabel=False)
-            keep = searched if search.keep_stepping else None
-            side = search.direction
-            if keep is None:
-                keep = self.solve_schedule(state, self.schedule_for(
-                    gait, t, o1, o2, foot, True), o1, o2, clarabel=False)
-            if keep.solution.success:
-                side = 1 if keep.landing_m(0) >= stance_x else -1
-            stop = searched if not search.keep_stepping else self.solve_schedule(
-                state, self.schedule_for(gait, t, o1, o2, foot, False, direction=side),
-                o1, o2, clarabel=False)
-            # Clarabel checks what daqp did not settle, the searched schedule first, as
-            # far as the budget has room: the tick fails only if both are infeasible,
-            # and neither wins only because the other was not settled (at the Fig 4
-            # push's last swing tick the two cost within 0.1 %). (`recheck` leaves a
-            # solved or already checked candidate as it is.)
-            if search.keep_stepping:
-                keep = self.recheck(keep)
-                stop = self.recheck(stop)
-            else:
-                stop = self.recheck(stop)
-                keep = self.recheck(keep)
-            keep_wins = self.second_length(keep) >= threshold and better(keep, stop)
-            winner = keep if keep_wins else stop
-            if not winner.solution.success:
-                return keep if keep.solution.success else stop
-            if keep_wins != search.keep_stepping:
-                search = dataclasses.replace(self.new_search(
-                    gait, t, keep_wins, (o1 + elapsed, o2), direction=side),
-                    other_s=(d1 + elapsed, d2))
-            elif not keep_wins:
-                search = dataclasses.replace(search, direction=side)
-            return self.iterate_durations(state, gait, t, foot, search, first=winner)
-        # Standing's daqp failure is checked by Clarabel, except an infeasibility
-        # (no answer in 200 iterations) when a step would be taken anyway: at a push
-        # standing is infeasible, and no Clarabel solve is spent on confirming it.
-        stand = self.solve_schedule(state, self.schedule_for(gait, t, 1.0, 1.0, None),
-                                    clarabel=False)
-        foot = self.choose_swing_foot(feet_x, com, gait)
-        # The probe: a first step of the nominal duration, every later one as long as
-        # allowed (a point of the cold scan's second line). A plan whose second step
-        # is as quick as the first commits the swing to a quick second step that a
-        # few search points a tick do not undo in time; the long one leaves stopping
-        # after this step open (the converged search's answer on the Fig 4 push is
-        # D2 = 0.59 s).
-        d, d2 = m.step_duration_s, m.max_step_duration_s
-        probe = self.solve_schedule(state, self.schedule_for(gait, t, d, d2, foot), d, d2,
-                                    clarabel=False)
-        found_point = not math.isnan(stand.solution.violation)  # daqp had an answer
-
-        def step_pays(c: Candidate) -> bool:
-            return c.solution.success and self.first_length(c, feet_x) >= threshold
-
-        if not stand.solution.success and not found_point and not probe.solution.success:
-            # Neither settled in daqp's iterations, standing without even an answer:
-            # at a push the step is the likely way out, so Clarabel checks it first.
-            probe = self.recheck(probe)
-        if not stand.solution.success and (found_point or not step_pays(probe)):
-            stand = self.recheck(stand)
-        step = probe
-        if not (stand.solution.success and (self.first_length(probe, feet_x)
-                                            < 0.5 * threshold or not better(probe, stand))):
-            search = self.new_search(gait, t, True, (d, d2), cold=True)
-            reserve = 1 if self.may_group(com, feet_x) else 0  # for the grouping step
-            step = self.iterate_durations(state, gait, t, foot, search, first=probe,
-                                          reserve=reserve) or probe
-        if self.first_length(step, feet_x) >= threshold and better(step, stand):
-            return step
-        return self.grouping_or_standing(state, gait, t, com, feet_x, stand, step)
 
     def commit(self, gait: GaitState, t: float, chosen: Candidate) -> GaitState:
         """The gait to keep after executing `chosen` from time t."""

@@ -3,8 +3,9 @@
 With the durations as decisions the problem (21) becomes nonlinear (section III): the
 QP's matrices P, q, A, l, u depend on the time left in the first step, d1, and on the
 duration of the later steps, d2. The production path (`BalanceMpcCore
-.optimize_durations`) searches d1 then d2 then d1 with Brent's method, a QP per
-evaluation. This module solves the same problem in one piece, for checking it:
+.iterate_durations`, without a budget) searches d1 then d2 then d1 with Brent's
+method, a QP per evaluation. This module solves the same problem in one piece, for
+checking it:
 
     min over (d, x)   1/2 x' P(d) x + q(d)' x + const(d)
     s.t.              l(d) <= A(d) x <= u(d),   d in core.duration_bounds(gait, t),

@@ -3,12 +3,13 @@ search driven a few points a tick that ends at the converged search's answer."""
 
 import math
 
+import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
 from balance_mpc.models.parameters import CostWeights, MpcParameters
 from balance_mpc.systems.duration_search import ResumableSearch, bounded_brent, cold_search
-from balance_mpc.systems.mpc_core import _INFEASIBLE_COST, BalanceMpcCore
+from balance_mpc.systems.mpc_core import _INFEASIBLE_COST, DOUBLE_SUPPORT, BalanceMpcCore
 from balance_mpc.systems.plan import RIGHT
 
 from test_step_timing_reference import BODY, CASES, Solve  # noqa: E402
@@ -38,10 +39,14 @@ def test_bounded_brent_is_scipys(f, bounds):
     assert (xf, fx, num) == (res.x, res.fun, res.nfev)
 
 
-def _value(core, state, gait, t):
+def _value(core, state, gait, t, elapsed):
+    """The search's value of (D1 total, D2) (s), as the planner computes it: the
+    optimal cost of the schedule with D1 - elapsed left, clipped to the bounds."""
+    (lo1, hi1), _ = core.duration_bounds(gait, t)
     cache = {}
 
-    def value(d1, d2):
+    def value(d1_total, d2):
+        d1 = float(np.clip(d1_total - elapsed, lo1, hi1))
         k = (round(d1, 9), round(d2, 9))
         if k not in cache:
             cache[k] = core.solve_schedule(state, core.schedule_for(gait, t, d1, d2, RIGHT),
@@ -54,15 +59,16 @@ def _value(core, state, gait, t):
 @pytest.mark.parametrize("name", list(CASES))
 def test_search_driven_a_few_points_a_tick_ends_at_the_converged_answer(name):
     """The cold search driven 6 points a tick (ResumableSearch) on a state that holds
-    still ends, after as many points as the converged search (optimize_durations)
-    evaluates, at exactly its durations, which agree with Ipopt's to 0.01 s and 1e-3
-    in cost (test_step_timing_reference)."""
+    still ends, after as many QPs as the converged search (iterate_durations without
+    a budget) solves, at exactly its durations, which agree with Ipopt's to 0.01 s
+    (test_step_timing_reference). Both search D1 as the step's total duration."""
     alpha3, state, gait, t = CASES[name]
     run = Solve(name)
     core = BalanceMpcCore(BODY, CostWeights(alpha3=alpha3), MpcParameters())
-    value, cache = _value(core, state, gait, t)
+    elapsed = t - gait.liftoff_time_s if gait.swing_foot != DOUBLE_SUPPORT else 0.0
+    value, cache = _value(core, state, gait, t, elapsed)
     (lo1, hi1), (lo2, hi2) = core.duration_bounds(gait, t)
-    search = ResumableSearch(cold_search((lo1, hi1), (lo2, hi2),
+    search = ResumableSearch(cold_search((lo1 + elapsed, hi1 + elapsed), (lo2, hi2),
                                          core.mpc.duration_tolerance_s, True))
     ticks = 0
     while not search.done:
@@ -71,31 +77,8 @@ def test_search_driven_a_few_points_a_tick_ends_at_the_converged_answer(name):
         ticks += 1
         assert len(cache) - before <= 6
         assert ticks < 40
-    assert search.answer == (run.production.d1, run.production.d2)
+    assert run.production.search is not None
+    assert search.answer == run.production.search.center_s
     assert len(cache) == run.core.stats.qp_solves
-    assert abs(search.answer[0] - run.reference.d1) <= 0.01
+    assert abs(search.answer[0] - elapsed - run.reference.d1) <= 0.01
     assert abs(search.answer[1] - run.reference.d2) <= 0.01
-
-
-def test_a_replayed_search_is_the_search_it_was_sent():
-    """ResumableSearch.replay: a new generator sent the values another was sent asks
-    for the same next point, and both end at the same answer; more values than the
-    search asks for are refused."""
-    def f(d1, d2):
-        return (d1 - 0.23) ** 2 + 2 * (d2 - 0.41) ** 2 + 0.01 * math.sin(60 * d1)
-
-    b = ((0.15, 0.6), (0.15, 0.6))
-    live = ResumableSearch(cold_search(*b, 0.002, True))
-    live.advance(f, 17)
-    again = ResumableSearch.replay(cold_search(*b, 0.002, True), live.values)
-    assert again.pending == live.pending and again.values == live.values
-    while not live.done:
-        live.advance(f, 5)
-        again.advance(f, 3)
-    while not again.done:
-        again.advance(f, 3)
-    assert again.answer == live.answer and again.values == live.values
-    with pytest.raises(ValueError, match="more values"):
-        ResumableSearch.replay(cold_search(*b, 0.002, True), live.values + [0.0])
-    with pytest.raises(ValueError, match="ended"):
-        live.feed(0.0)

@@ -2,10 +2,11 @@
 (balance_mpc.systems.step_timing_reference), and of the production path against it.
 
 The reference solves (21) with the durations as decisions, jointly with the QP's
-variables, by Ipopt; the production path (BalanceMpcCore.optimize_durations) searches
-one duration at a time with a QP per evaluation. Each state of a small set is solved by
-both, each on a fresh planner core (the production path's result depends on the warm
-starts its QP workspaces hold), once per test session.
+variables, by Ipopt; the production path (BalanceMpcCore.iterate_durations without a
+budget: the converged search) searches one duration at a time with a QP per
+evaluation. Each state of a small set is solved by both, each on a fresh planner core
+(the production path's result depends on the warm starts its QP workspaces hold),
+once per test session.
 """
 
 import math
@@ -18,6 +19,7 @@ from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoD
 
 from balance_mpc.models import quintic
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
+from balance_mpc.systems.duration_search import cold_scan
 from balance_mpc.systems.mpc_core import (DOUBLE_SUPPORT, BalanceMpcCore, Candidate,
                                           GaitState)
 from balance_mpc.systems.mpc_problem import MeasuredState
@@ -81,7 +83,14 @@ def Solve(name) -> Run:
         weights = CostWeights(alpha3=alpha3)
         core = BalanceMpcCore(BODY, weights, MPC)
         start = time.perf_counter()
-        production = core.optimize_durations(state, gait, t, RIGHT, cold_scan=True)
+        # Centred on the cold scan's first point (D1 the step's total duration, as
+        # the search has it), which the search then asks for first: the QPs it
+        # solves, in order, are the search's alone.
+        (lo1, hi1), b2 = core.duration_bounds(gait, t)
+        elapsed = t - gait.liftoff_time_s if gait.swing_foot != DOUBLE_SUPPORT else 0.0
+        (first, *_), *_ = cold_scan((lo1 + elapsed, hi1 + elapsed), b2, True)[0]
+        production = core.iterate_durations(state, gait, t, RIGHT, core.new_search(
+            gait, t, True, first, cold=True))
         production_time = time.perf_counter() - start
         reference = solve_durations_with_ipopt(BalanceMpcCore(BODY, weights, MPC), state,
                                                gait, t, RIGHT)
@@ -200,8 +209,9 @@ def test_reference_is_not_beaten_on_a_grid_of_durations(name):
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_production_agrees_with_reference(name):
-    """The production path (optimize_durations with its cold scan) finds the
-    reference's durations to 0.01 s and its optimal cost to 1e-3 relative."""
+    """The production path (the duration search from a cold scan, without a budget)
+    finds the reference's durations to 0.01 s and its optimal cost to 1e-3
+    relative."""
     run = Solve(name)
     p, ref = run.production, run.reference
     assert abs(p.d1 - ref.d1) <= DURATION_TOLERANCE_S, (p.d1, ref.d1)
