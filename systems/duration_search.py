@@ -1,10 +1,13 @@
 """The duration search as generators: one optimal cost at a time, so that it can pause.
 
-The planner's duration search (`BalanceMpcCore.iterate_durations`) over (D1, D2): a
+The planner's duration search (`planner.durations.DurationSearcher`) over (D1, D2): a
 coarse scan, then Brent's method on each duration in turn. Written as a generator it
 yields each point it needs, (d1, d2), and is sent that point's value: a caller drives
 it to the end at once (no budget: the converged search) or a few points a tick (a
 budget of QP solves per tick; it converges over ticks on a state that holds still).
+`DurationSearch` is such a search as plain data (how it was made, the values it has
+been sent), which the gait state carries from tick to tick; `DurationSearch.remake`
+turns it back into a live `ResumableSearch`.
 
 `bounded_brent` is scipy's `minimize_scalar(method="bounded")` (Brent's method on an
 interval: golden sections and parabolic steps), operation for operation, so that the
@@ -13,12 +16,15 @@ points it asks for and its answer are scipy's to the last bit (tested).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from math import sqrt
-from typing import Generator, List, Tuple
+from typing import Generator, List, Optional, Tuple
 
 import numpy as np
 
 Point = Tuple[float, float]
+
+WARM_BRACKET_S = 0.04  # half-width of a warm search's bracket around its origin (s)
 
 
 def _sign(x: float) -> float:
@@ -280,3 +286,50 @@ class ResumableSearch:
             if self.done:
                 return
             self.feed(value(*self._pending))
+
+
+@dataclass(frozen=True)
+class DurationSearch:
+    """A duration search, carried from tick to tick as data.
+
+    The search is one of this module's generators: a cold search (`cold`: the coarse
+    scan and the bracketed Brent sweeps, `cold_search`) or a warm one (bracketed Brent
+    sweeps around `origin_s`, `bracketed_sweeps`), made in terms of the first step's
+    total duration from its lift-off, so that its points stay put while the step runs.
+    What it has been sent so far (`values`) remakes it on any tick (`remake`); a
+    planner keeps the live generator as a cache only.
+
+    Attributes:
+        keep_stepping: which schedule's durations are searched: stepping on after the
+            first step (D1 and D2), or stopping after it (D1 only).
+        center_s: the best (D1 total, D2) (s) known: the first point evaluated next
+            tick, and the plan's durations when nothing better turns up.
+        bounds_s: ((lo1, hi1), (lo2, hi2)) (s), D1 total, when the search was made.
+        cold: a cold search (else warm, around origin_s).
+        origin_s: a warm search's start (D1 total, D2) (s).
+        values: the values the search has been sent, in order.
+        direction: side of a last step (see build_schedule).
+        other_s: the other schedule's (D1 total, D2) (s), where a tick in a swing
+            evaluates it: the searched schedule's centre when the search switched to
+            this one (None: at this one's centre).
+    """
+
+    keep_stepping: bool
+    center_s: Tuple[float, float]
+    bounds_s: Tuple[Tuple[float, float], Tuple[float, float]]
+    cold: bool = False
+    origin_s: Tuple[float, float] = (0.0, 0.0)
+    values: Tuple[float, ...] = ()
+    direction: int = 1
+    other_s: Optional[Tuple[float, float]] = None
+
+    def remake(self, tol: float) -> ResumableSearch:
+        """The live search this data describes: a new generator (tolerance `tol`, s)
+        replayed with `values`, in the state of the one they were sent to."""
+        b1, b2 = self.bounds_s
+        if self.cold:
+            gen = cold_search(b1, b2, tol, self.keep_stepping)
+        else:
+            gen = bracketed_sweeps([self.origin_s], b1, b2, tol, WARM_BRACKET_S,
+                                   (0, 1) if self.keep_stepping else (0,))
+        return ResumableSearch.replay(gen, self.values)

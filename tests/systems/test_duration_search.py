@@ -9,7 +9,8 @@ from scipy.optimize import minimize_scalar
 
 from balance_mpc.models.parameters import CostWeights, MpcParameters
 from balance_mpc.systems.duration_search import ResumableSearch, bounded_brent, cold_search
-from balance_mpc.systems.mpc_core import _INFEASIBLE_COST, DOUBLE_SUPPORT, BalanceMpcCore
+from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore
+from balance_mpc.systems.planner.durations import INFEASIBLE_COST
 from balance_mpc.systems.plan import RIGHT
 
 from test_step_timing_reference import BODY, CASES, Solve  # noqa: E402
@@ -52,7 +53,7 @@ def _value(core, state, gait, t, elapsed):
             cache[k] = core.solve_schedule(state, core.schedule_for(gait, t, d1, d2, RIGHT),
                                            d1, d2)
         c = cache[k].cost
-        return (c if math.isfinite(c) else _INFEASIBLE_COST) + 1e-9 * d1
+        return (c if math.isfinite(c) else INFEASIBLE_COST) + 1e-9 * d1
     return value, cache
 
 

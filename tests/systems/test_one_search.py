@@ -33,8 +33,7 @@ def test_without_a_budget_a_push_tick_ends_its_search(speed):
     plan, gait = core.plan(0.0, state.com, state.trunk, feet, GaitState())
     assert plan.status == STATUS_OK and plan.steps
     assert gait.swing_foot != DOUBLE_SUPPORT and gait.search is not None
-    core._live = None
-    assert core._resume(gait.search).done
+    assert gait.search.remake(core.mpc.duration_tolerance_s).done
     alone = BalanceMpcCore(B, W, MpcParameters(max_qps_per_tick=None))
     m = alone.mpc
     search = alone.new_search(GaitState(), 0.0, True,

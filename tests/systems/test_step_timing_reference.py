@@ -284,9 +284,8 @@ def test_real_time_iteration_converges_on_a_frozen_state(name):
                      and abs(c.cost - ref.cost) <= COST_TOLERANCE * ref.cost)
     assert not ends[-1], "the cold search has not ended"  # (a warm one follows it)
     assert close[-5:] == [True] * 5, (c.d1, c.d2, c.cost, ref.d1, ref.d2, ref.cost, close)
-    cached = core._resume(search)
-    core._live = None
-    replayed = core._resume(search)
+    cached = core.searcher.resume(search)
+    replayed = search.remake(core.mpc.duration_tolerance_s)
     assert replayed is not cached and replayed.values == cached.values
     assert replayed.pending == cached.pending and replayed.done == cached.done
 
