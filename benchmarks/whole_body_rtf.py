@@ -1,7 +1,7 @@
 """Real-time factor of the Fig 4 whole-body push recovery, and where the time goes.
 
     DRAKE_ALLOW_NETWORK=none python benchmarks/whole_body_rtf.py [--runs 3]
-        [--duration 3.0] [--compare] [--cprofile 0] [--time-step S]
+        [--duration 3.0] [--cprofile 0] [--time-step S]
         [--baseline PACKAGE_DIR [--baseline-time-step S]]
 
 Runs the paper's Fig 4 scenario on the whole-body humanoid (`WholeBodyScenario()`:
@@ -25,10 +25,6 @@ runs, without Meshcat) `--runs` times and prints:
   its actuation port) and multiplying the per-step time by the number of plant steps;
 - the controller's own split (QP solve vs the rest of its tick, from its QpTick
   records) and which solver answered its ticks;
-- with `--compare`, the same for the controller without its active-set check (every
-  QP to OSQP, then Clarabel when OSQP does not polish: the controller before that
-  check), its runs alternating with production's so that both see the same load, and
-  the ratio of the two median real-time factors;
 - with `--baseline DIR`, another version of the package against this one: DIR holds
   a `balance_mpc` package (say a checkout of an older commit, installed or linked
   there), put first on the PYTHONPATH of a child process. Each run is one child
@@ -87,7 +83,7 @@ from balance_mpc.systems.plan_logger import PlanLogger
 from balance_mpc.systems.push_source import PushSource
 from balance_mpc.systems.state_estimator import HumanoidStateEstimator
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
-from balance_mpc.systems.whole_body_controller import WholeBodyController, _QpWorkspace
+from balance_mpc.systems.whole_body_controller import WholeBodyController
 
 CATEGORIES = {
     "planner": [BalanceMpcPlanner],
@@ -197,18 +193,6 @@ def plant_step_s(result, scenario, time_step_s: float, samples: int = 100,
         simulator.AdvanceTo(steps * dt)
         times.append((time.perf_counter() - start) / steps)
     return float(np.median(times))
-
-
-@contextlib.contextmanager
-def solver_chain_only():
-    """The controller without its active-set check: every tick goes to OSQP, then
-    Clarabel when OSQP does not polish (the controller before the check existed)."""
-    original = _QpWorkspace.solve_active_set
-    _QpWorkspace.solve_active_set = lambda self, *args: None
-    try:
-        yield
-    finally:
-        _QpWorkspace.solve_active_set = original
 
 
 class Variant:
@@ -373,9 +357,6 @@ def main(argv=None) -> None:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated time (s); default the scenario's (3 s)")
-    parser.add_argument("--compare", action="store_true",
-                        help="also run the controller without its active-set check "
-                             "(OSQP, then Clarabel), alternating with production")
     parser.add_argument("--cprofile", type=int, default=0, metavar="K",
                         help="also profile one run and print its K costliest functions")
     parser.add_argument("--baseline", metavar="PACKAGE_DIR", default=None,
@@ -396,9 +377,6 @@ def main(argv=None) -> None:
     scenario = WholeBodyScenario(**fields)
 
     variants = [Variant("production", contextlib.nullcontext)]
-    if args.compare:
-        variants.insert(0, Variant("OSQP then Clarabel, no active-set check",
-                                   solver_chain_only))
     for run in range(args.runs):
         for variant in variants:
             variant.run(scenario, f"run {run + 1} [{variant.name}]", args.time_step)
@@ -408,10 +386,6 @@ def main(argv=None) -> None:
         return
     for variant in variants:
         variant.report(scenario)
-    if args.compare:
-        before, after = (statistics.median(v.rtfs) for v in variants)
-        print(f"\nreal-time factor, production / no active-set check (medians, runs "
-              f"alternated): {after / before:.2f}")
 
     if args.cprofile > 0:
         profile = cProfile.Profile()

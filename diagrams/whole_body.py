@@ -506,8 +506,8 @@ class WholeBodyResult:
         plant_time_step_s: the plant's time step (s).
         controller_period_s: the controller's period (s).
         controller_ticks: how many times the controller solved its QP.
-        qp_solvers: how many of those ticks each solver answered ("active_set",
-            "osqp", "clarabel", "failed").
+        qp_solvers: how many of those ticks each solver answered ("daqp",
+            "clarabel", "failed").
     """
 
     times_s: np.ndarray

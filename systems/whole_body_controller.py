@@ -65,20 +65,12 @@ each a feed-forward from the plan plus a PD on the plan's position and velocity:
   its limit: the impact tipped the foot onto its toe, unloaded it and slid it;
 - small penalties on the forces, the limit reactions and the accelerations.
 
-The QP (a few dozen variables) is solved first by an active-set check warm-started
-from the last tick's active set: the KKT system with the working set's rows at their
-bounds is solved densely and the working set corrected a few times; the answer is
-taken only when it satisfies the QP's optimality conditions, so it is the exact
-minimiser (the active set rarely changes between ticks 1-2 ms apart, and this is then
-one linear solve). Otherwise a persistent `osqp.OSQP` workspace set up once with a
-fixed sparsity pattern and updated in place each tick, warm-started, answers if it
-converges to an accurate, polished solution (the task weights span nine orders of
-magnitude); else the same QP, held in a MathematicalProgram built once, is solved by
-Drake's Clarabel, an interior-point solver. If all fail, the last good torques are
-kept and a log line says so. (With OSQP then Clarabel alone, three ticks in five of
-the Fig 4 push went on to Clarabel after OSQP failed to polish; the active-set check
-answers 98 % of the ticks, and the mean QP time of a tick fell about fivefold: see
-`benchmarks/whole_body_rtf.py --compare`.)
+The QP (a few dozen variables, dense) is solved by daqp, a dual active-set method,
+cold each tick: its answer is the exact minimiser of its active set, checked against
+the rows. One solver answers every tick, so the control law has no jumps from a
+switch between solvers. A daqp failure is re-checked by Clarabel (an interior-point
+method) on the same QP, whose answer is then taken; if it fails too, the last good
+torques are kept and a log line says so.
 
 Frames and units: W is the world frame, x forward, z up; pitches are rotations about
 +y, positive forward. SI units: m, s, N, N m, rad.
@@ -92,14 +84,13 @@ import time
 from dataclasses import dataclass, fields
 from typing import List, Optional, Tuple
 
+import clarabel
+import daqp
 import numpy as np
 from numpy.typing import ArrayLike
-import osqp
 import scipy.sparse as sp
-from scipy.linalg.lapack import dgesv as _dgesv
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
-from pydrake.solvers import ClarabelSolver, MathematicalProgram
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import (Context, InputPort, LeafSystem, OutputPort,
                                        ValueProducer)
@@ -112,10 +103,16 @@ from balance_mpc.models.parameters import BodyParameters
 
 _log = logging.getLogger("balance_mpc.whole_body_controller")
 
-_OSQP_SETTINGS = dict(verbose=False, eps_abs=1e-5, eps_rel=1e-5, max_iter=1000,
-                      polishing=True, polish_refine_iter=3, adaptive_rho=True,
-                      check_termination=10, warm_starting=True)
-_INF = 1e20
+_DAQP_SETTINGS = dict(primal_tol=1e-6, dual_tol=1e-12, iter_limit=1000)
+_DAQP_EQUALITY = 5  # daqp's sense of a row held at l = u
+_DAQP_FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
+               -5: "nonconvex", -6: "initial active set infeasible"}
+_CLARABEL_SETTINGS = clarabel.DefaultSettings()
+_CLARABEL_SETTINGS.verbose = False
+FEASIBILITY_TOL = 1e-5
+"""Largest violation of a row of the QP in an accepted answer (N, N m or rad/s^2)."""
+# A bound this large is no bound (daqp and the test of finite bounds agree).
+_INF = 1e30
 # A joint closer than this to its limit is not braked: the joint-limit rows hold it
 # there (joint_limit_margin_rad), and v^2 / (2 d) would grow without bound (rad).
 _BRAKING_MIN_DISTANCE_RAD = 0.01
@@ -244,8 +241,8 @@ class QpTick:
         time_s: the tick's time (s).
         solve_time_s: wall time of the QP solve(s) (s).
         total_time_s: wall time of the whole tick, dynamics and QP (s).
-        solver: "active_set", "osqp", "clarabel" (see _QpWorkspace), or "failed" (the
-            last torques were kept).
+        solver: "daqp", "clarabel" (daqp failed; see _QpWorkspace), or "failed"
+            (both failed: the last torques were kept).
         status: the solver's status text.
         supports: (left, right) whether each foot was a support.
         cop_m: the CoP x of the QP's ground forces (m), NaN without support.
@@ -272,185 +269,80 @@ class QpTick:
 
 
 class _QpWorkspace:
-    """min 1/2 x'Px + q'x s.t. l <= Ax <= u, for one fixed sparsity pattern of A.
+    """min 1/2 x'Px + q'x s.t. l <= Ax <= u, whose first nx rows of A are the identity
+    (bounds on the variables), solved by daqp.
 
-    Three solvers, tried in turn until one answers:
-
-    1. an active-set check warm-started from the last tick's active set: the KKT
-       system of the QP with the working set's rows held at their bounds,
-
-           [P  A_W'] [x     ]   [-q ]
-           [A_W  0 ] [lambda] = [b_W],
-
-       is solved densely (the QP has a few dozen variables), then the working set
-       is corrected (a row whose multiplier has the wrong sign leaves it, the most
-       violated row outside it joins it) up to `max_active_set_iterations` times.
-       Its answer is taken only when it satisfies the QP's optimality conditions
-       (KKT) to tolerance: primal feasibility, multipliers of the right sign and the
-       linear system solved accurately, so it is the QP's exact minimiser. Between
-       two ticks 1-2 ms apart the active set rarely changes, so this is usually one
-       linear solve;
-    2. a persistent OSQP workspace, warm-started, accepted when solved and polished;
-    3. Drake's Clarabel on a MathematicalProgram of the same problem.
-
-    OSQP and the MathematicalProgram are built once and only have their coefficients
-    updated. Every answer (whichever solver gave it) seeds the next tick's working
-    set.
+    daqp (a dual active-set method for dense QPs) takes the identity rows as simple
+    bounds and a row with l = u as an equality; its answer is accepted when daqp
+    reports it optimal and it meets every row to `FEASIBILITY_TOL` (the rows' units:
+    N, N m, rad/s^2). It starts cold each tick. The controller's QP is always feasible
+    (see the module docstring), so a daqp failure is not believed alone: Clarabel (an
+    interior-point method, the `clarabel` package on the same dense QP) re-checks it,
+    and its answer, when it has one that meets the rows, is taken; when both fail the
+    tick is reported failed (the controller keeps the last torques).
     """
 
-    def __init__(self, A_mask: np.ndarray, *, max_active_set_iterations: int = 6,
-                 primal_tolerance: float = 1e-6, dual_tolerance: float = 1e-7):
-        nc, nx = A_mask.shape
+    def __init__(self, nx: int, nc: int):
         self.nx, self.nc = nx, nc
-        self._a_rows, self._a_cols = _csc_pattern(A_mask)
-        self._p_rows, self._p_cols = _csc_pattern(np.triu(np.ones((nx, nx), bool)))
-        self._osqp = osqp.OSQP()
-        A0 = np.where(A_mask, 1.0, 0.0)
-        self._osqp.setup(P=_csc(np.eye(nx), self._p_rows, self._p_cols, (nx, nx)),
-                         q=np.zeros(nx),
-                         A=_csc(A0, self._a_rows, self._a_cols, (nc, nx)),
-                         l=-np.ones(nc), u=np.ones(nc), **_OSQP_SETTINGS)
-        self._last_x: Optional[np.ndarray] = None
-        self._last_y: Optional[np.ndarray] = None
-        # The working set: -1 a row held at its lower bound, +1 at its upper, 0 free.
-        self._active = np.zeros(nc, int)
-        self._max_iterations = int(max_active_set_iterations)
-        self._primal_tol = float(primal_tolerance)
-        self._dual_tol = float(dual_tolerance)
-        self.prog = MathematicalProgram()
-        self._x = self.prog.NewContinuousVariables(nx, "x")
-        self._cost = self.prog.AddQuadraticCost(np.eye(nx), np.zeros(nx), 0.0, self._x,
-                                                is_convex=True)
-        self._constraint = self.prog.AddLinearConstraint(A0, -np.ones(nc), np.ones(nc),
-                                                         self._x)
-        self._clarabel = ClarabelSolver()
-        self._clarabel_status = None
-        self._clarabel_y = np.zeros(nc)
+        self._sense = np.zeros(nc, np.int32)
+        self.daqp_status = ""
+        self.clarabel_status = ""
 
     def reset(self) -> None:
-        self._last_x = self._last_y = None
-        self._active[:] = 0
+        """Nothing to forget: every tick starts cold."""
 
-    def solve(self, P, q, A, l, u):
-        """Returns (x or None, solver name, status text)."""
-        x = self.solve_active_set(P, q, A, l, u)
+    def solve(self, P, q, A, l, u) -> Tuple[Optional[np.ndarray], str, str]:
+        """Returns (x or None, solver name: "daqp", "clarabel" or "failed", status)."""
+        x = self.solve_daqp(P, q, A, l, u)
         if x is not None:
-            return x, "active_set", "solved (KKT conditions hold)"
-        self._osqp.update(Px=P[self._p_rows, self._p_cols], q=q,
-                          Ax=A[self._a_rows, self._a_cols], l=l, u=u)
-        if self._last_x is not None:
-            self._osqp.warm_start(x=self._last_x, y=self._last_y)
-        res = self._osqp.solve(raise_error=False)
-        if res.info.status_val == 1 and res.info.status_polish == 1 \
-                and np.all(np.isfinite(res.x)):
-            self._last_x = np.array(res.x)
-            self._last_y = np.array(res.y)
-            self._seed_active_set(A, l, u, self._last_x, self._last_y)
-            return self._last_x.copy(), "osqp", res.info.status
-        osqp_status = res.info.status
+            return x, "daqp", "optimal"
         x = self.solve_clarabel(P, q, A, l, u)
         if x is not None:
-            self._last_x, self._last_y = x.copy(), None
-            self._seed_active_set(A, l, u, x, self._clarabel_y)
-            return x, "clarabel", f"osqp: {osqp_status}; clarabel: solved"
-        return None, "failed", f"osqp: {osqp_status}; clarabel: " \
-                               f"{self._clarabel_status}"
+            return x, "clarabel", f"daqp: {self.daqp_status}; clarabel: solved"
+        return None, "failed", f"daqp: {self.daqp_status}; clarabel: " \
+                               f"{self.clarabel_status}"
+
+    def solve_daqp(self, P, q, A, l, u) -> Optional[np.ndarray]:
+        """daqp's minimiser, or None (with `daqp_status` saying why)."""
+        sense = self._sense
+        np.equal(l, u, out=sense, casting="unsafe")
+        sense *= _DAQP_EQUALITY
+        x, _, flag, _ = daqp.solve(P, q, A[self.nx:], u, l, sense, **_DAQP_SETTINGS)
+        if flag != 1:
+            self.daqp_status = _DAQP_FLAGS.get(int(flag), f"exit flag {int(flag)}")
+            return None
+        violation = _violation(A, l, u, x)
+        if not violation <= FEASIBILITY_TOL:  # NaN included
+            self.daqp_status = f"optimal, but a row is {violation:.1e} off its bound"
+            return None
+        return x
 
     def solve_clarabel(self, P, q, A, l, u) -> Optional[np.ndarray]:
-        """The QP solved by Clarabel alone (x, or None when it fails)."""
-        self._cost.evaluator().UpdateCoefficients(new_Q=P, new_b=q, new_c=0.0,
-                                                  is_convex=True)
-        self._constraint.evaluator().UpdateCoefficients(
-            new_A=A, new_lb=np.where(l <= -_INF, -np.inf, l),
-            new_ub=np.where(u >= _INF, np.inf, u))
-        result = self._clarabel.Solve(self.prog)
-        self._clarabel_status = result.get_solution_result()
-        if not result.is_success():
+        """Clarabel's minimiser, or None (with `clarabel_status` saying why): A x + s
+        = b with s in the zero cone for the rows with l = u, then in the nonnegative
+        cone for A x <= u and -A x <= -l (finite bounds only)."""
+        eq = l == u
+        up = ~eq & (u < _INF)
+        lo = ~eq & (l > -_INF)
+        A_c = sp.csc_matrix(np.concatenate([A[eq], A[up], -A[lo]]))
+        b = np.concatenate([u[eq], u[up], -l[lo]])
+        cones = [cone(n) for cone, n in ((clarabel.ZeroConeT, int(eq.sum())),
+                                         (clarabel.NonnegativeConeT,
+                                          int(up.sum() + lo.sum()))) if n]
+        result = clarabel.DefaultSolver(sp.csc_matrix(np.triu(P)), q, A_c, b, cones,
+                                        _CLARABEL_SETTINGS).solve()
+        self.clarabel_status = str(result.status)
+        x = np.asarray(result.x, float)
+        if self.clarabel_status not in ("Solved", "AlmostSolved") \
+                or not _violation(A, l, u, x) <= FEASIBILITY_TOL:
             return None
-        # Drake's duals are > 0 at a lower bound: OSQP's sign convention is the other.
-        self._clarabel_y = -np.asarray(result.GetDualSolution(self._constraint), float)
-        return np.asarray(result.GetSolution(self._x), float)
+        return x
 
-    def solve_active_set(self, P, q, A, l, u) -> Optional[np.ndarray]:
-        """The QP's minimiser by the warm-started active-set check (see the class
-        docstring), or None when it is not found within the iterations.
 
-        It runs at every control tick, so it is written for numpy's per-call
-        overhead: LAPACK's dgesv is called directly (the solver np.linalg.solve
-        calls, without its checks), and each mask is computed once a tick."""
-        equal = (u - l) <= 0.0
-        has_lo, has_hi = l > -_INF, u < _INF
-        active = self._active.copy()
-        active[equal | ((active < 0) & ~has_lo) | ((active > 0) & ~has_hi)] = 0
-        nx = self.nx
-        # A row may miss a bound by primal_tolerance, relative to the bound past 1.
-        slack_lo = self._primal_tol * (1.0 + np.abs(np.where(has_lo, l, 0.0)))
-        slack_hi = self._primal_tol * (1.0 + np.abs(np.where(has_hi, u, 0.0)))
-        lo_checked, hi_checked = has_lo & ~equal, has_hi & ~equal
-        minus_q = -q
-        for _ in range(self._max_iterations):
-            rows = np.flatnonzero(equal | (active != 0))
-            A_w = A[rows]
-            side = active[rows]
-            b_w = np.where(side > 0, u[rows], l[rows])
-            n = nx + len(rows)
-            K = np.zeros((n, n))
-            K[:nx, :nx] = P
-            K[:nx, nx:] = A_w.T
-            K[nx:, :nx] = A_w
-            rhs = np.concatenate((minus_q, b_w))
-            z, info = _dgesv(K, rhs)[2:]
-            if info != 0:
-                return None  # singular
-            if not np.isfinite(z).all() or np.abs(K @ z - rhs).max() > \
-                    1e-8 * (1.0 + np.abs(rhs).max()):
-                return None  # a degenerate working set: rows that depend on others
-            x, lam = z[:nx], z[nx:]
-            # Multipliers: a row held at its lower bound (side -1) must push up
-            # (lam <= 0), one at its upper bound (+1) down (lam >= 0); equality rows
-            # (0) are free.
-            wrong = -side * lam
-            worst = int(np.argmax(wrong))
-            if wrong[worst] > self._dual_tol:
-                active[rows[worst]] = 0
-                continue
-            Ax = A @ x
-            free = active == 0
-            below = np.where(lo_checked & free, l - Ax - slack_lo, -np.inf)
-            above = np.where(hi_checked & free, Ax - u - slack_hi, -np.inf)
-            violation = np.maximum(below, above)
-            worst = int(np.argmax(violation))
-            if violation[worst] > 0.0:
-                active[worst] = -1 if below[worst] >= above[worst] else 1
-                continue
-            self._active = active
-            self._last_x, self._last_y = x.copy(), None
-            return x
-        return None
-
-    def _seed_active_set(self, A, l, u, x, y) -> None:
-        """The next tick's working set from a solution x and its multipliers y (< 0 at
-        a lower bound, > 0 at an upper, OSQP's convention): the rows whose multiplier
-        outweighs their slack (an interior-point solution leaves every multiplier a
-        little off zero and every active row a little off its bound), strongest
-        first, each kept only if it is independent of the equalities and of the rows
-        kept before it (at a degenerate vertex, e.g. a sole point with no load, whose
-        normal force bound and both friction rows hold at once, a working set of
-        dependent rows would make the KKT system singular)."""
-        equal = (u - l) <= 0.0
-        Ax = A @ x
-        slack = np.where(y < 0, Ax - l, u - Ax)
-        candidates = np.nonzero(~equal & (np.abs(y) > np.maximum(slack, 0.0))
-                                & np.where(y < 0, l > -_INF, u < _INF))[0]
-        active = np.zeros(self.nc, int)
-        basis = A[equal]
-        rank = np.linalg.matrix_rank(basis) if len(basis) else 0
-        for row in candidates[np.argsort(-np.abs(y[candidates]))]:
-            trial = np.vstack([basis, A[row]])
-            if np.linalg.matrix_rank(trial) > rank:
-                basis, rank = trial, rank + 1
-                active[row] = -1 if y[row] < 0 else 1
-        self._active = active
+def _violation(A, l, u, x) -> float:
+    """The largest distance of A x outside [l, u] (the rows' units)."""
+    Ax = A @ x
+    return float(max(np.max(l - Ax), np.max(Ax - u)))
 
 
 class WholeBodyController(LeafSystem):
@@ -691,13 +583,13 @@ class WholeBodyController(LeafSystem):
 
     # ---- the QP -----------------------------------------------------------------------
     def _build_qp(self) -> None:
-        """The variable layout, the rows of A and their sparsity pattern.
+        """The variable layout and the constant entries of A.
 
         x = [vdot (nv), f (8: x, z of heel L, toe L, heel R, toe R, over m g),
         r (nu: joint-limit reactions over m g x 1 m), s (1: the trunk barrier's slack,
-        rad/s^2)]. Rows of A: base dynamics (equalities), joint torques (their limits),
-        friction cones (2 per point), the trunk barrier, then the identity (bounds on
-        every variable).
+        rad/s^2)]. Rows of A: the identity (bounds on every variable), base dynamics
+        (equalities), joint torques (their limits), friction cones (2 per point), then
+        the trunk barrier.
         """
         nv, nu = self._nv, self._nu
         self._f0 = nv
@@ -705,29 +597,22 @@ class WholeBodyController(LeafSystem):
         self._s0 = nv + 8 + nu
         self._nx = nx = nv + 8 + nu + 1
         nb, na = len(self._unactuated), nu
-        self._rows_dyn = slice(0, nb)
-        self._rows_tau = slice(nb, nb + na)
-        self._rows_fric = slice(nb + na, nb + na + 8)
-        self._row_trunk = nb + na + 8
-        self._rows_box = slice(nb + na + 9, nb + na + 9 + nx)
-        nc = nb + na + 9 + nx
-        mask = np.zeros((nc, nx), bool)
-        mask[:nb + na, :self._r0] = True
-        mask[self._rows_tau, self._r0:self._s0] = np.eye(nu, dtype=bool)
-        mask[self._row_trunk, :nv] = True
-        mask[self._row_trunk, self._s0] = True
+        self._rows_box = slice(0, nx)
+        self._rows_dyn = slice(nx, nx + nb)
+        self._rows_tau = slice(nx + nb, nx + nb + na)
+        self._rows_fric = slice(nx + nb + na, nx + nb + na + 8)
+        self._row_trunk = nx + nb + na + 8
+        nc = nx + nb + na + 9
         self._A = np.zeros((nc, nx))
+        self._A[self._rows_box, :] = np.eye(nx)
         self._A[self._rows_tau, self._r0:self._s0] = -self._mg * np.eye(nu)
         self._A[self._row_trunk, self._s0] = 1.0
         mu = self._p.friction_coefficient
         for i in range(4):
             r, c = self._rows_fric.start + 2 * i, self._f0 + 2 * i
-            mask[r:r + 2, c:c + 2] = True
             self._A[r, c:c + 2] = [1.0, -mu]
             self._A[r + 1, c:c + 2] = [-1.0, -mu]
-        mask[self._rows_box, :] = np.eye(nx, dtype=bool)
-        self._A[self._rows_box, :] = np.eye(nx)
-        self._qp = _QpWorkspace(mask)
+        self._qp = _QpWorkspace(nx, nc)
         # Constant parts of each tick's QP.
         p = self._p
         self._diag = np.diag_indices(nx)
@@ -917,13 +802,16 @@ class WholeBodyController(LeafSystem):
             vdot_upper = 2.0 * (self._q_upper - qj - vj * T) / T**2
             hi[self._box_vdot_ac] = np.where(near_upper, vdot_upper, _INF)
             lo[self._box_r] = np.where(near_upper, -_INF, 0.0)
-        box_f = self._box_f0
-        for i in range(4):
-            col = box_f + 2 * i
-            if supports[i // 2]:
-                lo[col + 1] = 0.0
-            else:
-                lo[col:col + 2] = hi[col:col + 2] = 0.0
+        # A support point's f_z >= 0 is its two friction rows' sum, and a point that
+        # is no support has f = 0 and no friction rows: a bound that another row
+        # implies would make the vertex f = 0 degenerate (three rows through one
+        # point of the plane), which daqp can take for an infeasibility.
+        fric = self._rows_fric.start
+        for side in range(2):
+            if not supports[side]:
+                col = self._box_f0 + 4 * side
+                lo[col:col + 4] = hi[col:col + 4] = 0.0
+                hi[fric + 4 * side:fric + 4 * side + 4] = _INF
 
         solve_start = time.perf_counter()
         x, solver, status = self._qp.solve(P, qv, A, lo, hi)
@@ -954,17 +842,3 @@ class WholeBodyController(LeafSystem):
             context.get_time(), solve_time, time.perf_counter() - start, solver, status,
             supports, cop, saturated, alpha_qp, braked_names, joint_accelerations))
         discrete_state.set_value(self._torque_index, u)
-
-
-def _csc_pattern(mask: np.ndarray):
-    """(rows, cols) of a boolean mask in CSC order (by column, then row)."""
-    rows, cols = np.nonzero(mask)
-    order = np.lexsort((rows, cols))
-    return rows[order], cols[order]
-
-
-def _csc(M: np.ndarray, rows: np.ndarray, cols: np.ndarray, shape) -> sp.csc_matrix:
-    """M restricted to the pattern (rows, cols), explicit zeros kept."""
-    counts = np.bincount(cols, minlength=shape[1])
-    indptr = np.concatenate([[0], np.cumsum(counts)])
-    return sp.csc_matrix((M[rows, cols], rows, indptr), shape=shape)

@@ -1,8 +1,11 @@
 """Tests of WholeBodyController (balance_mpc.systems.whole_body_controller)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from pydrake.multibody.plant import AddMultibodyPlant
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
@@ -20,6 +23,7 @@ ANKLE_HEIGHT_M = 0.039 * BODY.height_m
 X_COM = BODY.standing_com_from_ankle_m   # 0.067 m: the CoM above mid-foot
 ON_GROUND = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
 FLAT_FEET = [0.0, ANKLE_HEIGHT_M, 0.0, 0.0, ANKLE_HEIGHT_M, 0.0]
+DATA = Path(__file__).parent / "data"
 
 
 def MakePlant():
@@ -76,7 +80,7 @@ def test_static_stance_realises_the_planned_cop(standing):
         xddot = G / BODY.com_height_m * (X_COM - z)
         Fix(controller, context, state, com=(X_COM, 0.0, xddot), cop=z)
         tick = controller.GetTicks(context)[-1]
-        assert tick.solver in ("active_set", "osqp", "clarabel")
+        assert tick.solver == "daqp"
         assert tick.supports == (True, True)
         assert tick.cop_m == pytest.approx(z, abs=5e-3)
 
@@ -234,15 +238,20 @@ def _cost(P, q, x):
     return 0.5 * x @ P @ x + q @ x
 
 
-def test_active_set_answers_are_the_qp_minimisers(standing):
-    """The active-set check's answer is the QP's minimiser: on the QPs of four ticks
-    (standing; a foot in the air; torques at their limits; the trunk barrier binding),
-    solved after a warm-up tick that seeds the active set, it satisfies every
-    constraint (to 1e-6, in the rows' units) and its cost is no higher than
-    Clarabel's on the same QP (to 1e-7 relative), and its torques equal those of the
-    full solver chain (OSQP, then Clarabel) with the active-set check switched off,
-    to 1e-3 N m."""
-    plant, q0, controller, context = standing
+def _recorded_fig4_inputs():
+    """The controller's inputs at 43 ticks of the Fig 4 run (every 24th tick of 962,
+    and ticks 479-481, where the foot that lands carries no force yet), recorded from
+    `simulate_whole_body(WholeBodyScenario(duration_s=3.15), stop_at_rest_s=0.5)`."""
+    data = np.load(DATA / "fig4_controller_inputs.npz")
+    return [dict(state=data["state"][k], com=data["com_reference"][k],
+                 trunk=data["trunk_reference"][k], cop=float(data["cop_reference"][k][0]),
+                 feet_state=data["feet_state"][k], feet_pose=data["feet_pose"][k])
+            for k in range(len(data["time_s"]))]
+
+
+def _hand_cases(plant, q0):
+    """Four ticks: standing; a foot in the air; torques at their limits; the trunk
+    barrier binding."""
     n_v = plant.num_velocities()
     base = plant.GetJointByName(HumanoidNames.BASE)
     leaning = np.r_[q0, np.zeros(n_v)]
@@ -250,45 +259,123 @@ def test_active_set_answers_are_the_qp_minimisers(standing):
     leaning[plant.num_positions() + base.velocity_start() + 2] = -4.0
     right_up = ON_GROUND[:4] + [0.0, 0.0, 0.0, 0.0]
     still = np.r_[q0, np.zeros(n_v)]
-    cases = [dict(state=still),
-             dict(state=still, cop=0.05, feet_state=right_up,
-                  feet_pose=FLAT_FEET[:3] + [0.0, ANKLE_HEIGHT_M + 0.02, 0.0]),
-             dict(state=still, com=(X_COM + 0.2, 2.0, 20.0), trunk=(0.5, 5.0, 200.0),
-                  cop=0.2),
-             dict(state=leaning, trunk=(1.2, 4.0, 5.0))]
-    workspace = controller._qp
+    return [dict(state=still),
+            dict(state=still, cop=0.05, feet_state=right_up,
+                 feet_pose=FLAT_FEET[:3] + [0.0, ANKLE_HEIGHT_M + 0.02, 0.0]),
+            dict(state=still, com=(X_COM + 0.2, 2.0, 20.0), trunk=(0.5, 5.0, 200.0),
+                 cop=0.2),
+            dict(state=leaning, trunk=(1.2, 4.0, 5.0))]
+
+
+def _recording(workspace, problems):
+    """workspace.solve that keeps a copy of each QP it is given (the controller updates
+    its arrays in place)."""
     solve = workspace.solve
-    last_problem = []
 
     def recording_solve(P, q, A, l, u):
-        # The controller updates its arrays in place: keep copies of this tick's QP.
-        last_problem[:] = [P.copy(), q.copy(), A.copy(), l.copy(), u.copy()]
+        problems.append([P.copy(), q.copy(), A.copy(), l.copy(), u.copy()])
         return solve(P, q, A, l, u)
+    return recording_solve
 
-    workspace.solve = recording_solve
-    for case in cases:
-        controller.Clear(context)
-        answers = {}
-        for _ in range(3):  # the first tick seeds the active set, the later use it
-            answers["chain"] = Fix(controller, context, **case)
-        tick = controller.GetTicks(context)[-1]
-        assert tick.solver == "active_set", tick
-        P, q, A, l, u = last_problem
-        x = workspace.solve_active_set(P, q, A, l, u)
+
+def _drake_clarabel(P, q, A, l, u):
+    """The same QP as a MathematicalProgram, solved by Drake's ClarabelSolver: (x, cost
+    1/2 x'Px + q'x)."""
+    prog = MathematicalProgram()
+    x = prog.NewContinuousVariables(len(q), "x")
+    prog.AddQuadraticCost(P, q, x, is_convex=True)
+    prog.AddLinearConstraint(A, np.where(l <= -1e29, -np.inf, l),
+                             np.where(u >= 1e29, np.inf, u), x)
+    result = ClarabelSolver().Solve(prog)
+    assert result.is_success(), result.get_solution_result()
+    x_c = result.GetSolution(x)
+    return x_c, _cost(P, q, x_c)
+
+
+def test_daqp_answers_are_the_qp_minimisers(standing):
+    """The controller's QP solver (daqp) answers every tick, with the QP's minimiser: on
+    the QPs of four hand-made ticks and of 43 ticks recorded from the Fig 4 run (ticks
+    where a landing foot carries no force among them), the tick is answered by daqp,
+    its x meets every row of the QP to 1e-5 (the rows' units), and its cost is no
+    higher than that of Drake's ClarabelSolver on a MathematicalProgram of the same
+    QP (to 1e-8 of its magnitude), which meets the rows too."""
+    plant, q0, controller, context = standing
+    workspace = controller._qp
+    solve = workspace.solve
+    problems = []
+    workspace.solve = _recording(workspace, problems)
+    try:
+        cases = _hand_cases(plant, q0) + _recorded_fig4_inputs()
+        for case in cases:
+            controller.Clear(context)
+            Fix(controller, context, **case)
+            assert controller.GetTicks(context)[-1].solver == "daqp", case
+    finally:
+        workspace.solve = solve
+    assert len(problems) == len(cases) == 47
+    for P, q, A, l, u in problems:
+        x = workspace.solve_daqp(P, q, A, l, u)
+        assert x is not None, workspace.daqp_status
         Ax = A @ x
-        assert np.all(Ax >= l - 1e-6) and np.all(Ax <= u + 1e-6)
-        x_clarabel = workspace.solve_clarabel(P, q, A, l, u)
-        assert _cost(P, q, x) <= _cost(P, q, x_clarabel) + 1e-7 * abs(
-            _cost(P, q, x_clarabel))
-        original = workspace.solve_active_set
-        workspace.solve_active_set = lambda *args: None
+        assert np.all(Ax >= l - 1e-5) and np.all(Ax <= u + 1e-5)
+        x_c, cost_c = _drake_clarabel(P, q, A, l, u)
+        Ax_c = A @ x_c
+        assert np.all(Ax_c >= l - 1e-5) and np.all(Ax_c <= u + 1e-5)
+        assert _cost(P, q, x) <= cost_c + 1e-8 * abs(cost_c)
+
+
+def test_a_daqp_failure_goes_to_clarabel(standing):
+    """A QP daqp does not solve is re-checked by Clarabel, whose answer is taken: with
+    daqp made to fail, the four hand-made ticks are answered by "clarabel" with
+    torques within 1e-3 N m of daqp's."""
+    plant, q0, controller, context = standing
+    workspace = controller._qp
+    for case in _hand_cases(plant, q0):
+        controller.Clear(context)
+        by_daqp = Fix(controller, context, **case)
+        workspace.solve_daqp = lambda *args: None
         try:
             controller.Clear(context)
-            without = Fix(controller, context, **case)
+            by_clarabel = Fix(controller, context, **case)
         finally:
-            workspace.solve_active_set = original
-        assert controller.GetTicks(context)[-1].solver in ("osqp", "clarabel")
-        assert answers["chain"] == pytest.approx(without, abs=1e-3)
+            del workspace.solve_daqp
+        assert controller.GetTicks(context)[-1].solver == "clarabel"
+        assert by_clarabel == pytest.approx(by_daqp, abs=1e-3)
+
+
+def test_an_infeasible_qp_is_reported_and_the_torques_kept(standing, caplog):
+    """Bad input: a tick whose QP is infeasible (the left heel's friction rows made to
+    ask f_z >= 0.1 / mu while its f_z is held at 0) is reported, not crashed on: the
+    tick's solver is "failed" with both solvers' verdicts in its status, a warning
+    names the time, and the torques are the last tick's."""
+    plant, q0, controller, context = standing
+    state = np.r_[q0, np.zeros(plant.num_velocities())]
+    workspace = controller._qp
+    solve = workspace.solve
+    fric, box_f = controller._rows_fric.start, controller._rows_box.start + controller._f0
+
+    def infeasible(P, q, A, l, u):
+        u = u.copy()
+        u[fric:fric + 2] = -0.1
+        u[box_f + 1] = 0.0
+        return solve(P, q, A, l, u)
+
+    controller.Clear(context)
+    before = Fix(controller, context, state)
+    context.SetDiscreteState(0, before)
+    workspace.solve = infeasible
+    try:
+        with caplog.at_level("WARNING", logger="balance_mpc.whole_body_controller"):
+            after = Fix(controller, context, state)
+    finally:
+        workspace.solve = solve
+    tick = controller.GetTicks(context)[-1]
+    assert tick.solver == "failed"
+    assert tick.status.startswith("daqp: infeasible; clarabel: "), tick.status
+    assert "Solved" not in tick.status
+    assert np.isnan(tick.cop_m) and np.all(np.isnan(tick.joint_accelerations_radps2))
+    assert np.array_equal(after, before)
+    assert "the whole-body QP failed" in caplog.text
 
 
 def test_com_height_target_drops_with_the_trunk_bend(standing):
@@ -316,11 +403,12 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     """The QP's bounds on its variables (built from templates of their constant parts)
     are the module docstring's, hand-checked on one tick with the right foot in the
     air and one joint 1 cm from its lower and another 1 cm from its upper limit:
-    the left sole points' normal forces >= 0 with free tangential forces, the right
-    ones' forces 0; the near-lower joint's vdot >= 2 (q_lower - q) / T^2 (at rest)
-    and its limit reaction >= 0, the near-upper joint's vdot <= 2 (q_upper - q) / T^2
-    and its reaction <= 0; every other reaction 0, every other vdot and the trunk
-    barrier's slack free; the friction rows at most 0."""
+    the left sole points' forces free of bounds of their own and their friction rows
+    at most 0 (|f_x| <= mu f_z, so f_z >= 0), the right ones' forces 0 and their
+    friction rows free (no bound that another implies: a degenerate vertex); the
+    near-lower joint's vdot >= 2 (q_lower - q) / T^2 (at rest) and its limit reaction
+    >= 0, the near-upper joint's vdot <= 2 (q_upper - q) / T^2 and its reaction <= 0;
+    every other reaction 0, every other vdot and the trunk barrier's slack free."""
     plant, q0, controller, context = standing
     workspace = controller._qp
     solve = workspace.solve
@@ -350,8 +438,7 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     f0, r0, s0, nv = controller._f0, controller._r0, controller._s0, plant.num_velocities()
     big = 1e19
     f_lo, f_hi = l[box + f0:box + r0], u[box + f0:box + r0]
-    assert np.all(f_lo[[0, 2]] < -big) and np.all(f_lo[[1, 3]] == 0.0)
-    assert np.all(f_hi[:4] > big)
+    assert np.all(f_lo[:4] < -big) and np.all(f_hi[:4] > big)
     assert np.all(f_lo[4:] == 0.0) and np.all(f_hi[4:] == 0.0)
     T = controller.parameters.joint_limit_horizon_s
     vdot_lo, vdot_hi = l[box:box + nv], u[box:box + nv]
@@ -370,7 +457,8 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     assert np.all(r_lo[rest] == 0.0) and np.all(r_hi[rest] == 0.0)
     assert l[box + s0] < -big and u[box + s0] > big
     fric = controller._rows_fric
-    assert np.all(l[fric] < -big) and np.all(u[fric] == 0.0)
+    assert np.all(l[fric] < -big)
+    assert np.all(u[fric][:4] == 0.0) and np.all(u[fric][4:] > big)
 
 
 def test_a_support_knee_is_braked_before_its_limit(standing):
