@@ -451,10 +451,17 @@ class WholeBodyController(LeafSystem):
         self._trunk = plant.GetBodyByName(names.trunk, model_instance).body_frame()
         self._ankles = [plant.GetJointByName(n, model_instance).frame_on_child()
                         for n in names.ankles]
-        # Heel then toe of each sole (left, then right).
-        self._points = [plant.GetFrameByName(n, model_instance)
-                        for side in range(2)
-                        for n in (names.heels[side], names.toes[side])]
+        # Heel then toe of each sole (left, then right): each sole's two points as
+        # positions in its foot's body frame, so that one query gives both.
+        self._soles = []
+        for side in range(2):
+            heel, toe = (plant.GetFrameByName(n, model_instance)
+                         for n in (names.heels[side], names.toes[side]))
+            require(heel.body().index() == toe.body().index(), "names", names,
+                    f"a heel and a toe on one body (side {side}: {heel.name()} is on "
+                    f"{heel.body().name()}, {toe.name()} on {toe.body().name()})")
+            self._soles.append((heel.body().body_frame(), np.column_stack(
+                [f.GetFixedPoseInBodyFrame().translation() for f in (heel, toe)])))
         mass = plant.CalcTotalMass(self._context, [model_instance])
         trunk_body = plant.GetBodyByName(names.trunk, model_instance)
         # m_T |p_TTcm| / m: how far the whole-body CoM drops per unit of 1 - cos(theta)
@@ -625,6 +632,16 @@ class WholeBodyController(LeafSystem):
         self._saturation = self._effort - 1e-6
         self._minus_effort = -self._effort
         self._zero3 = np.zeros(3)
+        # The base's and the joints' rows of M, h, J^T: slices (views) when each set of
+        # velocities is contiguous, as in the humanoid, else index arrays.
+        self._unactuated_rows, self._actuated_rows = (
+            slice(int(i[0]), int(i[-1]) + 1) if np.array_equal(i, np.arange(i[0], i[-1] + 1))
+            else i for i in (self._unactuated, self._actuated))
+        self._xz_rows = np.array([0, 2, 3, 5])  # of two points' stacked [x, y, z] rows
+        # sqrt of each task's weight, for the stacked rows (see _Update).
+        self._root_weights = {name: math.sqrt(getattr(p, name)) for name in (
+            "support_weight", "swing_weight", "com_weight", "trunk_weight",
+            "posture_weight", "support_joint_braking_weight")}
         self._q_post_nominal = self._q_nominal[self._joint_q]
         self._v_post_nominal = np.zeros(nu)
         # Templates of the bounds l <= A x <= u: the rows and columns that no tick
@@ -675,11 +692,13 @@ class WholeBodyController(LeafSystem):
 
         Jc = np.empty((8, nv))
         px, pz = [0.0] * 4, [0.0] * 4
-        for i, frame in enumerate(self._points):
-            # Rows x and z of the point's translational Jacobian.
-            Jc[2 * i:2 * i + 2] = plant.CalcJacobianTranslationalVelocity(
-                ctx, kv, frame, zero, W, W)[::2]
-            px[i], _, pz[i] = frame.CalcPoseInWorld(ctx).translation()
+        for side, (foot, p_FQ) in enumerate(self._soles):
+            # Rows x and z of the heel's then the toe's translational Jacobian.
+            Jc[4 * side:4 * side + 4] = plant.CalcJacobianTranslationalVelocity(
+                ctx, kv, foot, p_FQ, W, W)[self._xz_rows]
+            p_WQ = plant.CalcPointsPositions(ctx, foot, p_FQ, W)
+            px[2 * side:2 * side + 2] = p_WQ[0]
+            pz[2 * side:2 * side + 2] = p_WQ[2]
         supports = tuple(bool(feet_state[4 * s + 3] > 0.5
                               and min(pz[2 * s], pz[2 * s + 1]) < p.support_height_m)
                          for s in range(2))
@@ -688,9 +707,10 @@ class WholeBodyController(LeafSystem):
         # scaled by sqrt(weight), are stacked so that one product gives their part of
         # the cost, sum_i w_i |J_i vdot - b_i|^2.
         task_rows, task_targets = [], []
+        root_weights = self._root_weights
 
-        def task(J_v: np.ndarray, b: np.ndarray, weight: float) -> None:
-            root_w = math.sqrt(weight)
+        def task(J_v: np.ndarray, b: np.ndarray, weight: str) -> None:
+            root_w = root_weights[weight]
             task_rows.append(root_w * J_v)
             task_targets.append(root_w * b)
 
@@ -702,7 +722,7 @@ class WholeBodyController(LeafSystem):
                 .get_coeffs()[1::2]
             vel = J @ v
             if supports[side]:
-                task(J, -p.support_kd * vel - a0, p.support_weight)
+                task(J, -p.support_kd * vel - a0, "support_weight")
                 continue
             X = ankle.CalcPoseInWorld(ctx)
             R = X.rotation().matrix()
@@ -714,7 +734,7 @@ class WholeBodyController(LeafSystem):
                 xs[2] + p.swing_kp * (xs[0] - x) + p.swing_kd * (xs[1] - vel[1]),
                 p.swing_height_kp * (feet_pose[3 * side + 1] - z)
                 - p.swing_height_kd * vel[2]])
-            task(J, a_des - a0, p.swing_weight)
+            task(J, a_des - a0, "swing_weight")
         R = self._trunk.CalcPoseInWorld(ctx).rotation().matrix()
         theta = math.atan2(R[0, 2], R[2, 2])
         # CoM.
@@ -726,7 +746,7 @@ class WholeBodyController(LeafSystem):
         a_des = np.array([
             com_ref[2] + p.com_kp * (com_ref[0] - c[0]) + p.com_kd * (com_ref[1] - cdot[0]),
             p.com_height_kp * (h_target - c[2]) - p.com_height_kd * cdot[2]])
-        task(Jcom[::2], a_des - acom[::2], p.com_weight)
+        task(Jcom[::2], a_des - acom[::2], "com_weight")
         # Trunk pitch: the y component of its angular velocity in W.
         Jt = plant.CalcJacobianSpatialVelocity(ctx, kv, self._trunk, zero, W, W)[[1]]
         at_y = plant.CalcBiasSpatialAcceleration(ctx, kv, self._trunk, zero, W, W) \
@@ -734,10 +754,10 @@ class WholeBodyController(LeafSystem):
         thetadot = float(Jt[0] @ v)
         alpha = trunk_ref[2] + p.trunk_kp * (trunk_ref[0] - theta) \
             + p.trunk_kd * (trunk_ref[1] - thetadot)
-        task(Jt, np.array([alpha - at_y]), p.trunk_weight)
+        task(Jt, np.array([alpha - at_y]), "trunk_weight")
         # Posture.
         task(self._S, p.posture_kp * (q_post - qj) + p.posture_kd * (v_post - vj),
-             p.posture_weight)
+             "posture_weight")
         # Braking: a support leg's joint that could not stop before its limit at a_b.
         a_brake = p.support_joint_braking_radps2
         braked_names = ()
@@ -756,7 +776,7 @@ class WholeBodyController(LeafSystem):
                 braked_names = tuple(self._joint_names[i] for i in j)
                 # Against the motion: -v |v| / (2 d).
                 task(self._S[j], -vj[j] * np.abs(vj[j]) / (2.0 * d[j]),
-                     p.support_joint_braking_weight)
+                     "support_joint_braking_weight")
         J_all, b_all = np.concatenate(task_rows), np.concatenate(task_targets)
         P = np.zeros((nx, nx))
         qv = np.zeros(nx)
@@ -772,7 +792,7 @@ class WholeBodyController(LeafSystem):
 
         mg = self._mg
         A = self._A
-        ub, ac = self._unactuated, self._actuated
+        ub, ac = self._unactuated_rows, self._actuated_rows
         JcT = Jc.T * mg
         M_ac, JcT_ac, h_ac = M[ac], JcT[ac], h[ac]
         A[self._rows_dyn, :nv], A[self._rows_dyn, f0:r0] = M[ub], -JcT[ub]
