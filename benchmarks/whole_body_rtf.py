@@ -30,9 +30,11 @@ runs, without Meshcat) `--runs` times and prints:
   there), put first on the PYTHONPATH of a child process. Each run is one child
   process of this script, the baseline's and this version's alternating (each with
   the same instrumentation, applied to its own classes), so that both see the same
-  load; then their medians side by side: real-time factor, shares, and the wall time
-  per simulated second outside the planner (the part that this version's planner
-  does not decide), with the ratios.
+  load; then their medians side by side: real-time factor, the same by CPU time
+  (simulated seconds per CPU second of the process in AdvanceTo: less moved by other
+  jobs on the machine than the wall time), shares, and the wall time per simulated
+  second outside the planner (the part that this version's planner does not decide),
+  with the ratios, and the ratio of the real-time factors of each alternated pair.
 
 `--time-step S` runs this version's plant and controller every S seconds (default the
 Diagram's, WHOLE_BODY_TIME_STEP_S = 2 ms); with `--baseline`, `--baseline-time-step S`
@@ -203,6 +205,7 @@ class Variant:
         self.rtfs: List[float] = []
         self.shares: Dict[str, List[float]] = defaultdict(list)
         self.results, self.simulations = [], []
+        self.cpu_s: List[float] = []  # process CPU time of AdvanceTo, per run
         self.calls_by_class: Dict[str, int] = {}
         self.calls = 0
 
@@ -215,7 +218,18 @@ class Variant:
             timers.reset()  # the build (the initial stance's IK) is not part of the run
             return self.simulations[-1]
 
+        advance = whole_body.advance_with_progress
+        cpu = []
+
+        def timed_advance(*a, **k):
+            start_cpu = time.process_time()
+            try:
+                return advance(*a, **k)
+            finally:
+                cpu.append(time.process_time() - start_cpu)
+
         whole_body.MakePushRecoverySimulation = keeping
+        whole_body.advance_with_progress = timed_advance
         try:
             with self.switch(), instrumented(timers):
                 start = time.perf_counter()
@@ -223,6 +237,8 @@ class Variant:
                 build = time.perf_counter() - start - result.wall_time_s
         finally:
             whole_body.MakePushRecoverySimulation = make
+            whole_body.advance_with_progress = advance
+        self.cpu_s.append(sum(cpu))
         wall = result.wall_time_s
         self.results.append(result)
         self.rtfs.append(result.real_time_factor)
@@ -284,6 +300,7 @@ def _child_summary(variant: Variant) -> dict:
     the wall and simulated times and the shares."""
     return {"rtf": variant.rtfs,
             "wall_s": [r.wall_time_s for r in variant.results],
+            "cpu_s": variant.cpu_s,
             "sim_s": [float(r.times_s[-1]) for r in variant.results],
             "shares": {k: v for k, v in variant.shares.items()},
             "tick_ms": [r.controller_tick_time_s * 1e3 for r in variant.results],
@@ -329,6 +346,8 @@ def _against_baseline(args) -> None:
         return (1.0 - s["shares"]["planner"][0]) * s["wall_s"][0] / s["sim_s"][0]
 
     rows = [("real-time factor", lambda s: s["rtf"][0], "{:.3f}"),
+            ("real-time factor by CPU time", lambda s: s["sim_s"][0] / s["cpu_s"][0],
+             "{:.3f}"),
             ("wall s per simulated s", lambda s: s["wall_s"][0] / s["sim_s"][0],
              "{:.3f}"),
             ("  outside the planner (s/sim s)", outside_planner, "{:.3f}"),
@@ -350,6 +369,9 @@ def _against_baseline(args) -> None:
         a, b = median(labels[0], get), median(labels[1], get)
         ratio = b / a if a else math.nan
         print(f"  {name:36s} {fmt.format(a):>10s} {fmt.format(b):>13s} {ratio:7.2f}")
+    pairs = sorted(b["rtf"][0] / a["rtf"][0] for a, b in zip(*runs.values()))
+    print(f"  real-time factor ratio of each alternated pair: "
+          f"{', '.join(f'{r:.2f}' for r in pairs)}")
 
 
 def main(argv=None) -> None:

@@ -342,7 +342,7 @@ class _QpWorkspace:
 def _violation(A, l, u, x) -> float:
     """The largest distance of A x outside [l, u] (the rows' units)."""
     Ax = A @ x
-    return float(max(np.max(l - Ax), np.max(Ax - u)))
+    return float(max((l - Ax).max(), (Ax - u).max()))
 
 
 class WholeBodyController(LeafSystem):
@@ -764,7 +764,7 @@ class WholeBodyController(LeafSystem):
         # A joint is braked only if qdot^2 > 2 a_b d with d > the minimum distance:
         # the masks are computed only when some joint is that fast.
         if a_brake > 0.0 and (supports[0] or supports[1]) and float(
-                np.max(np.abs(vj)))**2 > 2.0 * a_brake * _BRAKING_MIN_DISTANCE_RAD:
+                np.abs(vj).max())**2 > 2.0 * a_brake * _BRAKING_MIN_DISTANCE_RAD:
             towards_lower = vj < 0.0
             d = np.where(towards_lower, qj - self._q_lower, self._q_upper - qj)
             support_leg = (self._leg_joints[0] & supports[0]) \
