@@ -288,9 +288,6 @@ class _QpWorkspace:
         self.daqp_status = ""
         self.clarabel_status = ""
 
-    def reset(self) -> None:
-        """Nothing to forget: every tick starts cold."""
-
     def solve(self, P, q, A, l, u) -> Tuple[Optional[np.ndarray], str, str]:
         """Returns (x or None, solver name: "daqp", "clarabel" or "failed", status)."""
         x = self.solve_daqp(P, q, A, l, u)
@@ -583,10 +580,8 @@ class WholeBodyController(LeafSystem):
         return self.GetTicks(self.GetMyContextFromRoot(root_context))
 
     def Clear(self, context: Context) -> None:
-        """Forgets the tick records of `context` and the QP's warm start (a solver
-        cache: the answers do not depend on it)."""
+        """Forgets the tick records of `context`."""
         self.GetTicks(context).clear()
-        self._qp.reset()
 
     # ---- the QP -----------------------------------------------------------------------
     def _build_qp(self) -> None:
