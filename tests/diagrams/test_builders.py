@@ -235,10 +235,11 @@ def test_whole_body_defaults_are_the_ones_that_recover():
     two or three steps), the trunk within 1.25 rad (the body overshoots the planner's
     0.6 rad bound by up to 0.41 rad around this push: test_whole_body's Fig 4 tests);
     with plain MpcParameters() (the
-    reduced model's 0.15 s shortest step) it does not: within 2 s it falls (at
-    1.45 s on Python 3.11 / drake 1.51.1) or folds the trunk past 1.2 rad (1.84 rad
-    on 3.12 / drake 1.58, still stepping at 3.15 s), which is why they are not the
-    default."""
+    reduced model's 0.15 s shortest step) it does not: within 2 s it falls or folds
+    the trunk past 1.2 rad (with the daqp controller on Python 3.11 / drake 1.51.1:
+    1.58 rad at 2 s, a first step of 0.16 m, and the trunk low by 3.15 s; before
+    daqp it fell at 1.45 s there and folded to 1.84 rad on 3.12 / drake 1.58), which
+    is why they are not the default."""
     fall, steps, trunk_peak = _push_humanoid()
     assert fall == ""
     assert len(steps) >= 1 and steps[0].position_m > 0.3
