@@ -1,7 +1,7 @@
 """Real-time factor of the Fig 4 whole-body push recovery, and where the time goes.
 
     DRAKE_ALLOW_NETWORK=none python benchmarks/whole_body_rtf.py [--runs 3]
-        [--duration 3.0] [--compare] [--cprofile 0] [--time-step S]
+        [--duration 3.0] [--cprofile 0] [--time-step S]
         [--baseline PACKAGE_DIR [--baseline-time-step S]]
 
 Runs the paper's Fig 4 scenario on the whole-body humanoid (`WholeBodyScenario()`:
@@ -25,18 +25,16 @@ runs, without Meshcat) `--runs` times and prints:
   its actuation port) and multiplying the per-step time by the number of plant steps;
 - the controller's own split (QP solve vs the rest of its tick, from its QpTick
   records) and which solver answered its ticks;
-- with `--compare`, the same for the controller without its active-set check (every
-  QP to OSQP, then Clarabel when OSQP does not polish: the controller before that
-  check), its runs alternating with production's so that both see the same load, and
-  the ratio of the two median real-time factors;
 - with `--baseline DIR`, another version of the package against this one: DIR holds
   a `balance_mpc` package (say a checkout of an older commit, installed or linked
   there), put first on the PYTHONPATH of a child process. Each run is one child
   process of this script, the baseline's and this version's alternating (each with
   the same instrumentation, applied to its own classes), so that both see the same
-  load; then their medians side by side: real-time factor, shares, and the wall time
-  per simulated second outside the planner (the part that this version's planner
-  does not decide), with the ratios.
+  load; then their medians side by side: real-time factor, the same by CPU time
+  (simulated seconds per CPU second of the process in AdvanceTo: less moved by other
+  jobs on the machine than the wall time), shares, and the wall time per simulated
+  second outside the planner (the part that this version's planner does not decide),
+  with the ratios, and the ratio of the real-time factors of each alternated pair.
 
 `--time-step S` runs this version's plant and controller every S seconds (default the
 Diagram's, WHOLE_BODY_TIME_STEP_S = 2 ms); with `--baseline`, `--baseline-time-step S`
@@ -87,7 +85,7 @@ from balance_mpc.systems.plan_logger import PlanLogger
 from balance_mpc.systems.push_source import PushSource
 from balance_mpc.systems.state_estimator import HumanoidStateEstimator
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
-from balance_mpc.systems.whole_body_controller import WholeBodyController, _QpWorkspace
+from balance_mpc.systems.whole_body_controller import WholeBodyController
 
 CATEGORIES = {
     "planner": [BalanceMpcPlanner],
@@ -199,18 +197,6 @@ def plant_step_s(result, scenario, time_step_s: float, samples: int = 100,
     return float(np.median(times))
 
 
-@contextlib.contextmanager
-def solver_chain_only():
-    """The controller without its active-set check: every tick goes to OSQP, then
-    Clarabel when OSQP does not polish (the controller before the check existed)."""
-    original = _QpWorkspace.solve_active_set
-    _QpWorkspace.solve_active_set = lambda self, *args: None
-    try:
-        yield
-    finally:
-        _QpWorkspace.solve_active_set = original
-
-
 class Variant:
     """The runs of one version of the Diagram: their results, RTFs and time shares."""
 
@@ -219,6 +205,7 @@ class Variant:
         self.rtfs: List[float] = []
         self.shares: Dict[str, List[float]] = defaultdict(list)
         self.results, self.simulations = [], []
+        self.cpu_s: List[float] = []  # process CPU time of AdvanceTo, per run
         self.calls_by_class: Dict[str, int] = {}
         self.calls = 0
 
@@ -231,7 +218,18 @@ class Variant:
             timers.reset()  # the build (the initial stance's IK) is not part of the run
             return self.simulations[-1]
 
+        advance = whole_body.advance_with_progress
+        cpu = []
+
+        def timed_advance(*a, **k):
+            start_cpu = time.process_time()
+            try:
+                return advance(*a, **k)
+            finally:
+                cpu.append(time.process_time() - start_cpu)
+
         whole_body.MakePushRecoverySimulation = keeping
+        whole_body.advance_with_progress = timed_advance
         try:
             with self.switch(), instrumented(timers):
                 start = time.perf_counter()
@@ -239,6 +237,8 @@ class Variant:
                 build = time.perf_counter() - start - result.wall_time_s
         finally:
             whole_body.MakePushRecoverySimulation = make
+            whole_body.advance_with_progress = advance
+        self.cpu_s.append(sum(cpu))
         wall = result.wall_time_s
         self.results.append(result)
         self.rtfs.append(result.real_time_factor)
@@ -300,6 +300,7 @@ def _child_summary(variant: Variant) -> dict:
     the wall and simulated times and the shares."""
     return {"rtf": variant.rtfs,
             "wall_s": [r.wall_time_s for r in variant.results],
+            "cpu_s": variant.cpu_s,
             "sim_s": [float(r.times_s[-1]) for r in variant.results],
             "shares": {k: v for k, v in variant.shares.items()},
             "tick_ms": [r.controller_tick_time_s * 1e3 for r in variant.results],
@@ -345,6 +346,8 @@ def _against_baseline(args) -> None:
         return (1.0 - s["shares"]["planner"][0]) * s["wall_s"][0] / s["sim_s"][0]
 
     rows = [("real-time factor", lambda s: s["rtf"][0], "{:.3f}"),
+            ("real-time factor by CPU time", lambda s: s["sim_s"][0] / s["cpu_s"][0],
+             "{:.3f}"),
             ("wall s per simulated s", lambda s: s["wall_s"][0] / s["sim_s"][0],
              "{:.3f}"),
             ("  outside the planner (s/sim s)", outside_planner, "{:.3f}"),
@@ -366,6 +369,9 @@ def _against_baseline(args) -> None:
         a, b = median(labels[0], get), median(labels[1], get)
         ratio = b / a if a else math.nan
         print(f"  {name:36s} {fmt.format(a):>10s} {fmt.format(b):>13s} {ratio:7.2f}")
+    pairs = sorted(b["rtf"][0] / a["rtf"][0] for a, b in zip(*runs.values()))
+    print(f"  real-time factor ratio of each alternated pair: "
+          f"{', '.join(f'{r:.2f}' for r in pairs)}")
 
 
 def main(argv=None) -> None:
@@ -373,9 +379,6 @@ def main(argv=None) -> None:
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated time (s); default the scenario's (3 s)")
-    parser.add_argument("--compare", action="store_true",
-                        help="also run the controller without its active-set check "
-                             "(OSQP, then Clarabel), alternating with production")
     parser.add_argument("--cprofile", type=int, default=0, metavar="K",
                         help="also profile one run and print its K costliest functions")
     parser.add_argument("--baseline", metavar="PACKAGE_DIR", default=None,
@@ -396,9 +399,6 @@ def main(argv=None) -> None:
     scenario = WholeBodyScenario(**fields)
 
     variants = [Variant("production", contextlib.nullcontext)]
-    if args.compare:
-        variants.insert(0, Variant("OSQP then Clarabel, no active-set check",
-                                   solver_chain_only))
     for run in range(args.runs):
         for variant in variants:
             variant.run(scenario, f"run {run + 1} [{variant.name}]", args.time_step)
@@ -408,10 +408,6 @@ def main(argv=None) -> None:
         return
     for variant in variants:
         variant.report(scenario)
-    if args.compare:
-        before, after = (statistics.median(v.rtfs) for v in variants)
-        print(f"\nreal-time factor, production / no active-set check (medians, runs "
-              f"alternated): {after / before:.2f}")
 
     if args.cprofile > 0:
         profile = cProfile.Profile()
