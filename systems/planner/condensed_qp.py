@@ -12,17 +12,25 @@ intervals a node joins; (13), (14) the trunk; (15) the reach, for grounded feet 
 landing foot at touch-down; (16) the swing-foot acceleration at PEAK_FRACTIONS; the
 swing cost by Gauss-Legendre quadrature; the weight shift (`first_liftoff_waits`).
 
-Everything that depends on the grid alone (the maps of c, c', theta, theta', theta''
-and the CoP at the nodes) is computed once per grid and kept (`GridMaps`, a bounded
-cache per builder): a duration changes the grid after its touch-down, and the state
-only the constants of the bounds and of the residuals. Every residual and row is then
-one of those maps, weighted, plus landing terms (`_Rows`), gathered in one indexing.
+The build is split by what each part depends on:
+- the grid alone: the node quantities (c, c', theta, theta', theta'', the CoP, the
+  jerks) over [jerks, initial state] (`GridMaps`, kept per grid);
+- the schedule's pattern (its size, supports, steps and their kinds; `_pattern_key`):
+  which node quantity, weight, landing columns and constant terms each row has
+  (`_Pattern`, kept per pattern);
+- the numbers: the intervals' weights sqrt(dt / T), the powers of the swings'
+  durations that scale the swing maps, the measured state and the landings.
+A QP is then its pattern filled with the numbers in a fixed count of array operations
+(`_Pattern.evaluate`: one gather of the grid's rows, one product for the constants,
+R'R). Where a node's CoP has the same sole for its rear and front edge, the two bounds
+(17) are one two-sided row.
 """
 
 from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import scipy.sparse as sp
@@ -32,7 +40,8 @@ from balance_mpc.models.lip_flywheel import cop_coefficients, node_maps
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.mpc_schedule import Schedule, with_weight_shift
 from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S, MeasuredState,
-                                                  first_liftoff_waits, supports)
+                                                  first_liftoff_waits, stance_foot_of,
+                                                  supports)
 
 FOOT_REGULARISATION = 1e-4
 """Residual weight on step lengths (m^-1): makes F-bar unique without alpha3."""
@@ -62,28 +71,53 @@ class CondensedLayout:
         return 2 * self.n + np.asarray(j)
 
 
+KINDS = ("zero", "Z", "c", "c1", "th", "th1", "th2", "jc", "jt")
+"""The node quantities a row of the QP can be made of (`GridMaps.W`): none, the CoP
+(8), the CoM and its velocity, the trunk angle, rate and acceleration, the jerks."""
+_KIND = {name: k for k, name in enumerate(KINDS)}
+
+
 @dataclass
 class GridMaps:
-    """The node quantities of one time grid as rows over the jerks [jc, jt] (2 n).
+    """The node quantities of one time grid as rows over the jerks and the state.
 
-    Every row of the QP that involves the motion is a weight times one of these rows
-    plus landing terms: the QP is gathered from them (`CondensedQpBuilder.build`).
-    Sections of `Q` (each over nodes 0..n unless said), at `offset[name]`: "zero" (one
-    zero row), "Z" the CoP (8), "c" and "c1" the CoM and its velocity, "th", "th1"
-    and "th2" the trunk angle, rate and acceleration, "jc" and "jt" the jerks
-    themselves (n rows each).
+    Row `kind * (n + 1) + k` of `W` (kind: its index in `KINDS`) is the quantity at
+    node k (for "jc" and "jt": the jerk of interval k, zero for k = n), as
+    coefficients of [jc (n), jt (n), c^ (3), theta^ (3)]: the jerks and the measured
+    CoM and trunk states. Every row of the QP that involves the motion is a weight
+    times one of these rows plus landing terms (`CondensedQpBuilder.build`).
 
     Attributes:
         S: (3, n + 1, 3) maps of an axis' initial state to its k-th derivative.
         U: (3, n + 1, n) maps of its jerks.
-        Q: (rows, 2 n) the node quantities' maps.
-        offset: {section: first row in Q}.
+        W: (len(KINDS) (n + 1), 2 n + 6) the node quantities' maps.
     """
 
     S: np.ndarray
     U: np.ndarray
-    Q: np.ndarray
-    offset: dict
+    W: np.ndarray
+
+
+def grid_quantities(S: np.ndarray, U: np.ndarray, kc: float, kt: float) -> np.ndarray:
+    """`GridMaps.W` of the prediction matrices S, U (`node_maps`) and the CoP
+    coefficients (h/g, j/(m g)) of (8): Z = c - kc c'' - kt theta''."""
+    n1, n = U.shape[1], U.shape[2]
+    SU = np.concatenate([U, S], 2)        # (3, n + 1, n + 3): [jerks | state] per axis
+    com = np.r_[0:n, 2 * n:2 * n + 3]     # the CoM's columns of W, then the trunk's
+    trunk = np.r_[n:2 * n, 2 * n + 3:2 * n + 6]
+    W = np.zeros((len(KINDS), n1, 2 * n + 6))
+    W[_KIND["Z"]][:, com] = SU[0] - kc * SU[2]
+    W[_KIND["Z"]][:, trunk] = -kt * SU[2]
+    W[_KIND["c"]][:, com] = SU[0]
+    W[_KIND["c1"]][:, com] = SU[1]
+    W[_KIND["th"]][:, trunk] = SU[0]
+    W[_KIND["th1"]][:, trunk] = SU[1]
+    W[_KIND["th2"]][:, trunk] = SU[2]
+    i = np.arange(n)
+    W[_KIND["jc"], i, i] = 1.0
+    W[_KIND["jt"], i, n + i] = 1.0
+    return W.reshape(len(KINDS) * n1, 2 * n + 6)
+
 
 @dataclass(eq=False)
 class CondensedQp:
@@ -185,6 +219,19 @@ class CondensedQp:
         return prog, z
 
 
+# Parameter vector p of a QP's bounds and residual constants (`_Pattern.evaluate`):
+# [1, 0, x of the LEFT and RIGHT ankles, frozen landings, fixed landings, the swings'
+# free energy residuals, their free peak accelerations].
+_P_ONE, _P_ZERO, _P_FOOT_X, _P_FROZEN = 0, 1, 2, 4
+# The swing maps' columns [p0, v0, a0, pf] scale as powers of the swing's duration D
+# (dimensional analysis of a quintic's x''): these powers, the energy map's columns'
+# (its square root integrated over D: [D^-1.5, D^-0.5, D^0.5, D^-1.5]) and the peak's
+# ([D^-2, D^-1, 1, D^-2]) as indices into them.
+_POWERS = np.array([-2.0, -1.5, -1.0, -0.5, 0.0, 0.5])
+_ENERGY_POWERS = np.array([1, 3, 5, 1])
+_PEAK_POWERS = np.array([0, 2, 4, 0])
+
+
 class CondensedQpBuilder:
     """Builds the condensed QP of section II for a state and a schedule (numpy only).
 
@@ -196,297 +243,393 @@ class CondensedQpBuilder:
 
     MAX_GRIDS = 256
     """Grids whose maps are kept; the oldest goes first beyond this."""
+    MAX_PATTERNS = 256
+    """Row patterns kept; the oldest goes first beyond this."""
 
     def __init__(self, body: BodyParameters, weights: CostWeights, mpc: MpcParameters):
         self.body, self.weights, self.mpc = body, weights, mpc
         self.kc, self.kt = cop_coefficients(body)
-        # The swing maps' value at D = 1 s; their columns scale as [D^-2, D^-1, 1, D^-2]
-        # (x'' of a quintic over p0, v0, a0, pf: dimensional analysis).
+        # The swing maps' value at D = 1 s (their columns scale as _POWERS say).
         self._peak_map_1s = quintic.acceleration_map(quintic.PEAK_FRACTIONS, 1.0)
         self._energy_map_1s = quintic.acceleration_energy_map(1.0)
         self._grids: dict = {}
+        self._patterns: dict = {}
 
-    def grid_maps(self, node_times_s: np.ndarray, dt: np.ndarray) -> GridMaps:
+    def grid_maps(self, node_times_s: np.ndarray, dt: Optional[np.ndarray] = None
+                  ) -> GridMaps:
         """The maps of one grid (`GridMaps`), computed on its first use and kept."""
         key = node_times_s.tobytes()
         found = self._grids.get(key)
         if found is None:
             S, U = node_maps(node_times_s, dt)
-            n = dt.size
-            zero = np.zeros((n + 1, n))
-            eye = np.eye(n)
-            sections = (
-                ("zero", np.zeros((1, 2 * n))),
-                ("Z", np.hstack([U[0] - self.kc * U[2], -self.kt * U[2]])),
-                ("c", np.hstack([U[0], zero])), ("c1", np.hstack([U[1], zero])),
-                ("th", np.hstack([zero, U[0]])), ("th1", np.hstack([zero, U[1]])),
-                ("th2", np.hstack([zero, U[2]])),
-                ("jc", np.hstack([eye, eye * 0])), ("jt", np.hstack([eye * 0, eye])))
-            offset, start = {}, 0
-            for name, rows in sections:
-                offset[name] = start
-                start += rows.shape[0]
-            found = GridMaps(S, U, np.concatenate([r for _, r in sections]), offset)
+            found = GridMaps(S, U, grid_quantities(S, U, self.kc, self.kt))
             if len(self._grids) >= self.MAX_GRIDS:
                 del self._grids[next(iter(self._grids))]
             self._grids[key] = found
         return found
 
-    def free_motion(self, g: GridMaps, state: MeasuredState) -> np.ndarray:
-        """The node quantities of `g.Q` with zero jerks, from the state (its sections'
-        values; zero for "zero", "jc" and "jt")."""
-        n = g.U.shape[2]
-        c_free = g.S @ np.asarray(state.com, float)
-        t_free = g.S @ np.asarray(state.trunk, float)
-        return np.concatenate([[0.0], c_free[0] - self.kc * c_free[2] - self.kt * t_free[2],
-                               c_free[0], c_free[1], t_free[0], t_free[1], t_free[2],
-                               np.zeros(2 * n)])
-
     def build(self, state: MeasuredState, schedule: Schedule) -> CondensedQp:
         """The condensed QP for `state` under `schedule`.
 
         Each residual of the cost and each constraint row is a weight times a node
-        quantity of the grid (a row of `GridMaps.Q`, its free motion from the state
-        moved into the constant or the bounds) plus landing terms; the rows are
-        gathered in one indexing of Q.
+        quantity of the grid (a row of `GridMaps.W`, over the jerks and the state)
+        plus landing terms and a constant. Which quantity, weight, landing columns and
+        constant terms each row has is the schedule's row pattern (`_Pattern`, kept
+        per pattern); the grid's maps, its intervals' weights, the swings' durations
+        and the state then fill it in a fixed number of array operations.
 
         A step from double support whose foot still carries the CoP gets a weight
         shift (`with_weight_shift`): the QP, and so the plan, carries that schedule.
         """
-        b, w = self.body, self.weights
-        if first_liftoff_waits(b, state, schedule):
+        if first_liftoff_waits(self.body, state, schedule):
             schedule = with_weight_shift(schedule)
+        key = self._pattern_key(state, schedule)
+        pattern = self._patterns.get(key)
+        if pattern is None:
+            pattern = _Pattern(self, state, schedule, feet_level=key[-1])
+            if len(self._patterns) >= self.MAX_PATTERNS:
+                del self._patterns[next(iter(self._patterns))]
+            self._patterns[key] = pattern
         times = schedule.node_times_s
         dt = np.diff(times)
-        n, M = dt.size, len(schedule.steps)
+        return pattern.evaluate(self.grid_maps(times, dt), dt, state, schedule)
+
+    @staticmethod
+    def _pattern_key(state: MeasuredState, schedule: Schedule) -> tuple:
+        """What fixes a schedule's row pattern: the grid's size, the steps' feet, links
+        and kinds, where each step has landed (the interval from which `supports`
+        counts it), the swings, the touch-down nodes, the direction, and the order
+        of the measured feet (which `supports` and the support changes compare)."""
+        steps = schedule.steps
+        landed = ()
+        if steps:
+            t = schedule.node_times_s
+            # Step j has landed on interval i when its touch-down <= mid_i + 1e-12
+            # (`supports`): counted as the number of mids (+ 1e-12) before it.
+            landed = tuple(np.searchsorted(0.5 * (t[:-1] + t[1:]) + 1e-12,
+                                           [s.touchdown_s for s in steps]).tolist())
+        x_left, x_right = float(state.feet[0, 0]), float(state.feet[1, 0])
+        return (schedule.n, landed, schedule.swing_of_interval.tobytes(),
+                tuple(schedule.touchdown_node), schedule.direction,
+                tuple((s.foot, s.in_progress, s.previous_step,
+                       s.fixed_landing_m is not None, _landing_frozen(s)) for s in steps),
+                x_left <= x_right, x_left == x_right)
+
+
+def _landing_frozen(step) -> bool:
+    """Whether a step's landing is frozen: a swing with less than LANDING_FREEZE_S left."""
+    return step.in_progress and step.touchdown_s < LANDING_FREEZE_S + 1e-9
+
+
+class _Pattern:
+    """The rows of the condensed QP of one row pattern, as numbers to fill.
+
+    Rows are stacked residuals (first `mr`) then constraints. Row i's node quantity is
+    `GridMaps.W[src[i]]`, its weight wt_i = wcoef_i s[widx_i], its landing terms
+    fcoef s[fsidx] at the flat positions `flin` of the stacked matrix, and its
+    constant terms `Lc @ p` (residuals: r_i = wt_i (quantity's free part + Lc_i p);
+    constraints: lo = Llo p, hi = Lhi p, infinite where `lo_inf`, `hi_inf` say), where
+    s = [sqrt(dt / T) (n), 1, D_s^_POWERS per swing s] and p is the parameter vector
+    of `_P_ONE`... (the state's feet and landings, the swings' free terms).
+
+    Args:
+        builder: the builder (body, weights, mpc, swing maps).
+        state: a state of the pattern (only its discrete features are read).
+        schedule: a schedule of the pattern.
+        feet_level: whether the two measured feet have the same x.
+    """
+
+    def __init__(self, builder: CondensedQpBuilder, state: MeasuredState,
+                 schedule: Schedule, feet_level: bool):
+        b, w, mpc = builder.body, builder.weights, builder.mpc
+        steps = schedule.steps
+        n, M = schedule.n, len(steps)
         L = CondensedLayout(n, M)
-        nz = L.nx
-        g = self.grid_maps(times, dt)
-        off = g.offset
-        qf = self.free_motion(g, state)
-        nodes = np.arange(1, n + 1)
-        T = self.mpc.period_s
-        cols, consts, single, rear, front = supports(schedule, state, L)
-        ii = np.arange(n)
-        rear_col, rear_c = cols[ii, rear], consts[ii, rear]
-        front_col, front_c = cols[ii, front], consts[ii, front]
+        self.layout, self.T, self.heel, self.toe = L, mpc.period_s, \
+            b.heel_from_ankle_m, b.toe_from_ankle_m
+        cols, _, single, rear, front = supports(schedule, state, L)
+        # Which foot's measured x each support slot holds where it is not a landing.
+        foot_of = np.array([s.foot for s in steps], dtype=int)
+        swing_of = np.asarray(schedule.swing_of_interval)
+        stance = np.where(single, stance_foot_of(foot_of[np.maximum(swing_of, 0)])
+                          if M else 0, 0)
+        slot_foot = np.stack([stance, np.ones(n, int)], 1)
+        cref = np.where(cols >= 0, _P_ZERO, _P_FOOT_X + slot_foot)
+
+        def same_x(a, c):
+            """Whether the support constants p[a], p[c] are equal for any state."""
+            return (a == c) | (feet_level & (a >= _P_FOOT_X) & (c >= _P_FOOT_X))
+
+        nodes, ii = np.arange(1, n + 1), np.arange(n)
+        rear_col, rear_ref = cols[ii, rear], cref[ii, rear]
+        front_col, front_ref = cols[ii, front], cref[ii, front]
         on_ground = np.stack([np.ones(n, bool), ~single], 1)
         share = np.where(on_ground, 1.0 / on_ground.sum(1, keepdims=True), 0.0)
-        s_mid = np.sum(share * (consts + b.sole_center_from_ankle_m), 1)
-        steps = self._steps(schedule, state, L)
 
-        # ---- Cost residuals (21): w (Q[src] z + qf[src]) + landing terms + r0 ------
-        wq = np.sqrt(dt / T)
+        # The steps: column, previous step's column, swing start measured or not.
+        col = L.foot(np.arange(M)).astype(int)
+        prev = np.array([-1 if s.in_progress or s.previous_step is None
+                         else int(L.foot(s.previous_step)) for s in steps], dtype=int)
+        frozen = [j for j, s in enumerate(steps) if _landing_frozen(s)]
+        fixed = [j for j, s in enumerate(steps) if s.fixed_landing_m is not None]
+        swing = [j for j in range(M) if j not in frozen] if w.alpha3 is not None else []
+        self.frozen_feet = [steps[j].foot for j in frozen]
+        self.fixed, self.swing = fixed, swing
+        self.swing_foot = foot_of[swing]
+        self.swing_mask = np.array([[prev[j] < 0, steps[j].in_progress,
+                                     steps[j].in_progress] for j in swing], float)
+        S = len(swing)
+        Em, Pm = builder._energy_map_1s, builder._peak_map_1s
+        ge = Em / (w.alpha3 * np.sqrt(self.T)) if S else Em
+        p_fixed = _P_FROZEN + len(frozen)
+        p_energy = p_fixed + len(fixed)
+        p_peak = p_energy + S * Em.shape[0]
+        n_p = p_peak + S * Pm.shape[0]
+        s_one, s_pow = n, n + 1
+        self.energy_T, self.peak_T = ge[:, :3].T.copy(), Pm[:, :3].T.copy()
+
+        # ---- Cost residuals (21): wt (quantity + constant) + landing terms -----------
         res = _Rows()
-        res.add("velocity", off["c1"] + nodes, wq / w.alpha1)
-        res.add("trunk_rate", off["th1"] + nodes, wq / w.alpha2)
-        res.add("com_jerk", off["jc"] + ii, wq / w.alpha4)
-        res.add("trunk_jerk", off["jt"] + ii, wq / w.alpha5)
-        z6 = wq / w.alpha6            # |Z - F|: the CoP from the support's centre
-        k = res.add("cop", off["Z"] + nodes, z6, lo=-z6 * s_mid)
+        res.add("velocity", "c1", nodes, 1 / w.alpha1, ii)
+        res.add("trunk_rate", "th1", nodes, 1 / w.alpha2, ii)
+        res.add("com_jerk", "jc", ii, 1 / w.alpha4, ii)
+        res.add("trunk_jerk", "jt", ii, 1 / w.alpha5, ii)
+        # |Z - F|: the CoP from the support's centre, the mean of the grounded soles'.
+        k = res.add("cop", "Z", nodes, 1 / w.alpha6, ii, lo=[
+            (-share.sum(1) * b.sole_center_from_ankle_m, _P_ONE),
+            (-share[:, 0], cref[:, 0]), (-share[:, 1], cref[:, 1])])
         for slot in (0, 1):
             has = (cols[:, slot] >= 0) & on_ground[:, slot]
-            res.feet(k + ii[has], cols[has, slot], -z6[has] * share[has, slot])
-        peak = frozen = fixed = None
-        if steps is not None:
-            col, prev, p0c, v0, a0, D, swing, frozen_target = steps
-            has_prev = np.flatnonzero(prev >= 0)
-            k = res.add("step_length", np.zeros(M, int), 0.0,
-                        lo=-FOOT_REGULARISATION * p0c)
-            res.feet(k + np.arange(M), col, np.full(M, FOOT_REGULARISATION))
-            res.feet(k + has_prev, prev[has_prev], np.full(has_prev.size,
-                                                           -FOOT_REGULARISATION))
-            frozen = np.flatnonzero(np.isfinite(frozen_target))
-            fixed = [(j, s.fixed_landing_m) for j, s in enumerate(schedule.steps)
-                     if s.fixed_landing_m is not None]
-            if np.any(swing):
-                sw = np.flatnonzero(swing)
-                Dc = D[sw, None, None]
-                ge = self._energy_map_1s * np.concatenate(
-                    [Dc ** -1.5, Dc ** -0.5, Dc ** 0.5, Dc ** -1.5], 2)
-                ge = ge / (w.alpha3 * np.sqrt(T))
-                k = res.add("swing", np.zeros(ge.shape[0] * ge.shape[1], int), 0.0,
-                            lo=(ge[:, :, 0] * p0c[sw, None] + ge[:, :, 1] * v0[sw, None]
-                                + ge[:, :, 2] * a0[sw, None]).ravel())
-                self._step_feet(res, k, ge, col[sw], prev[sw])
-                gp = self._peak_map_1s * np.concatenate(
-                    [Dc ** -2, Dc ** -1, np.ones_like(Dc), Dc ** -2], 2)
-                peak = (gp, col[sw], prev[sw],
-                        (gp[:, :, 0] * p0c[sw, None] + gp[:, :, 1] * v0[sw, None]
-                         + gp[:, :, 2] * a0[sw, None]).ravel())
-        R, r0, _, _, _ = res.assemble(g.Q, qf, nz)
-        r = r0
-        H = 2.0 * (R.T @ R)
-        f = 2.0 * (R.T @ r)
-        const = float(r @ r)
+            res.feet(k + ii[has], cols[has, slot], -share[has, slot] / w.alpha6, ii[has])
+        if M:
+            # F_j - F_prev (or - the measured x): makes the landings unique.
+            k = res.add("step_length", "zero", np.zeros(M, int), FOOT_REGULARISATION,
+                        s_one, lo=[(-(prev < 0).astype(float), _P_FOOT_X + foot_of)])
+            res.feet(k + np.arange(M), col, FOOT_REGULARISATION, s_one)
+            has = np.flatnonzero(prev >= 0)
+            res.feet(k + has, prev[has], -FOOT_REGULARISATION, s_one)
+        if S:
+            me = Em.shape[0]
+            k = res.add("swing", "zero", np.zeros(S * me, int), 1.0, s_one,
+                        lo=[(1.0, p_energy + np.arange(S * me))])
+            self._step_feet(res, k, ge, col[swing], prev[swing], s_pow, _ENERGY_POWERS)
 
-        # ---- Constraints: lo <= Q[src] z + qf[src] + landing terms <= hi -----------
-        heel, toe = b.heel_from_ankle_m, b.toe_from_ankle_m
+        # ---- Constraints: lo <= wt quantity + landing terms <= hi ------------------
+        heel, toe = self.heel, self.toe
         con = _Rows()
-        # (17) the CoP at the intervals' ends, in the interval's support.
-        for name, edge, lo, hi in (("cop_rear", rear_col, rear_c + heel, np.inf),
-                                   ("cop_front", front_col, -np.inf, front_c + toe)):
-            k = con.add(name, off["Z"] + nodes, 1.0, lo, hi)
-            has = edge >= 0
-            con.feet(k + ii[has], edge[has], -1.0)
+
+        def cop_rows(name, i, node, both=True):
+            """(17) at `node` in interval i's support; one two-sided row where its
+            rear and front edges are the same (the same sole, or measured soles)."""
+            one = rear_col[i] == front_col[i] if both else np.zeros(i.size, bool)
+            for label, sel, lo, hi, edge in (
+                    (name, one, True, True, rear_col),
+                    (f"{name}_rear", ~one, True, False, rear_col),
+                    (f"{name}_front", ~one, False, True, front_col)):
+                if not np.any(sel):
+                    continue
+                j = i[sel]
+                k = con.add(label, "Z", node[sel], 1.0, s_one,
+                            lo=[(1.0, rear_ref[j]), (heel, _P_ONE)] if lo else None,
+                            hi=[(1.0, front_ref[j]), (toe, _P_ONE)] if hi else None)
+                has = edge[j] >= 0
+                con.feet(k + np.flatnonzero(has), edge[j][has], -1.0, s_one)
+
+        # (17) the CoP at the intervals' ends, in the interval's support ...
+        cop_rows("cop", ii, nodes)
         # ... and at their starts where the support changes (see MpcProblem.build):
         # not at the plan's start (the measured CoP), not at a foot-to-foot transfer,
         # not where the edge is the previous interval's.
         transfer = np.zeros(n, bool)
         transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
-                                                   | (consts[1:, 0] != consts[:-1, 0]))
-        for name, edge, edge_c, lo, hi in (
-                ("cop_rear_start", rear_col, rear_c, rear_c + heel, None),
-                ("cop_front_start", front_col, front_c, None, front_c + toe)):
+                                                   | ~same_x(cref[1:, 0], cref[:-1, 0]))
+        starts = []
+        for edge, ref in ((rear_col, rear_ref), (front_col, front_ref)):
             free = transfer.copy()
-            free[1:] |= (edge[1:] == edge[:-1]) & (edge_c[1:] == edge_c[:-1])
+            free[1:] |= (edge[1:] == edge[:-1]) & same_x(ref[1:], ref[:-1])
             free[0] = True
-            i = np.flatnonzero(~free)
+            starts.append(~free)
+        both = starts[0] & starts[1]
+        cop_rows("cop_start", np.flatnonzero(both), np.flatnonzero(both))
+        for name, only, lo in (("cop_start_rear", starts[0] & ~both, True),
+                               ("cop_start_front", starts[1] & ~both, False)):
+            i = np.flatnonzero(only)
             if i.size:
-                k = con.add(name, off["Z"] + i, 1.0, -np.inf if lo is None else lo[i],
-                            np.inf if hi is None else hi[i])
+                edge = rear_col if lo else front_col
+                k = con.add(name, "Z", i, 1.0, s_one,
+                            lo=[(1.0, rear_ref[i]), (heel, _P_ONE)] if lo else None,
+                            hi=None if lo else [(1.0, front_ref[i]), (toe, _P_ONE)])
                 has = edge[i] >= 0
-                con.feet(k + np.flatnonzero(has), edge[i][has], -1.0)
+                con.feet(k + np.flatnonzero(has), edge[i][has], -1.0, s_one)
         after_step = ~single & ((cols[:, 0] >= 0) | (cols[:, 1] >= 0))
         if np.any(after_step):
             last = int(np.flatnonzero(after_step)[-1])
-            entries = [(c_, v_) for c_, v_ in ((front_col[last], 1.0), (rear_col[last], -1.0))
-                       if c_ >= 0]
-            k = con.add("feet_order", np.zeros(1, int), 1.0, rear_c[last] - front_c[last],
-                        np.inf)
-            con.feet(np.full(len(entries), k), np.array([c_ for c_, _ in entries]),
-                     np.array([v_ for _, v_ in entries]))
-        if frozen is not None and frozen.size:
-            k = con.add("landing_frozen", np.zeros(frozen.size, int), 1.0,
-                        frozen_target[frozen], frozen_target[frozen], equality=True)
-            con.feet(k + np.arange(frozen.size), col[frozen], 1.0)
-        if fixed:
-            j = np.array([j for j, _ in fixed])
-            x = np.array([x for _, x in fixed], float)
-            k = con.add("landing_fixed", np.zeros(j.size, int), 1.0, x, x, equality=True)
-            con.feet(k + np.arange(j.size), L.foot(j), 1.0)
+            k = con.add("feet_order", "zero", np.zeros(1, int), 1.0, s_one,
+                        lo=[(1.0, rear_ref[last]), (-1.0, front_ref[last])])
+            for c_, v_ in ((front_col[last], 1.0), (rear_col[last], -1.0)):
+                if c_ >= 0:
+                    con.feet(np.array([k]), np.array([c_]), v_, s_one)
+        for name, js, p0 in (("landing_frozen", frozen, _P_FROZEN),
+                             ("landing_fixed", fixed, p_fixed)):
+            if js:
+                at = [(1.0, p0 + np.arange(len(js)))]
+                k = con.add(name, "zero", np.zeros(len(js), int), 1.0, s_one, lo=at, hi=at,
+                            equality=True)
+                con.feet(k + np.arange(len(js)), col[js], 1.0, s_one)
         # (13), (14) the trunk.
-        if self.mpc.hip_strategy:
-            con.add("trunk_angle", off["th"] + nodes, 1.0, b.theta_min_rad,
-                    b.theta_max_rad)
-            con.add("hip_torque", off["th2"] + nodes, b.trunk_inertia_kgm2,
-                    -b.hip_torque_max_Nm, b.hip_torque_max_Nm)
+        if mpc.hip_strategy:
+            con.add("trunk_angle", "th", nodes, 1.0, s_one, lo=[(b.theta_min_rad, _P_ONE)],
+                    hi=[(b.theta_max_rad, _P_ONE)])
+            con.add("hip_torque", "th2", nodes, b.trunk_inertia_kgm2, s_one,
+                    lo=[(-b.hip_torque_max_Nm, _P_ONE)], hi=[(b.hip_torque_max_Nm, _P_ONE)])
         else:
-            con.add("trunk_locked", off["jt"] + ii, 1.0, 0.0, 0.0, equality=True)
+            con.add("trunk_locked", "jt", ii, 1.0, s_one, lo=[(0.0, _P_ONE)],
+                    hi=[(0.0, _P_ONE)], equality=True)
         # (15) the reach: grounded feet at the intervals' ends, landing feet at
         # their touch-down.
         r_node = np.repeat(nodes[:, None], 2, 1)[on_ground]
-        r_col, r_c = cols[on_ground], consts[on_ground]
-        td = [(k_, int(L.foot(j))) for j, k_ in enumerate(schedule.touchdown_node)
-              if k_ >= 1]
+        r_col, r_ref = cols[on_ground], cref[on_ground]
+        td = [(k_, j) for j, k_ in enumerate(schedule.touchdown_node) if k_ >= 1]
         if td:
             r_node = np.concatenate([r_node, [k_ for k_, _ in td]])
-            r_col = np.concatenate([r_col, [c_ for _, c_ in td]])
-            r_c = np.concatenate([r_c, np.zeros(len(td))])
+            r_col = np.concatenate([r_col, col[[j for _, j in td]]])
+            r_ref = np.concatenate([r_ref, np.full(len(td), _P_ZERO)])
         lmax = b.leg_reach_max_m
-        k = con.add("leg_reach", off["c"] + r_node, 1.0, r_c - lmax, r_c + lmax)
+        k = con.add("leg_reach", "c", r_node, 1.0, s_one, lo=[(1.0, r_ref), (-lmax, _P_ONE)],
+                    hi=[(1.0, r_ref), (lmax, _P_ONE)])
         has = r_col >= 0
-        con.feet(k + np.flatnonzero(has), r_col[has], -1.0)
+        con.feet(k + np.flatnonzero(has), r_col[has], -1.0, s_one)
         # (16) the swing-foot acceleration.
-        if peak is not None:
-            gp, pcol, pprev, cc = peak
-            amax = b.swing_acceleration_max_mps2
-            k = con.add("swing_acceleration", np.zeros(cc.size, int), 1.0, -amax - cc,
-                        amax - cc)
-            self._step_feet(con, k, gp, pcol, pprev)
-        A, _, lo, hi, sense = con.assemble(g.Q, qf, nz)
-        support = (np.where(rear_col >= 0, rear_col, nz), rear_c + heel,
-                   np.where(front_col >= 0, front_col, nz), front_c + toe)
-        return CondensedQp(H=H, f=f, const=const, A=A, l=lo, u=hi, sense=sense, R=R, r=r,
-                           schedule=schedule, state=state, layout=L, row_names=con.names,
-                           support=support)
+        if S:
+            mp, amax = Pm.shape[0], b.swing_acceleration_max_mps2
+            cc = (-1.0, p_peak + np.arange(S * mp))
+            k = con.add("swing_acceleration", "zero", np.zeros(S * mp, int), 1.0, s_one,
+                        lo=[cc, (-amax, _P_ONE)], hi=[cc, (amax, _P_ONE)])
+            self._step_feet(con, k, Pm, col[swing], prev[swing], s_pow, _PEAK_POWERS)
+
+        self.mr = res.count
+        res_a, con_a = res.arrays(n, n_p), con.arrays(n, n_p)
+        self.src, self.wcoef, self.widx = (np.concatenate([a, c]) for a, c in
+                                           zip(res_a[:3], con_a[:3]))
+        rf, cf = res_a[-1], con_a[-1]
+        self.flin = np.concatenate([rf[0], cf[0] + self.mr]) * L.nx \
+            + np.concatenate([rf[1], cf[1]])
+        self.fcoef, self.fsidx = np.concatenate([rf[2], cf[2]]), np.concatenate([rf[3], cf[3]])
+        self.L = np.concatenate([res_a[3], con_a[3], con_a[4]])
+        self.lo_inf, self.hi_inf, self.sense = con_a[5], con_a[6], con_a[7]
+        self.row_names = con.names
+        self.rear_col = np.where(rear_col >= 0, rear_col, L.nx)
+        self.front_col = np.where(front_col >= 0, front_col, L.nx)
+        self.rear_ref, self.front_ref = rear_ref, front_ref
+
+    def evaluate(self, g: GridMaps, dt: np.ndarray, state: MeasuredState,
+                 schedule: Schedule) -> CondensedQp:
+        """The QP of this pattern on the grid `g` (intervals `dt`, s) from `state`."""
+        L, mr = self.layout, self.mr
+        nj = 2 * L.n
+        feet = np.asarray(state.feet, float)
+        steps = schedule.steps
+        wq = np.sqrt(dt / self.T)
+        if self.swing:
+            D = np.array([steps[j].touchdown_s - (0.0 if steps[j].in_progress
+                                                  else steps[j].liftoff_s)
+                          for j in self.swing])
+            pw = D[:, None] ** _POWERS
+            s = np.concatenate([wq, [1.0], pw.ravel()])
+            x3 = feet[self.swing_foot] * self.swing_mask     # [p0, v0, a0] per swing
+            tail = (((pw[:, _ENERGY_POWERS[:3]] * x3) @ self.energy_T).ravel(),
+                    ((pw[:, _PEAK_POWERS[:3]] * x3) @ self.peak_T).ravel())
+        else:
+            s, tail = np.append(wq, 1.0), ()
+        target = state.swing_target_m
+        p = np.concatenate([[1.0, 0.0, feet[0, 0], feet[1, 0]],
+                            [feet[f, 0] if target is None else target
+                             for f in self.frozen_feet],
+                            [steps[j].fixed_landing_m for j in self.fixed], *tail])
+        wt = self.wcoef * s[self.widx]
+        G = g.W[self.src]
+        rows = np.zeros((wt.size, L.nx))
+        rows[:, :nj] = G[:, :nj] * wt[:, None]
+        free = (G[:, nj:] @ np.concatenate([state.com, state.trunk])) * wt
+        np.put(rows, self.flin, self.fcoef * s[self.fsidx])
+        c = self.L @ p
+        m = wt.size
+        R, r = rows[:mr], free[:mr] + wt[:mr] * c[:mr]
+        return CondensedQp(
+            H=2.0 * (R.T @ R), f=2.0 * (R.T @ r), const=float(r @ r), A=rows[mr:],
+            l=c[mr:m] + self.lo_inf - free[mr:], u=c[m:] + self.hi_inf - free[mr:],
+            sense=self.sense.copy(), R=R, r=r, schedule=schedule, state=state, layout=L,
+            row_names=self.row_names,
+            support=(self.rear_col, p[self.rear_ref] + self.heel, self.front_col,
+                     p[self.front_ref] + self.toe))
 
     @staticmethod
     def _step_feet(rows: "_Rows", k: int, gmap: np.ndarray, col: np.ndarray,
-                   prev: np.ndarray) -> None:
-        """The landing terms gmap[:, :, 3] F_j + gmap[:, :, 0] F_prev (none where
-        prev < 0) of the rows from k on, steps * points of them."""
-        s, m, _ = gmap.shape
+                   prev: np.ndarray, s_pow: int, powers: np.ndarray) -> None:
+        """The landing terms gmap[:, 3] D_s^p3 F_j + gmap[:, 0] D_s^p0 F_prev (none
+        where prev < 0) of the rows from k on, steps * points of them (swing s, point
+        m at row k + s m_points + m)."""
+        s, m = col.size, gmap.shape[0]
         idx = k + np.arange(s * m).reshape(s, m)
-        rows.feet(idx.ravel(), np.repeat(col, m), gmap[:, :, 3].ravel())
+        sidx = s_pow + _POWERS.size * np.arange(s)[:, None] + np.zeros((1, m), int)
+        rows.feet(idx.ravel(), np.repeat(col, m), np.tile(gmap[:, 3], s),
+                  (sidx + powers[3]).ravel())
         has = np.flatnonzero(prev >= 0)
-        rows.feet(idx[has].ravel(), np.repeat(prev[has], m), gmap[has, :, 0].ravel())
-
-    def _steps(self, schedule: Schedule, state: MeasuredState, L: CondensedLayout):
-        """Per step: (column, the previous step's column or -1, swing start p0 (the
-        measured x, or 0 where the previous step's column enters), v0, a0, duration D,
-        whether the swing has a cost and a bound, the frozen landing x or nan), as
-        arrays; None without steps."""
-        if not schedule.steps:
-            return None
-        out = []
-        for j, s in enumerate(schedule.steps):
-            col, prev = int(L.foot(j)), -1
-            if s.in_progress:
-                p0c = float(state.feet[s.foot, 0])
-                v0, a0 = float(state.feet[s.foot, 1]), float(state.feet[s.foot, 2])
-                D = s.touchdown_s
-            else:
-                if s.previous_step is None:
-                    p0c = float(state.feet[s.foot, 0])
-                else:
-                    prev, p0c = int(L.foot(s.previous_step)), 0.0
-                v0 = a0 = 0.0
-                D = s.touchdown_s - s.liftoff_s
-            frozen = np.nan
-            if s.in_progress and D < LANDING_FREEZE_S + 1e-9:
-                frozen = state.swing_target_m if state.swing_target_m is not None \
-                    else float(state.feet[s.foot, 0])
-            swing = np.isnan(frozen) and self.weights.alpha3 is not None
-            out.append((col, prev, p0c, v0, a0, D, swing, frozen))
-        cols, prevs, p0cs, v0s, a0s, Ds, swings, frozens = (np.array(x) for x in zip(*out))
-        return cols.astype(int), prevs.astype(int), p0cs, v0s, a0s, Ds, swings.astype(bool), \
-            frozens.astype(float)
+        rows.feet(idx[has].ravel(), np.repeat(prev[has], m), np.tile(gmap[:, 0], has.size),
+                  (sidx[has] + powers[0]).ravel())
 
 
 class _Rows:
-    """Rows weight * (Q[src] z + qf[src]) + landing terms, gathered block by block, with
-    bounds lo <= row <= hi (a residual's constant goes in lo)."""
+    """Rows of a pattern being laid out, block by block: a node quantity (a kind of
+    `KINDS` at nodes), a weight wcoef s[widx], constant terms [(coef, p index)] (lo;
+    for constraints also hi; None: infinite) and landing terms coef s[sidx] at
+    (row, column), each (row, column) at most once."""
 
     def __init__(self):
-        self.blocks = []   # (src, weight, lo, hi, equality, start): numbers or arrays
-        self.names = []
-        self.count = 0
-        self.f_rows, self.f_cols, self.f_vals = [], [], []
+        self.blocks, self.names, self.count = [], [], 0
+        self.f_rows, self.f_cols, self.f_coef, self.f_sidx = [], [], [], []
 
-    def add(self, name, src, weight, lo=0.0, hi=np.inf, equality=False) -> int:
-        """A block of rows, one per entry of `src`; returns its first row."""
+    def add(self, name, kind, node, wcoef, widx, lo=(), hi=None, equality=False) -> int:
+        """A block of rows, one per entry of `node`; returns its first row."""
+        node = np.asarray(node, int)
         start = self.count
-        self.blocks.append((src, weight, lo, hi, equality, start))
-        self.names.append((name, start, start + src.size))
-        self.count += src.size
+        self.blocks.append((_KIND[kind], node, wcoef, widx, lo, hi, equality, start))
+        self.names.append((name, start, start + node.size))
+        self.count += node.size
         return start
 
-    def feet(self, rows, cols, vals) -> None:
-        """Landing terms: vals at (rows, cols); each (row, column) at most once."""
-        rows = np.asarray(rows)
+    def feet(self, rows, cols, coef, sidx) -> None:
+        """Landing terms coef s[sidx] at (rows, cols)."""
+        rows = np.asarray(rows, int).ravel()
         self.f_rows.append(rows)
-        self.f_cols.append(np.asarray(cols))
-        self.f_vals.append(vals if isinstance(vals, np.ndarray)
-                           else np.full(rows.size, float(vals)))
+        for out, v in ((self.f_cols, cols), (self.f_coef, coef), (self.f_sidx, sidx)):
+            out.append(np.full(rows.size, v) if np.ndim(v) == 0 else np.asarray(v).ravel())
 
-    def assemble(self, Q: np.ndarray, qf: np.ndarray, nz: int):
-        """(A, constant, lo, hi, sense): the rows over z, each row's constant
-        weight * qf[src] subtracted from its bounds (lo - constant, hi - constant);
-        for residuals, the constant plus lo."""
+    def arrays(self, n: int, n_p: int):
+        """(src, wcoef, widx, Llo, Lhi, lo_inf, hi_inf, sense, (feet rows, columns,
+        coefficients, scale indices)) of the rows on a grid of n intervals."""
         m = self.count
-        src = np.empty(m, dtype=np.intp)
-        wt, lo, hi = np.empty(m), np.empty(m), np.empty(m)
+        src, widx = np.empty(m, int), np.empty(m, int)
+        wcoef = np.empty(m)
+        inf = np.zeros((2, m))
+        Lb = np.zeros((2, m, n_p))
         sense = np.zeros(m, dtype=np.int32)
-        for s_, w_, l_, h_, eq, k in self.blocks:
-            e = k + s_.size
-            src[k:e], wt[k:e], lo[k:e], hi[k:e] = s_, w_, l_, h_
+        for kind, node, wc, wi, lo, hi, eq, k in self.blocks:
+            e = k + node.size
+            src[k:e], wcoef[k:e], widx[k:e] = kind * (n + 1) + node, wc, wi
+            for which, bound in ((0, lo), (1, hi)):
+                if bound is None:
+                    inf[which, k:e] = np.inf if which else -np.inf
+                    continue
+                Lw = Lb[which]
+                for coef, pidx in bound:
+                    if np.ndim(pidx) == 0:
+                        Lw[k:e, pidx] += coef
+                    else:   # distinct rows: no index repeats within a term
+                        Lw[np.arange(k, e), pidx] += coef
             if eq:
                 sense[k:e] = EQUALITY
-        A = np.zeros((m, nz))
-        A[:, :Q.shape[1]] = wt[:, None] * Q[src]
-        if self.f_rows:
-            A[np.concatenate(self.f_rows), np.concatenate(self.f_cols)] += \
-                np.concatenate(self.f_vals)
-        c = wt * qf[src]
-        return A, c + lo, lo - c, hi - c, sense
+        feet = tuple(np.concatenate(v) if v else np.zeros(0, t) for v, t in (
+            (self.f_rows, int), (self.f_cols, int), (self.f_coef, float),
+            (self.f_sidx, int)))
+        return src, wcoef, widx, Lb[0], Lb[1], inf[0], inf[1], sense, feet
