@@ -130,9 +130,9 @@ def replay(make_core, ticks):
     return out
 
 
-def fixed_timing_qps(pkg, ticks):
+def fixed_timing_qps(pkg, ticks, mpc=None):
     """Per tick: (state, schedule) of the tick's fixed-duration schedule."""
-    core = pkg.core(*params(pkg))
+    core = pkg.core(*params(pkg, mpc))
     out = []
     for (t, com, trunk, feet, gait, _) in ticks:
         g = core.advance_gait(gait, t)
@@ -146,21 +146,32 @@ def fixed_timing_qps(pkg, ticks):
     return out
 
 
-def time_qps(pkg, qps, repeats):
+def time_qps(pkg, qps, repeats, keep="run"):
     """(build (s), solve (s), sizes) per QP, medians over repeats; the solver is the
-    package's production one (warm starts as in a run: QPs in the run's order)."""
-    core = pkg.core(*params(pkg))
-    if hasattr(core, "builder"):
-        build = core.builder.build
-        solve = lambda qp, key: core.solver.solve(qp, key)  # noqa: E731
-    else:   # the sparse QP, its OSQP cache (the real-time iteration's kind)
-        build = core.problem.build
-        solve = lambda qp, key: core.solvers.solve(qp, key, real_time=True)  # noqa: E731
+    package's production one. Each repeat starts a fresh core and builds the QPs in
+    the run's order, so that what the builder keeps (the condensed builder's grids
+    and row patterns) is what a run has kept by then (`keep="run"`); `keep="pattern"`
+    drops the grids before each build (a new grid, a known pattern) and
+    `keep="nothing"` drops both (the first QP of its kind)."""
     b = np.zeros((repeats, len(qps)))
     s = np.zeros((repeats, len(qps)))
     sizes = []
     for r in range(repeats):
+        core = pkg.core(*params(pkg))
+        if hasattr(core, "builder"):
+            builder = core.builder
+            build = builder.build
+            solve = lambda qp, key, c=core: c.solver.solve(qp, key)  # noqa: E731
+        else:   # the sparse QP, its OSQP cache (the real-time iteration's kind)
+            builder = None
+            build = core.problem.build
+            solve = lambda qp, key, c=core: c.solvers.solve(  # noqa: E731
+                qp, key, real_time=True)
         for i, (st, sch) in enumerate(qps):
+            if builder is not None and keep != "run":
+                builder._grids.clear()
+                if keep == "nothing":
+                    builder._patterns.clear()
             t0 = time.perf_counter()
             qp = build(st, sch)
             t1 = time.perf_counter()
@@ -176,9 +187,14 @@ def ms(x) -> str:
     return f"{x * 1e3:8.3f} ms"
 
 
-def line(label, this, base=None):
+def line(label, this, base=None, target=None):
+    """One measurement: ms, its share of the paper's 10 ms, the ratio to the baseline
+    and, if given, issue 15's target (a bound in s) and whether it is met."""
     ratio = f"   x{this / base:6.3f} of baseline ({ms(base).strip()})" if base else ""
-    print(f"  {label:52s} {ms(this)}  ({this / PAPER_S:6.3f} of 10 ms){ratio}")
+    goal = ""
+    if target is not None:
+        goal = f"   target <= {target * 1e3:g} ms: {'met' if this <= target else 'NOT met'}"
+    print(f"  {label:52s} {ms(this)}  ({this / PAPER_S:6.3f} of 10 ms){ratio}{goal}")
 
 
 def main():
@@ -203,7 +219,11 @@ def main():
     for i, label in ((0, "build"), (1, "solve")):
         line(label, np.median(res["this"][i]), np.median(res["baseline"][i]))
     line("build + solve", np.median(res["this"][0] + res["this"][1]),
-         np.median(res["baseline"][0] + res["baseline"][1]))
+         np.median(res["baseline"][0] + res["baseline"][1]), target=0.1e-3)
+    for keep, label in (("pattern", "a new grid, its pattern kept"),
+                        ("nothing", "a new grid and a new pattern")):
+        b_, s_, _ = time_qps(this, qps["this"], args.repeats, keep=keep)
+        line(f"build + solve, {label}", np.median(b_ + s_))
     for k in pkgs:
         sz = res[k][2]
         print(f"  QP size ({k}): {int(np.median(sz[:, 0]))} variables, "
@@ -218,16 +238,34 @@ def main():
     print(f"2. Production tick (real-time iteration; per-tick medians of {args.repeats} "
           "replays):")
     med = {k: np.median(v, 0) for k, v in per.items()}
-    line("median tick", np.median(med["this"]), np.median(med["baseline"]))
-    line("p95 tick", np.percentile(med["this"], 95), np.percentile(med["baseline"], 95))
+    line("median tick", np.median(med["this"]), np.median(med["baseline"]), target=1e-3)
+    line("p95 tick", np.percentile(med["this"], 95), np.percentile(med["baseline"], 95),
+         target=3e-3)
     slow = {k: np.median(v.max(1)) for k, v in per.items()}
     line(f"slowest tick of a replay (median of {args.repeats})", slow["this"],
-         slow["baseline"])
+         slow["baseline"], target=5e-3)
+    slowest_ticks(this, ticks["this"], per["this"])
 
     # 3. The converged search against Ipopt.
     if args.ipopt_ticks > 0:
         converged_against_ipopt(this, base, args.ipopt_ticks)
     growth_and_construction(this, base, pkgs, ticks, args)
+
+
+def slowest_ticks(pkg, ticks, per, count=3):
+    """The `count` slowest ticks (per-tick medians of the replays): what each built
+    and solved (`BalanceMpcCore.stats`, from one more replay)."""
+    core = pkg.core(*params(pkg))
+    stats = []
+    for (t, com, trunk, feet, gait, last) in ticks:
+        core.plan(t, com, trunk, feet, gait, last)
+        stats.append(copy.copy(core.stats))
+    med = np.median(per, 0)
+    for i in np.argsort(med)[::-1][:count]:
+        st = stats[i]
+        print(f"    tick at t = {ticks[i][0]:.3f} s: {med[i] * 1e3:.2f} ms; "
+              f"{st.qp_solves} QPs ({st.clarabel_solves} re-checked by Clarabel), "
+              f"build {st.build_time_s * 1e3:.2f} ms, solvers {st.qp_time_s * 1e3:.2f} ms")
 
 
 def converged_against_ipopt(this, base, count):
@@ -256,8 +294,10 @@ def converged_against_ipopt(this, base, count):
     print(f"3. Converged search on {len(conv)} single-support tick(s), against Ipopt:")
     line("converged search tick", np.median(conv), np.median(bconv))
     line("Ipopt reference (same ticks)", np.median(ipopt))
+    met = "met" if np.median(ipopt) >= 50 * np.median(conv) else "NOT met"
     print(f"  Ipopt / converged search: x{np.median(ipopt) / np.median(conv):.0f} "
-          f"(baseline x{np.median(ipopt) / np.median(bconv):.0f}); |D1 - Ipopt's D1| "
+          f"(baseline x{np.median(ipopt) / np.median(bconv):.0f}; target >= x50: {met}); "
+          f"|D1 - Ipopt's D1| "
           f"max {max(agree):.4f} s")
 
 
@@ -274,12 +314,15 @@ def growth_and_construction(this, base, pkgs, ticks, args):
             rows = [replay(lambda p=p, m=mpc_n: p.core(*params(p, m)), first)
                     for _ in range(args.repeats)]
             growth[k].append(np.median(np.median(rows, 0)))
-        line(f"N = {N}", growth["this"][-1], growth["baseline"][-1])
+        line(f"N = {N} ({qp_size(this, mpc_n, first)})", growth["this"][-1],
+             growth["baseline"][-1])
     for k in pkgs:
         slope = np.polyfit(np.log(horizons), np.log(growth[k]), 1)[0]
         tail = np.log(growth[k][-1] / growth[k][-2]) / np.log(horizons[-1] / horizons[-2])
+        met = f"; target <= 1.1: {'met' if slope <= 1.1 else 'NOT met'}" \
+            if k == "this" else ""
         print(f"  {k}: fitted log-log exponent {slope:.2f} "
-              f"(N = {horizons[-2]} to {horizons[-1]}: {tail:.2f})")
+              f"(N = {horizons[-2]} to {horizons[-1]}: {tail:.2f}){met}")
 
     # 5. Construction.
     build = {k: [] for k in pkgs}
@@ -290,7 +333,15 @@ def growth_and_construction(this, base, pkgs, ticks, args):
             p.core(b, w, m)
             build[k].append(time.perf_counter() - start)
     print("5. Construction of a planner core (median):")
-    line("BalanceMpcCore(...)", np.median(build["this"]), np.median(build["baseline"]))
+    line("BalanceMpcCore(...)", np.median(build["this"]), np.median(build["baseline"]),
+         target=20e-3)
+
+
+def qp_size(pkg, mpc, ticks) -> str:
+    """The first tick's fixed-timing QP size at horizon `mpc` (variables / rows)."""
+    st, sch = fixed_timing_qps(pkg, ticks[:1], mpc)[0]
+    qp = pkg.core(*params(pkg, mpc)).builder.build(st, sch)
+    return f"{qp.num_variables} / {qp.num_constraints}"
 
 
 if __name__ == "__main__":

@@ -286,7 +286,7 @@ class CondensedQpBuilder:
         key = self._pattern_key(state, schedule)
         pattern = self._patterns.get(key)
         if pattern is None:
-            pattern = _Pattern(self, state, schedule, feet_level=key[-1])
+            pattern = _Pattern(self, state, schedule, *key[-2:])
             if len(self._patterns) >= self.MAX_PATTERNS:
                 del self._patterns[next(iter(self._patterns))]
             self._patterns[key] = pattern
@@ -336,11 +336,12 @@ class _Pattern:
         builder: the builder (body, weights, mpc, swing maps).
         state: a state of the pattern (only its discrete features are read).
         schedule: a schedule of the pattern.
-        feet_level: whether the two measured feet have the same x.
+        left_behind: whether the measured LEFT ankle's x <= the RIGHT one's.
+        feet_level: whether the two measured ankles have the same x.
     """
 
     def __init__(self, builder: CondensedQpBuilder, state: MeasuredState,
-                 schedule: Schedule, feet_level: bool):
+                 schedule: Schedule, left_behind: bool, feet_level: bool):
         b, w, mpc = builder.body, builder.weights, builder.mpc
         steps = schedule.steps
         n, M = schedule.n, len(steps)
@@ -486,26 +487,45 @@ class _Pattern:
             con.add("trunk_locked", "jt", ii, 1.0, s_one, lo=[(0.0, _P_ONE)],
                     hi=[(0.0, _P_ONE)], equality=True)
         # (15) the reach: grounded feet at the intervals' ends, landing feet at
-        # their touch-down.
-        r_node = np.repeat(nodes[:, None], 2, 1)[on_ground]
-        r_col, r_ref = cols[on_ground], cref[on_ground]
+        # their touch-down. On two measured soles the two rows of a node are one, with
+        # the nearer bounds: lo from the foot ahead, hi from the one behind.
+        level = on_ground[:, 1] & (cols[:, 0] < 0) & (cols[:, 1] < 0)
+        ground = on_ground.copy()
+        ground[level, 1] = False
+        both = np.zeros_like(ground)
+        both[level, 0] = True
+        both = both[ground]
+        r_node = np.repeat(nodes[:, None], 2, 1)[ground]
+        r_col, r_lo = cols[ground], cref[ground]
+        r_hi = r_lo.copy()
+        r_lo[both] = _P_FOOT_X + (1 if left_behind else 0)
+        r_hi[both] = _P_FOOT_X + (0 if left_behind else 1)
         td = [(k_, j) for j, k_ in enumerate(schedule.touchdown_node) if k_ >= 1]
         if td:
             r_node = np.concatenate([r_node, [k_ for k_, _ in td]])
             r_col = np.concatenate([r_col, col[[j for _, j in td]]])
-            r_ref = np.concatenate([r_ref, np.full(len(td), _P_ZERO)])
+            r_lo = np.concatenate([r_lo, np.full(len(td), _P_ZERO)])
+            r_hi = np.concatenate([r_hi, np.full(len(td), _P_ZERO)])
         lmax = b.leg_reach_max_m
-        k = con.add("leg_reach", "c", r_node, 1.0, s_one, lo=[(1.0, r_ref), (-lmax, _P_ONE)],
-                    hi=[(1.0, r_ref), (lmax, _P_ONE)])
+        k = con.add("leg_reach", "c", r_node, 1.0, s_one, lo=[(1.0, r_lo), (-lmax, _P_ONE)],
+                    hi=[(1.0, r_hi), (lmax, _P_ONE)])
         has = r_col >= 0
         con.feet(k + np.flatnonzero(has), r_col[has], -1.0, s_one)
-        # (16) the swing-foot acceleration.
+        # (16) the swing-foot acceleration. A point where x'' is zero whatever the
+        # landings and the swing's start (for a swing from rest: lift-off, mid-swing,
+        # touch-down) reads |0| <= amax, never binding: it is not built.
         if S:
             mp, amax = Pm.shape[0], b.swing_acceleration_max_mps2
-            cc = (-1.0, p_peak + np.arange(S * mp))
-            k = con.add("swing_acceleration", "zero", np.zeros(S * mp, int), 1.0, s_one,
+            tol = 1e-9 * np.max(np.abs(Pm))
+            moving = np.array([steps[j].in_progress for j in swing])
+            keep = (np.abs(Pm[:, [0, 3]]).max(1) > tol)[None, :] | (
+                moving[:, None] & (np.abs(Pm[:, 1:3]).max(1) > tol)[None, :])
+            ss, mm = np.nonzero(keep)
+            cc = (-1.0, p_peak + ss * mp + mm)
+            k = con.add("swing_acceleration", "zero", np.zeros(ss.size, int), 1.0, s_one,
                         lo=[cc, (-amax, _P_ONE)], hi=[cc, (amax, _P_ONE)])
-            self._step_feet(con, k, Pm, col[swing], prev[swing], s_pow, _PEAK_POWERS)
+            self._step_feet(con, k, Pm, col[swing], prev[swing], s_pow, _PEAK_POWERS,
+                            ss, mm)
 
         self.mr = res.count
         res_a, con_a = res.arrays(n, n_p), con.arrays(n, n_p)
@@ -565,29 +585,47 @@ class _Pattern:
 
     @staticmethod
     def _step_feet(rows: "_Rows", k: int, gmap: np.ndarray, col: np.ndarray,
-                   prev: np.ndarray, s_pow: int, powers: np.ndarray) -> None:
-        """The landing terms gmap[:, 3] D_s^p3 F_j + gmap[:, 0] D_s^p0 F_prev (none
-        where prev < 0) of the rows from k on, steps * points of them (swing s, point
-        m at row k + s m_points + m)."""
-        s, m = col.size, gmap.shape[0]
-        idx = k + np.arange(s * m).reshape(s, m)
-        sidx = s_pow + _POWERS.size * np.arange(s)[:, None] + np.zeros((1, m), int)
-        rows.feet(idx.ravel(), np.repeat(col, m), np.tile(gmap[:, 3], s),
-                  (sidx + powers[3]).ravel())
-        has = np.flatnonzero(prev >= 0)
-        rows.feet(idx[has].ravel(), np.repeat(prev[has], m), np.tile(gmap[:, 0], has.size),
-                  (sidx[has] + powers[0]).ravel())
+                   prev: np.ndarray, s_pow: int, powers: np.ndarray,
+                   ss: Optional[np.ndarray] = None, mm: Optional[np.ndarray] = None) -> None:
+        """The landing terms gmap[m, 3] D_s^p3 F_j + gmap[m, 0] D_s^p0 F_prev (none
+        where prev < 0) of rows k + i for the pairs (swing ss[i], point mm[i]); all
+        pairs, swing by swing, when not given."""
+        if ss is None or mm is None:
+            ss = np.repeat(np.arange(col.size), gmap.shape[0])
+            mm = np.tile(np.arange(gmap.shape[0]), col.size)
+        idx = k + np.arange(ss.size)
+        sidx = s_pow + _POWERS.size * ss
+        rows.feet(idx, col[ss], gmap[mm, 3], sidx + powers[3])
+        has = prev[ss] >= 0
+        rows.feet(idx[has], prev[ss][has], gmap[mm[has], 0], sidx[has] + powers[0])
+
+
+def _expand(values, sizes) -> np.ndarray:
+    """The concatenation of `values`, each a number repeated to its size in `sizes` or
+    an array of that size."""
+    if not any(isinstance(v, np.ndarray) for v in values):
+        return np.repeat(np.asarray(values, float), sizes)
+    return np.concatenate([v if isinstance(v, np.ndarray) else np.full(s, v)
+                           for v, s in zip(values, sizes)]) if values else np.zeros(0)
+
+
+def _ranges(starts, sizes) -> np.ndarray:
+    """The concatenation of range(start, start + size) over `starts`, `sizes`."""
+    sizes = np.asarray(sizes, int)
+    offsets = np.cumsum(sizes) - sizes
+    return np.repeat(np.asarray(starts, int) - offsets, sizes) + np.arange(sizes.sum())
 
 
 class _Rows:
     """Rows of a pattern being laid out, block by block: a node quantity (a kind of
     `KINDS` at nodes), a weight wcoef s[widx], constant terms [(coef, p index)] (lo;
     for constraints also hi; None: infinite) and landing terms coef s[sidx] at
-    (row, column), each (row, column) at most once."""
+    (row, column), each (row, column) at most once. Numbers or arrays of the block's
+    size, expanded together (`arrays`)."""
 
     def __init__(self):
         self.blocks, self.names, self.count = [], [], 0
-        self.f_rows, self.f_cols, self.f_coef, self.f_sidx = [], [], [], []
+        self.f = ([], [], [], [], [])   # landing terms: rows, size, columns, coef, sidx
 
     def add(self, name, kind, node, wcoef, widx, lo=(), hi=None, equality=False) -> int:
         """A block of rows, one per entry of `node`; returns its first row."""
@@ -601,35 +639,39 @@ class _Rows:
     def feet(self, rows, cols, coef, sidx) -> None:
         """Landing terms coef s[sidx] at (rows, cols)."""
         rows = np.asarray(rows, int).ravel()
-        self.f_rows.append(rows)
-        for out, v in ((self.f_cols, cols), (self.f_coef, coef), (self.f_sidx, sidx)):
-            out.append(np.full(rows.size, v) if np.ndim(v) == 0 else np.asarray(v).ravel())
+        for out, v in zip(self.f, (rows, rows.size, cols, coef, sidx)):
+            out.append(v)
 
     def arrays(self, n: int, n_p: int):
         """(src, wcoef, widx, Llo, Lhi, lo_inf, hi_inf, sense, (feet rows, columns,
         coefficients, scale indices)) of the rows on a grid of n intervals."""
         m = self.count
-        src, widx = np.empty(m, int), np.empty(m, int)
-        wcoef = np.empty(m)
+        kinds, nodes, wcoefs, widxs, los, his, eqs, starts = zip(*self.blocks)
+        sizes = [v.size for v in nodes]
+        src = np.concatenate(nodes) + np.repeat(np.asarray(kinds) * (n + 1), sizes)
+        wcoef = _expand(wcoefs, sizes)
+        widx = _expand(widxs, sizes).astype(int)
         inf = np.zeros((2, m))
-        Lb = np.zeros((2, m, n_p))
         sense = np.zeros(m, dtype=np.int32)
-        for kind, node, wc, wi, lo, hi, eq, k in self.blocks:
-            e = k + node.size
-            src[k:e], wcoef[k:e], widx[k:e] = kind * (n + 1) + node, wc, wi
-            for which, bound in ((0, lo), (1, hi)):
+        terms = ([], [], [], [], [])   # which bound (0 lo, 1 hi), start, size, coef, pidx
+        for which, bounds in ((0, los), (1, his)):
+            for k, size, bound in zip(starts, sizes, bounds):
                 if bound is None:
-                    inf[which, k:e] = np.inf if which else -np.inf
+                    inf[which, k:k + size] = np.inf if which else -np.inf
                     continue
-                Lw = Lb[which]
                 for coef, pidx in bound:
-                    if np.ndim(pidx) == 0:
-                        Lw[k:e, pidx] += coef
-                    else:   # distinct rows: no index repeats within a term
-                        Lw[np.arange(k, e), pidx] += coef
+                    for out, v in zip(terms, (which, k, size, coef, pidx)):
+                        out.append(v)
+        for k, size, eq in zip(starts, sizes, eqs):
             if eq:
-                sense[k:e] = EQUALITY
-        feet = tuple(np.concatenate(v) if v else np.zeros(0, t) for v, t in (
-            (self.f_rows, int), (self.f_cols, int), (self.f_coef, float),
-            (self.f_sidx, int)))
+                sense[k:k + size] = EQUALITY
+        Lb = np.zeros((2, m, n_p))
+        if terms[0]:
+            np.add.at(Lb, (np.repeat(terms[0], terms[2]), _ranges(terms[1], terms[2]),
+                           _expand(terms[4], terms[2]).astype(int)),
+                      _expand(terms[3], terms[2]))
+        rows, fsizes, cols, coef, sidx = self.f
+        feet = (np.concatenate(rows), _expand(cols, fsizes).astype(int),
+                _expand(coef, fsizes), _expand(sidx, fsizes).astype(int)) if rows else \
+            (np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0, int))
         return src, wcoef, widx, Lb[0], Lb[1], inf[0], inf[1], sense, feet

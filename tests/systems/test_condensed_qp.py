@@ -267,3 +267,65 @@ def test_the_exact_cost_check_reads_the_condensed_qp(converged):
     cand = c.solve_schedule(state(0.9), sch)
     cost, x = exact_qp_solution(cand.qp)
     assert x is not None and cost == pytest.approx(cand.cost, rel=1e-7)
+
+
+def test_row_patterns_are_kept_and_filled_per_build(converged):
+    """A schedule's row pattern is laid out once and filled for any grid and state of
+    that pattern: a second duration and another state reuse it (one pattern kept),
+    and the QP so filled is the one a fresh builder lays out anew (to 1e-15
+    relative); a schedule of another pattern (stopping) gets its own."""
+    c = converged
+    b = CondensedQpBuilder(B, CostWeights(alpha3=300.0), MpcParameters())
+    first = c.schedule_for(GaitState(), 0.0, 0.28, 0.3, RIGHT)
+    second = c.schedule_for(GaitState(), 0.0, 0.29, 0.3, RIGHT)
+    assert first.node_times_s.size == second.node_times_s.size
+    b.build(state(0.3, feet=[[0.0, 0, 0], [0.02, 0, 0]]), first)
+    qp = b.build(state(0.9, feet=[[0.01, 0, 0], [0.04, 0, 0]]), second)
+    assert len(b._patterns) == 1
+    fresh = CondensedQpBuilder(B, CostWeights(alpha3=300.0), MpcParameters()).build(
+        qp.state, second)
+    for name in ("H", "f", "A", "l", "u", "R", "r"):
+        a, e = getattr(qp, name), getattr(fresh, name)
+        finite = np.isfinite(e)
+        np.testing.assert_array_equal(np.isfinite(a), finite)
+        np.testing.assert_allclose(a[finite], e[finite], rtol=1e-15, atol=1e-15)
+    b.build(state(0.3), c.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT, False))
+    assert len(b._patterns) == 2
+
+
+def test_no_row_copies_another_or_never_binds(converged):
+    """No constraint row repeats another's coefficients with the other side of the
+    bound (the CoP's rear and front edge on one sole, the reach of two measured
+    soles: one two-sided row each), and no row reads 0 whatever the landings and the
+    state (a swing from rest at lift-off, mid-swing and touch-down): on standing,
+    stepping and swinging QPs."""
+    c = converged
+    swinging = MeasuredState(com=np.array([X0 + 0.05, 0.7, 0.3]), trunk=np.zeros(3),
+                             feet=np.array([[0.0, 0, 0], [0.1, 1.2, 0.5]]),
+                             swing_target_m=0.25)
+    gait = GaitState(swing_foot=RIGHT, liftoff_time_s=0.0, touchdown_time_s=0.3,
+                     target_m=0.25)
+    for s, sch in ((state(0.4), c.schedule_for(GaitState(), 0.0, 1.0, 1.0, None)),
+                   (state(0.9), c.schedule_for(GaitState(), 0.0, 0.3, 0.4, RIGHT)),
+                   (swinging, c.schedule_for(gait, 0.1, 0.2, 0.35, RIGHT))):
+        qp = c.builder.build(s, sch)
+        lower_only = np.isfinite(qp.l) & ~np.isfinite(qp.u)
+        upper_only = ~np.isfinite(qp.l) & np.isfinite(qp.u)
+        for i in np.flatnonzero(lower_only):
+            same = np.all(np.abs(qp.A - qp.A[i]) <= 1e-12, axis=1)
+            assert not np.any(same & upper_only), qp.row_names
+        reach = next((a, e) for name, a, e in qp.row_names if name == "leg_reach")
+        rows = qp.A[reach[0]:reach[1]]
+        assert np.unique(np.round(rows, 12), axis=0).shape[0] == rows.shape[0]
+        zero = np.all(qp.A == 0.0, axis=1)
+        assert not np.any(zero & (qp.l <= 0.0) & (qp.u >= 0.0) & (qp.sense != 5)
+                          & ~np.isin(np.arange(qp.A.shape[0]), _in_progress_rows(qp)))
+
+
+def _in_progress_rows(qp):
+    """Rows of (16) of a swing in progress: their constant (the measured swing foot's
+    velocity and acceleration) may bind, so they stay even where A's row is zero."""
+    if not any(s.in_progress for s in qp.schedule.steps):
+        return np.zeros(0, int)
+    a, e = next((a, e) for name, a, e in qp.row_names if name == "swing_acceleration")
+    return np.arange(a, e)

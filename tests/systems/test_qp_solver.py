@@ -9,6 +9,7 @@ from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParame
 from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
 from balance_mpc.systems.mpc_problem import MeasuredState
 from balance_mpc.systems.plan import RIGHT
+from balance_mpc.systems.planner import qp_solver
 from balance_mpc.systems.planner.qp_solver import DenseQpSolver, solve_clarabel
 
 B = BodyParameters()
@@ -48,7 +49,9 @@ def test_daqp_solutions_are_clarabels(solved):
     """Every QP of a cold and two warm duration searches: daqp's verdict is Clarabel's,
     and a daqp solution has Clarabel's optimal cost to 1e-7 (relative, with Clarabel
     at its default 1e-8 tolerances), meets every constraint to 1e-6 in physical units
-    and is at Clarabel's landings to 1e-4 m."""
+    and is at the landings of Clarabel at 1e-10 tolerances to 1e-6 m. (At its default
+    tolerances Clarabel's landings far in the horizon, where the cost is flat, stray
+    up to 1e-4 m.)"""
     assert len(solved) >= 20
     daqp_solved = 0
     for qp, _, sol in solved:
@@ -60,10 +63,26 @@ def test_daqp_solutions_are_clarabels(solved):
             assert qp.cost(sol.x) == pytest.approx(sol.cost, rel=1e-12)
             assert qp.max_violation(sol.x) <= 1e-6
             feet = qp.layout.foot(np.arange(qp.layout.M))
-            np.testing.assert_allclose(sol.x[feet], ref.x[feet], atol=1e-4)
+            np.testing.assert_allclose(sol.x[feet], tight_clarabel(qp).x[feet], atol=1e-6)
         else:
             assert sol.success == ref.success
     assert daqp_solved >= 20
+
+
+def tight_clarabel(qp):
+    """Clarabel on `qp` at feasibility and gap tolerances of 1e-10."""
+    settings = qp_solver.clarabel.DefaultSettings()
+    settings.verbose = False
+    for name in ("tol_feas", "tol_gap_abs", "tol_gap_rel"):
+        setattr(settings, name, 1e-10)
+    saved = qp_solver._CLARABEL_SETTINGS
+    try:
+        qp_solver._CLARABEL_SETTINGS = settings
+        sol = solve_clarabel(qp)
+    finally:
+        qp_solver._CLARABEL_SETTINGS = saved
+    assert sol.success, sol.status
+    return sol
 
 
 def hopeless_qp():
@@ -103,7 +122,6 @@ def test_clarabel_answers_a_qp_daqp_does_not_finish():
                           feet=np.zeros((2, 3)))
     sch = core.schedule_for(GaitState(), 0.0, 0.3, 0.4, RIGHT)
     qp = core.builder.build(state, sch)
-    from balance_mpc.systems.planner import qp_solver
     saved = dict(qp_solver.DAQP_SETTINGS)
     try:
         qp_solver.DAQP_SETTINGS["iter_limit"] = 1
