@@ -413,90 +413,70 @@ class MpcProblem:
         """The QP for `state` under `schedule` (sparse form: node states are variables).
 
         The constraints and the cost residuals are gathered as (row, column, value)
-        triplets and summed into the data arrays of the layout's fixed pattern; the
-        cost's P = 2 R'R is summed over the pairs of entries of each residual row.
+        triplets and summed into the data arrays of the layout's fixed pattern
+        (`_Rows`); the cost's P = 2 R'R is summed over the pairs of entries of each
+        residual row (`_cost`). One function per concept: the dynamics, the supports,
+        the steps, the cost, the CoP, the trunk, the reach, the swing bound.
         """
-        b, w, mpc = self.body, self.weights, self.mpc
         if self.first_liftoff_waits(state, schedule):
             schedule = with_weight_shift(schedule)
         n, M = schedule.n, len(schedule.steps)
         L = Layout(n, M, self.max_intervals, self.max_steps)
-        nx = L.nx
         # A schedule larger than the padded shape (e.g. Fig 1's steps shorter than
         # min_step_duration_s) gets a layout, and so a workspace, of its own size.
         row_blocks, max_rows, pattern = self.shape(L.n_max, L.M_max)
         dt = schedule.dt
-        T = mpc.period_s
-        kc, kt = cop_coefficients(b)
-        heel, toe = b.heel_from_ankle_m, b.toe_from_ankle_m
-        center = b.sole_center_from_ankle_m
         ix = self._indices(L)
-        nodes, ii = ix["nodes"], ix["ii"]
-        lo_all = np.full(max_rows, -np.inf)
-        hi_all = np.full(max_rows, np.inf)
-        names = []
-        ar, ac, av = [], [], []   # constraint triplets
+        rows = _Rows(row_blocks, max_rows)
+        self._dynamics_rows(rows, ix, state, dt)
+        sup = self._support(schedule, state, L, ix)
+        steps = self._steps(rows, schedule, state, L)
+        P_data, q, const, residual = self._cost(pattern, ix, L, sup, steps, dt)
+        self._cop_rows(rows, ix, L, sup)
+        for j, s in enumerate(schedule.steps):
+            if s.fixed_landing_m is not None:
+                rows.add("landing_fixed", 1, [0], [int(L.foot(j))], 1.0,
+                         s.fixed_landing_m, s.fixed_landing_m)
+        self._trunk_rows(rows, ix, L)
+        self._reach_rows(rows, ix, L, sup, schedule)
+        if steps.swing is not None:
+            self._swing_rows(rows, steps.swing)
+        x_scale = ix["x_scale"].copy()
+        x_scale[ix["jerks"]] = 1.0 / dt.mean() ** 2
+        return Qp(P_data=P_data, q=q, const=const, A_data=rows.a_data(pattern),
+                  l=rows.lo, u=rows.hi, pattern=pattern, schedule=schedule, layout=L,
+                  state=state, row_names=rows.names, x_scale=x_scale, residual=residual)
 
-        def add_rows(name, k, rows, cols, vals, lo, hi):
-            """k rows in their fixed block (unused rows of a block stay free); the
-            entries are (block row, column, value), rows and columns as arrays, vals an
-            array or one value for all."""
-            start, size = row_blocks[name]
-            if k > size:
-                raise AssertionError(f"{name}: {k} rows, block holds {size}")
-            rows = np.asarray(rows)
-            ar.append(start + rows)
-            ac.append(np.asarray(cols))
-            av.append(np.full(rows.size, vals) if np.ndim(vals) == 0 else vals)
-            lo_all[start:start + k] = lo
-            hi_all[start:start + k] = hi
-            names.append((name, start, start + k))
-
-        # Initial state and dynamics: X_{i+1} = A(dt_i) X_i + B(dt_i) u_i, per axis.
+    @staticmethod
+    def _dynamics_rows(rows: "_Rows", ix: dict, state: MeasuredState,
+                       dt: np.ndarray) -> None:
+        """The initial state and the dynamics X_{i+1} = A(dt_i) X_i + B(dt_i) u_i, per
+        axis (rows 6 i + 3 axis + (0, 1, 2) for interval i, A and B of `transition`)."""
         x0 = np.concatenate([np.asarray(state.com, float), np.asarray(state.trunk, float)])
-        add_rows("initial_state", 6, np.arange(6), np.arange(6), 1.0, x0, x0)
-        # Rows 6i + 3 axis + (0, 1, 2) hold, for interval i (all intervals at once):
-        # X_{i+1} - A(dt_i) X_i - B(dt_i) u_i = 0, A and B of `transition`.
-        add_rows("dynamics", 6 * n, ix["dyn_rows"], ix["dyn_cols"],
-                 self._dynamics_values(dt), 0.0, 0.0)
+        rows.add("initial_state", 6, np.arange(6), np.arange(6), 1.0, x0, x0)
+        rows.add("dynamics", 6 * dt.size, ix["dyn_rows"], ix["dyn_cols"],
+                 MpcProblem._dynamics_values(dt), 0.0, 0.0)
 
-        # The CoP (8) at nodes 1..n, z = c - kc c'' - kt theta'', and the support of
-        # the interval ending there: rear and front edges, and its centre.
-        z_cols = ix["z_cols"]
-        z_vals = np.array([1.0, -kc, -kt])
+    def _support(self, schedule: Schedule, state: MeasuredState, L: "Layout",
+                 ix: dict) -> "_Support":
+        """The support of each interval (`supports`): its edges, the feet on the
+        ground and their weight in its centre, and the feet to keep in order."""
+        ii = ix["ii"]
         cols, consts, single, rear, front = self.supports(schedule, state, L)
-        rear_col, rear_c = cols[ii, rear], consts[ii, rear]
-        front_col, front_c = cols[ii, front], consts[ii, front]
         # Feet on the ground, per interval: both slots in double support, slot 0 alone
         # in single support; with their weight in the support's centre.
-        on_ground = np.stack([np.ones(n, bool), ~single], 1)
+        on_ground = np.stack([np.ones(ii.size, bool), ~single], 1)
         share = np.where(on_ground, 1.0 / on_ground.sum(1, keepdims=True), 0.0)
-        s_mid = np.sum(share * (consts + center), 1)
-        ordering = None          # (front column/const, rear column/const) to keep sorted
-        after_step = ~single & ((cols[:, 0] >= 0) | (cols[:, 1] >= 0))
-        if np.any(after_step):
-            i = int(np.flatnonzero(after_step)[-1])
-            ordering = ((int(front_col[i]), float(front_c[i])),
-                        (int(rear_col[i]), float(rear_c[i])))
+        return _Support(cols, consts, single, cols[ii, rear], consts[ii, rear],
+                        cols[ii, front], consts[ii, front], on_ground, share,
+                        np.sum(share * (consts + self.body.sole_center_from_ankle_m), 1))
 
-        # ---- Cost residuals ------------------------------------------------------------
-        # Rows of one entry (a weight on one variable), and rows of up to five entries
-        # (padded with zero weights on the row's first column).
-        wq = np.sqrt(dt / T)
-        s_cols = ix["single_cols"]
-        s_vals = np.concatenate([wq / w.alpha1, wq / w.alpha2, wq / w.alpha4,
-                                 wq / w.alpha5,
-                                 np.full(ix["unused"].size, _PADDING_REGULARISATION)])
-        z6 = wq / w.alpha6
-        m_cols = [np.concatenate([z_cols, np.where(cols >= 0, cols, z_cols[:, :1])], 1)]
-        m_vals = [np.concatenate([z6[:, None] * z_vals,
-                                  np.where(cols >= 0, -z6[:, None] * share, 0.0)], 1)]
-        m_r0 = [-z6 * s_mid]
-
-        # Swing feet: the step-length regularisation, the cost over each whole swing,
-        # and the bound (16). Per step: its column, its previous step's (or -1), the
-        # swing's start p0, v0, a0 (the previous step's landing enters through its
-        # column) and the duration D.
+    def _steps(self, rows: "_Rows", schedule: Schedule, state: MeasuredState,
+               L: "Layout") -> "_Steps":
+        """Per step: its column, its previous step's (or -1), the swing's start p0, v0,
+        a0 (the previous step's landing enters through its column) and the duration
+        D; the frozen landing's row; and the swings with a cost and a bound (16)."""
+        w = self.weights
         steps = []
         swings = []       # indices into steps of the swings with a cost and a bound
         for j, s in enumerate(schedule.steps):
@@ -516,49 +496,64 @@ class MpcProblem:
             if s.in_progress and D < LANDING_FREEZE_S + 1e-9:
                 target = state.swing_target_m if state.swing_target_m is not None \
                     else float(state.feet[s.foot, 0])
-                add_rows("landing_frozen", 1, [0], [col], 1.0, target, target)
+                rows.add("landing_frozen", 1, [0], [col], 1.0, target, target)
             elif w.alpha3 is not None:
                 swings.append(j)
+        if not steps:
+            return _Steps(None, None)
+        arrays = tuple(np.array(x) for x in zip(*steps))
+        if not swings:
+            return _Steps(arrays, None)
+        sw = np.array(swings)
+        s_col, s_prev, s_p0c, s_v0, s_a0, s_D = (x[sw] for x in arrays)
+        Dc = s_D[:, None, None]
+        g = self._peak_map_1s * np.concatenate(
+            [Dc ** -2, Dc ** -1, np.ones_like(Dc), Dc ** -2], 2)
+        bound = (s_col, s_prev, g[:, :, 0], g[:, :, 3],
+                 g[:, :, 0] * s_p0c[:, None] + g[:, :, 1] * s_v0[:, None]
+                 + g[:, :, 2] * s_a0[:, None])
+        return _Steps(arrays, bound, sw)
 
-        def step_rows(col, prev, v_col, v_prev):
-            """Residual rows (k per step) over each step's column and its previous
-            step's, padded to five entries: (cols, vals) of shape (steps * k, 5)."""
-            k = v_col.shape[1]
-            c = np.repeat(col[:, None], 5, 1)
-            c[:, 1] = np.where(prev >= 0, prev, col)
-            c = np.repeat(c, k, 0)
-            v = np.zeros((c.shape[0], 5))
-            v[:, 0] = v_col.ravel()
-            v[:, 1] = np.where(prev >= 0, 1.0, 0.0).repeat(k) * v_prev.ravel()
-            return c, v
+    def _cost(self, pattern: QpPattern, ix: dict, L: "Layout", sup: "_Support",
+              steps: "_Steps", dt: np.ndarray):
+        """The cost (21) as residuals: (P_data, q, const, residual), P = 2 R'R.
 
-        if steps:
-            s_col, s_prev, s_p0c, s_v0, s_a0, s_D = (np.array(x) for x in zip(*steps))
-            # Step-length regularisation (tiny): keeps F-bar unique without alpha3.
-            eps = np.full((len(steps), 1), _FOOT_REGULARISATION)
-            c, v = step_rows(s_col, s_prev, eps, -eps)
+        Rows of one entry (a weight on one variable), and rows of up to five entries
+        (padded with zero weights on the row's first column): the CoP from the
+        support's centre, the step lengths (tiny: keeps F-bar unique without alpha3)
+        and the cost over each whole swing."""
+        w, T = self.weights, self.mpc.period_s
+        kc, kt = cop_coefficients(self.body)
+        wq = np.sqrt(dt / T)
+        s_cols = ix["single_cols"]
+        s_vals = np.concatenate([wq / w.alpha1, wq / w.alpha2, wq / w.alpha4,
+                                 wq / w.alpha5,
+                                 np.full(ix["unused"].size, _PADDING_REGULARISATION)])
+        z6 = wq / w.alpha6
+        z_cols, cols = ix["z_cols"], sup.cols
+        m_cols = [np.concatenate([z_cols, np.where(cols >= 0, cols, z_cols[:, :1])], 1)]
+        m_vals = [np.concatenate([z6[:, None] * np.array([1.0, -kc, -kt]),
+                                  np.where(cols >= 0, -z6[:, None] * sup.share, 0.0)], 1)]
+        m_r0 = [-z6 * sup.s_mid]
+        if steps.arrays is not None:
+            s_col, s_prev, s_p0c, s_v0, s_a0, s_D = steps.arrays
+            eps = np.full((s_col.size, 1), _FOOT_REGULARISATION)
+            c, v = _step_rows(s_col, s_prev, eps, -eps)
             m_cols.append(c)
             m_vals.append(v)
             m_r0.append(-_FOOT_REGULARISATION * s_p0c)
-            if swings:
-                sw = np.array(swings)
+            if steps.swings is not None:
+                sw = steps.swings
                 s_col, s_prev, s_p0c = s_col[sw], s_prev[sw], s_p0c[sw]
-                s_v0, s_a0, s_D = s_v0[sw], s_a0[sw], s_D[sw]
-                Dc = s_D[:, None, None]
+                s_v0, s_a0, Dc = s_v0[sw], s_a0[sw], s_D[sw][:, None, None]
                 g = self._energy_map_1s * np.concatenate(
                     [Dc ** -1.5, Dc ** -0.5, Dc ** 0.5, Dc ** -1.5], 2)
                 scale = 1.0 / (w.alpha3 * np.sqrt(T))
-                c, v = step_rows(s_col, s_prev, scale * g[:, :, 3], scale * g[:, :, 0])
+                c, v = _step_rows(s_col, s_prev, scale * g[:, :, 3], scale * g[:, :, 0])
                 m_cols.append(c)
                 m_vals.append(v)
                 m_r0.append((scale * (g[:, :, 0] * s_p0c[:, None] + g[:, :, 1] * s_v0[:, None]
                                       + g[:, :, 2] * s_a0[:, None])).ravel())
-                g = self._peak_map_1s * np.concatenate(
-                    [Dc ** -2, Dc ** -1, np.ones_like(Dc), Dc ** -2], 2)
-                swing_bound = (s_col, s_prev, g[:, :, 0], g[:, :, 3],
-                               g[:, :, 0] * s_p0c[:, None] + g[:, :, 1] * s_v0[:, None]
-                               + g[:, :, 2] * s_a0[:, None])
-
         mc, mv = np.concatenate(m_cols), np.concatenate(m_vals)
         mr0 = np.concatenate(m_r0)
         # P = 2 R'R: one-entry rows fill the diagonal; the others every pair (k, l) of
@@ -572,72 +567,90 @@ class MpcProblem:
                                 np.concatenate([2.0 * s_vals ** 2, vv[upper]]))
         # q = 2 R'r0 (the one-entry rows have r0 = 0), const = |r0|^2.
         q = np.bincount(mc.ravel(), weights=(2.0 * mv * mr0[:, None]).ravel(),
-                        minlength=nx)
-        const = float(mr0 @ mr0)
+                        minlength=L.nx)
         n_s = s_cols.size
         residual = (np.concatenate([np.arange(n_s),
                                     n_s + np.repeat(np.arange(mr0.size), 5)]),
                     np.concatenate([s_cols, mc.ravel()]),
                     np.concatenate([s_vals, mv.ravel()]),
                     np.concatenate([np.zeros(n_s), mr0]))
+        return P_data, q, float(mr0 @ mr0), residual
 
-        # ---- Constraints ---------------------------------------------------------------
-        # (17) CoP in the support polygon: Z - rear >= heel, Z - front <= toe.
-        for name, edge, lo, hi in (("cop_rear", rear_col, rear_c + heel, np.inf),
-                                   ("cop_front", front_col, -np.inf, front_c + toe)):
+    def _cop_rows(self, rows: "_Rows", ix: dict, L: "Layout", sup: "_Support") -> None:
+        """(17) the CoP (8), z = c - kc c'' - kt theta'', in the support polygon at the
+        intervals' ends (Z - rear >= heel, Z - front <= toe) and at their starts where
+        the support changes; and the feet kept in order after a last step.
+
+        At a start where the support changes, each node lies in the supports of both
+        intervals it joins (their intersection), so that a foot lifting off at a node
+        carries no CoP there. The first interval's start is the measured CoP, which no
+        row can move (`first_liftoff_waits` keeps a step from lifting a loaded foot
+        there). A foot-to-foot transfer at a node (a swing landing as the next lifts
+        off, with no double support between) has no common support: there the CoP is
+        constrained at the ends of intervals only, as in the paper. A start row whose
+        edge is the last interval's would repeat that interval's end row (a duplicate,
+        which OSQP's polishing does not survive), and is left out.
+        """
+        b = self.body
+        kc, kt = cop_coefficients(b)
+        heel, toe = b.heel_from_ankle_m, b.toe_from_ankle_m
+        ii, z_cols, z_rows = ix["ii"], ix["z_cols"], ix["z_rows"]
+        n = ii.size
+        z_vals = np.array([1.0, -kc, -kt])
+        cols, consts, single = sup.cols, sup.consts, sup.single
+        for name, edge, lo, hi in (("cop_rear", sup.rear_col, sup.rear_c + heel, np.inf),
+                                   ("cop_front", sup.front_col, -np.inf,
+                                    sup.front_c + toe)):
             has = edge >= 0
-            add_rows(name, n, np.concatenate([ix["z_rows"], ii[has]]),
+            rows.add(name, n, np.concatenate([z_rows, ii[has]]),
                      np.concatenate([z_cols.ravel(), edge[has]]),
                      np.concatenate([np.tile(z_vals, n), -np.ones(int(has.sum()))]),
                      lo, hi)
-        # ... and at its start, where the support changes: each node then lies in the
-        # supports of both intervals it joins (their intersection), so that a foot
-        # lifting off at a node carries no CoP there. The first interval's start is
-        # the measured CoP, which no row can move (`first_liftoff_waits` keeps a step
-        # from lifting a loaded foot there). A foot-to-foot transfer at a node (a
-        # swing landing as the next lifts off, with no double support between) has no
-        # common support: there the CoP is constrained at the ends of intervals only,
-        # as in the paper. A start row whose edge is the last interval's would repeat
-        # that interval's end row (a duplicate, which OSQP's polishing does not
-        # survive), and is left out.
         transfer = np.zeros(n, bool)   # interval i starts with a transfer
         transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
                                                    | (consts[1:, 0] != consts[:-1, 0]))
-        z_rows = ix["z_rows"]
         z_start_cols = L.state(np.repeat(ii, 3), np.tile([0, 2, 5], n))
         for name, edge, edge_c, lo, hi in (
-                ("cop_rear_start", rear_col, rear_c, rear_c + heel, np.inf),
-                ("cop_front_start", front_col, front_c, -np.inf, front_c + toe)):
+                ("cop_rear_start", sup.rear_col, sup.rear_c, sup.rear_c + heel, np.inf),
+                ("cop_front_start", sup.front_col, sup.front_c, -np.inf,
+                 sup.front_c + toe)):
             free = transfer.copy()
             free[1:] |= (edge[1:] == edge[:-1]) & (edge_c[1:] == edge_c[:-1])
             free[0] = True
             keep = ~free[z_rows]
             has = (edge >= 0) & ~free
-            add_rows(name, n, np.concatenate([z_rows[keep], ii[has]]),
+            rows.add(name, n, np.concatenate([z_rows[keep], ii[has]]),
                      np.concatenate([z_start_cols[keep], edge[has]]),
                      np.concatenate([np.tile(z_vals, n)[keep], -np.ones(int(has.sum()))]),
                      np.where(free, -np.inf, lo), np.where(free, np.inf, hi))
-        if ordering is not None:
-            (fcol, fc), (rcol, rc_) = ordering
+        after_step = ~single & ((cols[:, 0] >= 0) | (cols[:, 1] >= 0))
+        if np.any(after_step):
+            i = int(np.flatnonzero(after_step)[-1])
+            (fcol, fc), (rcol, rc_) = ((int(sup.front_col[i]), float(sup.front_c[i])),
+                                       (int(sup.rear_col[i]), float(sup.rear_c[i])))
             entries = [(c_, v_) for c_, v_ in ((fcol, 1.0), (rcol, -1.0)) if c_ >= 0]
-            add_rows("feet_order", 1, np.zeros(len(entries), int),
+            rows.add("feet_order", 1, np.zeros(len(entries), int),
                      [c_ for c_, _ in entries], np.array([v_ for _, v_ in entries]),
                      rc_ - fc, np.inf)
-        for j, s in enumerate(schedule.steps):
-            if s.fixed_landing_m is not None:
-                add_rows("landing_fixed", 1, [0], [int(L.foot(j))], 1.0,
-                         s.fixed_landing_m, s.fixed_landing_m)
-        # (13), (14) trunk.
-        if mpc.hip_strategy:
-            add_rows("trunk_angle", n, ii, L.state(nodes, 3), 1.0, b.theta_min_rad,
+
+    def _trunk_rows(self, rows: "_Rows", ix: dict, L: "Layout") -> None:
+        """(13) and (14) the trunk's angle and hip torque, or a locked trunk."""
+        b, ii, nodes = self.body, ix["ii"], ix["nodes"]
+        n = ii.size
+        if self.mpc.hip_strategy:
+            rows.add("trunk_angle", n, ii, L.state(nodes, 3), 1.0, b.theta_min_rad,
                      b.theta_max_rad)
-            add_rows("hip_torque", n, ii, L.state(nodes, 5), b.trunk_inertia_kgm2,
+            rows.add("hip_torque", n, ii, L.state(nodes, 5), b.trunk_inertia_kgm2,
                      -b.hip_torque_max_Nm, b.hip_torque_max_Nm)
         else:
-            add_rows("trunk_locked", n, ii, L.jerk(ii, 1), 1.0, 0.0, 0.0)
-        # (15) leg reach, for feet on the ground and for landing feet at touch-down.
-        r_node = [np.repeat(nodes[:, None], 2, 1)[on_ground]]
-        r_col, r_c = [cols[on_ground]], [consts[on_ground]]
+            rows.add("trunk_locked", n, ii, L.jerk(ii, 1), 1.0, 0.0, 0.0)
+
+    def _reach_rows(self, rows: "_Rows", ix: dict, L: "Layout", sup: "_Support",
+                    schedule: Schedule) -> None:
+        """(15) the leg reach, for feet on the ground and for landing feet at their
+        touch-down."""
+        r_node = [np.repeat(ix["nodes"][:, None], 2, 1)[sup.on_ground]]
+        r_col, r_c = [sup.cols[sup.on_ground]], [sup.consts[sup.on_ground]]
         for j, k in enumerate(schedule.touchdown_node):
             if k >= 1:
                 r_node.append([k])
@@ -647,26 +660,101 @@ class MpcProblem:
         rc = np.concatenate(r_c)
         k = reach_nodes.size
         has = reach_cols >= 0
-        lmax = b.leg_reach_max_m
-        add_rows("leg_reach", k, np.concatenate([np.arange(k), np.flatnonzero(has)]),
+        lmax = self.body.leg_reach_max_m
+        rows.add("leg_reach", k, np.concatenate([np.arange(k), np.flatnonzero(has)]),
                  np.concatenate([L.state(reach_nodes, 0), reach_cols[has]]),
                  np.concatenate([np.ones(k), -np.ones(int(has.sum()))]),
                  rc - lmax, rc + lmax)
-        # (16) swing-foot acceleration.
-        if swings:
-            amax = b.swing_acceleration_max_mps2
-            s_col, s_prev, g0, g3, cc = swing_bound
-            nf = g0.shape[1]
-            rows = np.arange(s_col.size * nf)
-            has = np.repeat(s_prev >= 0, nf)
-            cc = cc.ravel()
-            add_rows("swing_acceleration", cc.size, np.concatenate([rows, rows[has]]),
-                     np.concatenate([np.repeat(s_col, nf), np.repeat(s_prev, nf)[has]]),
-                     np.concatenate([g3.ravel(), g0.ravel()[has]]), -amax - cc, amax - cc)
 
-        A_data = pattern.a_data(np.concatenate(ar), np.concatenate(ac), np.concatenate(av))
-        x_scale = ix["x_scale"].copy()
-        x_scale[ix["jerks"]] = 1.0 / dt.mean() ** 2
-        return Qp(P_data=P_data, q=q, const=const, A_data=A_data, l=lo_all, u=hi_all,
-                  pattern=pattern, schedule=schedule, layout=L, state=state,
-                  row_names=names, x_scale=x_scale, residual=residual)
+    def _swing_rows(self, rows: "_Rows", bound: tuple) -> None:
+        """(16) the swing-foot acceleration at PEAK_FRACTIONS of each swing."""
+        amax = self.body.swing_acceleration_max_mps2
+        s_col, s_prev, g0, g3, cc = bound
+        nf = g0.shape[1]
+        r = np.arange(s_col.size * nf)
+        has = np.repeat(s_prev >= 0, nf)
+        cc = cc.ravel()
+        rows.add("swing_acceleration", cc.size, np.concatenate([r, r[has]]),
+                 np.concatenate([np.repeat(s_col, nf), np.repeat(s_prev, nf)[has]]),
+                 np.concatenate([g3.ravel(), g0.ravel()[has]]), -amax - cc, amax - cc)
+
+
+@dataclass
+class _Support:
+    """The supports of a schedule's intervals (`supports`, `MpcProblem._support`):
+    columns and constants of the feet (n, 2), single support, the rear and front
+    edges' columns and constants, the feet on the ground, their share of the
+    support's centre and that centre s_mid (m)."""
+
+    cols: np.ndarray
+    consts: np.ndarray
+    single: np.ndarray
+    rear_col: np.ndarray
+    rear_c: np.ndarray
+    front_col: np.ndarray
+    front_c: np.ndarray
+    on_ground: np.ndarray
+    share: np.ndarray
+    s_mid: np.ndarray
+
+
+@dataclass
+class _Steps:
+    """The steps of a schedule (`MpcProblem._steps`): (column, previous column, p0,
+    v0, a0, D) arrays or None without steps; the swing bound's (column, previous
+    column, maps of p0 and of the landing, free acceleration) or None; the indices of
+    the swings with a cost."""
+
+    arrays: Optional[tuple]
+    swing: Optional[tuple]
+    swings: Optional[np.ndarray] = None
+
+
+class _Rows:
+    """The constraint rows of one QP in their layout's fixed blocks: (row, column,
+    value) triplets and the bounds; unused rows of a block stay free.
+
+    Args:
+        blocks: {name: (first row, size)} (`MpcProblem.row_layout`).
+        count: the layout's row count.
+    """
+
+    def __init__(self, blocks: dict, count: int):
+        self.blocks = blocks
+        self.lo, self.hi = np.full(count, -np.inf), np.full(count, np.inf)
+        self.names: list = []
+        self.ar: list = []
+        self.ac: list = []
+        self.av: list = []
+
+    def add(self, name, k, rows, cols, vals, lo, hi) -> None:
+        """k rows in their block; the entries are (block row, column, value), rows and
+        columns as arrays, vals an array or one value for all."""
+        start, size = self.blocks[name]
+        if k > size:
+            raise AssertionError(f"{name}: {k} rows, block holds {size}")
+        rows = np.asarray(rows)
+        self.ar.append(start + rows)
+        self.ac.append(np.asarray(cols))
+        self.av.append(np.full(rows.size, vals) if np.ndim(vals) == 0 else vals)
+        self.lo[start:start + k] = lo
+        self.hi[start:start + k] = hi
+        self.names.append((name, start, start + k))
+
+    def a_data(self, pattern: QpPattern) -> np.ndarray:
+        """A's data over `pattern`."""
+        return pattern.a_data(np.concatenate(self.ar), np.concatenate(self.ac),
+                              np.concatenate(self.av))
+
+
+def _step_rows(col, prev, v_col, v_prev):
+    """Residual rows (k per step) over each step's column and its previous step's,
+    padded to five entries: (cols, vals) of shape (steps * k, 5)."""
+    k = v_col.shape[1]
+    c = np.repeat(col[:, None], 5, 1)
+    c[:, 1] = np.where(prev >= 0, prev, col)
+    c = np.repeat(c, k, 0)
+    v = np.zeros((c.shape[0], 5))
+    v[:, 0] = v_col.ravel()
+    v[:, 1] = np.where(prev >= 0, 1.0, 0.0).repeat(k) * v_prev.ravel()
+    return c, v
