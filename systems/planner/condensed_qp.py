@@ -611,13 +611,19 @@ class _Pattern:
         rows.feet(idx[has], prev[ss][has], gmap[mm[has], 0], sidx[has] + powers[0])
 
 
-def _expand(values, sizes) -> np.ndarray:
+def _expand(values, sizes, dtype=float) -> np.ndarray:
     """The concatenation of `values`, each a number repeated to its size in `sizes` or
     an array of that size."""
-    if not any(isinstance(v, np.ndarray) for v in values):
-        return np.repeat(np.asarray(values, float), sizes)
-    return np.concatenate([v if isinstance(v, np.ndarray) else np.full(s, v)
-                           for v, s in zip(values, sizes)]) if values else np.zeros(0)
+    arrays = [isinstance(v, np.ndarray) for v in values]
+    out = np.repeat(np.array([0 if a else v for v, a in zip(values, arrays)], dtype),
+                    sizes)
+    if any(arrays):
+        start = 0
+        for v, a, size in zip(values, arrays, sizes):
+            if a:
+                out[start:start + size] = v
+            start += size
+    return out
 
 
 def _ranges(starts, sizes) -> np.ndarray:
@@ -661,7 +667,7 @@ class _Rows:
         sizes = [v.size for v in nodes]
         src = np.concatenate(nodes) + np.repeat(np.asarray(kinds) * (n + 1), sizes)
         wcoef = _expand(wcoefs, sizes)
-        widx = _expand(widxs, sizes).astype(int)
+        widx = _expand(widxs, sizes, int)
         inf = np.zeros((2, m))
         sense = np.zeros(m, dtype=np.int32)
         terms = ([], [], [], [], [])   # which bound (0 lo, 1 hi), start, size, coef, pidx
@@ -679,10 +685,10 @@ class _Rows:
         Lb = np.zeros((2, m, n_p))
         if terms[0]:
             np.add.at(Lb, (np.repeat(terms[0], terms[2]), _ranges(terms[1], terms[2]),
-                           _expand(terms[4], terms[2]).astype(int)),
+                           _expand(terms[4], terms[2], int)),
                       _expand(terms[3], terms[2]))
         rows, fsizes, cols, coef, sidx = self.f
-        feet = (np.concatenate(rows), _expand(cols, fsizes).astype(int),
-                _expand(coef, fsizes), _expand(sidx, fsizes).astype(int)) if rows else \
+        feet = (np.concatenate(rows), _expand(cols, fsizes, int),
+                _expand(coef, fsizes), _expand(sidx, fsizes, int)) if rows else \
             (np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0, int))
         return src, wcoef, widx, Lb[0], Lb[1], inf[0], inf[1], sense, feet
