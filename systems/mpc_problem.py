@@ -140,6 +140,9 @@ class Qp:
         row_names: a label per constraint row group, [(name, start, stop)].
         x_scale: typical magnitudes of the variables, for the solver: jerks ~ 1 / T^2.
         residual: (rows, cols, values, r0) of the residual form, cost = |R x + r0|^2.
+        support: (rear column, rear offset, front column, front offset) (n,) each: the
+            CoP's support on each interval is x[column] plus the offset, the sole's
+            heel and toe included (a measured foot's column is nx, read as 0).
     """
 
     P_data: np.ndarray
@@ -155,6 +158,7 @@ class Qp:
     row_names: list
     x_scale: np.ndarray
     residual: tuple
+    support: tuple
 
     @functools.cached_property
     def P_csc(self) -> sp.csc_matrix:
@@ -184,6 +188,26 @@ class Qp:
     @property
     def r0(self) -> np.ndarray:
         return self.residual[3]
+
+    def exact_csc(self):
+        """(P's upper triangle, A) as CSC matrices of this schedule's own entries (the
+        layout's pattern without the entries this schedule leaves zero): a sparse
+        solver's factorisation then grows with the horizon, not with its square."""
+        P, A = self.P_csc.copy(), self.A_csc.copy()
+        P.eliminate_zeros()
+        A.eliminate_zeros()
+        return P, A
+
+    def jerks(self, x: np.ndarray):
+        """(CoM jerks, trunk jerks) (n,) each (m/s^3, rad/s^3)."""
+        i = np.arange(self.schedule.n)
+        return x[self.layout.jerk(i, 0)], x[self.layout.jerk(i, 1)]
+
+    def support_bounds(self, x: np.ndarray):
+        """(rear, front) (n,) edges of the CoP's support on each interval at x (m)."""
+        rc, ro, fc, fo = self.support
+        xx = np.append(x, 0.0)   # column nx reads the 0 appended
+        return xx[rc] + ro, xx[fc] + fo
 
     @property
     def num_variables(self) -> int:
@@ -345,7 +369,8 @@ class MpcProblem:
             R[i, L.state(i + 1, np.array([0, 2, 5]))] = True
             R[i, feet] = True
         R[n, feet] = True
-        P = (R.T.astype(int) @ R.astype(int)) > 0
+        Rs = sp.csr_matrix(R.astype(float))   # R'R's pattern, by a sparse product
+        P = (Rs.T @ Rs).toarray() > 0
         P[np.diag_indices(L.nx)] = True
         return np.triu(P), A
 
@@ -443,9 +468,15 @@ class MpcProblem:
             self._swing_rows(rows, steps.swing)
         x_scale = ix["x_scale"].copy()
         x_scale[ix["jerks"]] = 1.0 / dt.mean() ** 2
+        b = self.body
+        support = (np.where(sup.rear_col >= 0, sup.rear_col, L.nx),
+                   sup.rear_c + b.heel_from_ankle_m,
+                   np.where(sup.front_col >= 0, sup.front_col, L.nx),
+                   sup.front_c + b.toe_from_ankle_m)
         return Qp(P_data=P_data, q=q, const=const, A_data=rows.a_data(pattern),
                   l=rows.lo, u=rows.hi, pattern=pattern, schedule=schedule, layout=L,
-                  state=state, row_names=rows.names, x_scale=x_scale, residual=residual)
+                  state=state, row_names=rows.names, x_scale=x_scale, residual=residual,
+                  support=support)
 
     @staticmethod
     def _dynamics_rows(rows: "_Rows", ix: dict, state: MeasuredState,

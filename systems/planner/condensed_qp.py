@@ -38,6 +38,7 @@ import scipy.sparse as sp
 from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients, node_maps
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
+from balance_mpc.systems.mpc_problem import MpcProblem, Qp
 from balance_mpc.systems.mpc_schedule import Schedule, with_weight_shift
 from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S, MeasuredState,
                                                   first_liftoff_waits, stance_foot_of,
@@ -245,6 +246,11 @@ class CondensedQpBuilder:
     """Grids whose maps are kept; the oldest goes first beyond this."""
     MAX_PATTERNS = 256
     """Row patterns kept; the oldest goes first beyond this."""
+    SPARSE_ABOVE_INTERVALS = 120
+    """Schedules of more intervals are built in the sparse form (`mpc_problem.Qp`):
+    the condensed QP's build and daqp's solve grow as n^2 to n^3, Clarabel on the
+    sparse form about linearly, and they cross near n = 100 to 120 (see
+    benchmarks/README.md, "Planner tick")."""
 
     def __init__(self, body: BodyParameters, weights: CostWeights, mpc: MpcParameters):
         self.body, self.weights, self.mpc = body, weights, mpc
@@ -254,6 +260,7 @@ class CondensedQpBuilder:
         self._energy_map_1s = quintic.acceleration_energy_map(1.0)
         self._grids: dict = {}
         self._patterns: dict = {}
+        self._sparse: Optional[MpcProblem] = None
 
     def grid_maps(self, node_times_s: np.ndarray, dt: Optional[np.ndarray] = None
                   ) -> GridMaps:
@@ -268,8 +275,11 @@ class CondensedQpBuilder:
             self._grids[key] = found
         return found
 
-    def build(self, state: MeasuredState, schedule: Schedule) -> CondensedQp:
-        """The condensed QP for `state` under `schedule`.
+    def build(self, state: MeasuredState, schedule: Schedule) -> "CondensedQp | Qp":
+        """The QP for `state` under `schedule`: condensed, or for a schedule of more
+        than `SPARSE_ABOVE_INTERVALS` intervals the sparse form (`MpcProblem.build`:
+        the same QP with the node states as variables, the same `schedule`, `state`,
+        `layout.foot`, `jerks`, `support_bounds`, `cost` and `max_violation`).
 
         Each residual of the cost and each constraint row is a weight times a node
         quantity of the grid (a row of `GridMaps.W`, over the jerks and the state)
@@ -281,6 +291,10 @@ class CondensedQpBuilder:
         A step from double support whose foot still carries the CoP gets a weight
         shift (`with_weight_shift`): the QP, and so the plan, carries that schedule.
         """
+        if schedule.n > self.SPARSE_ABOVE_INTERVALS:
+            if self._sparse is None:
+                self._sparse = MpcProblem(self.body, self.weights, self.mpc)
+            return self._sparse.build(state, schedule)
         if first_liftoff_waits(self.body, state, schedule):
             schedule = with_weight_shift(schedule)
         key = self._pattern_key(state, schedule)

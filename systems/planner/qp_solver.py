@@ -1,4 +1,5 @@
-"""Solving the planner's condensed QPs: daqp, with Clarabel as the second opinion.
+"""Solving the planner's QPs: daqp on the condensed QP with Clarabel as the second
+opinion, and for long horizons Clarabel on the sparse QP with OSQP as the second.
 
 daqp (a dual active-set method for dense QPs) solves each `CondensedQp` exactly on its
 active set: the answer meets every constraint to daqp's primal tolerance (1e-6 here,
@@ -14,6 +15,12 @@ called directly on the same dense QP) solves it; a Clarabel solution is taken as
 answer. Under the planner's budget of QP solves per tick a Clarabel solve counts
 `CLARABEL_QP_COST` and may be left for later (`recheck`): a daqp failure is then a
 failure, never a solution.
+
+A long horizon's QP comes in its sparse form (`CondensedQpBuilder.build` chooses by
+size; `mpc_problem.Qp`, node states as variables): Clarabel solves it on the
+schedule's own entries (`Qp.exact_csc`), whose factorisation grows linearly with the
+horizon where the condensed QP's grows as its cube, and OSQP is the second opinion on
+its failures, with the same rules and the same budget.
 """
 
 from __future__ import annotations
@@ -21,15 +28,19 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Optional
+from typing import Optional, Union
 
 import clarabel
 import daqp
 import numpy as np
+import osqp
 import scipy.sparse as sp
 
 from balance_mpc.models.parameters import CLARABEL_QP_COST
+from balance_mpc.systems.mpc_problem import Qp
 from balance_mpc.systems.planner.condensed_qp import EQUALITY, CondensedQp
+
+PlannerQp = Union[CondensedQp, Qp]
 
 DAQP_SETTINGS = dict(primal_tol=1e-6, dual_tol=1e-12, iter_limit=1000)
 """daqp's tolerances (its defaults): constraints met to 1e-6, multipliers' signs to
@@ -70,7 +81,8 @@ class QpSolution:
 
 
 class DenseQpSolver:
-    """daqp on condensed QPs, Clarabel's check on failures."""
+    """daqp on condensed QPs, Clarabel's check on failures; Clarabel on the sparse QPs
+    of long horizons, OSQP's check on failures."""
 
     @staticmethod
     def solve_daqp(qp: CondensedQp) -> QpSolution:
@@ -97,51 +109,62 @@ class DenseQpSolver:
         return QpSolution(False, None, math.inf, "daqp", status, iterations, elapsed,
                           float("nan") if flag == -1 else math.inf)
 
-    def solve(self, qp: CondensedQp, key: tuple, *, verify_failure: bool = True,
+    def solve(self, qp: PlannerQp, key: tuple, *, verify_failure: bool = True,
               allow_clarabel: bool = True, budget: float = math.inf) -> QpSolution:
-        """Solves `qp` with daqp; a failure goes to Clarabel when allowed.
+        """Solves `qp` with daqp (a sparse QP: Clarabel); a failure goes to the second
+        solver (Clarabel; a sparse QP's: OSQP) when allowed.
 
         Args:
-            qp: the QP.
+            qp: the QP, condensed or sparse.
             key: its gait's key (`Schedule.key`; kept in the interface of a solver
-                with a state per gait, unused by daqp's cold starts).
-            verify_failure: re-solve with Clarabel when daqp reports the QP
-                infeasible, before reporting a failure (daqp's other failures always
-                go to Clarabel when it is allowed).
-            allow_clarabel: whether Clarabel may be called at all; when not, a daqp
-                failure is returned as a failure, not re-checked.
-            budget: what this solve may cost, in QP solves: daqp counts 1 and a
-                Clarabel solve `CLARABEL_QP_COST`; a Clarabel solve the budget has no
+                with a state per gait, unused by cold starts).
+            verify_failure: re-solve with the second solver when the first reports
+                the QP infeasible, before reporting a failure (the first solver's
+                other failures always go to the second when it is allowed).
+            allow_clarabel: whether the second solver may be called at all; when not,
+                a failure is returned as a failure, not re-checked.
+            budget: what this solve may cost, in QP solves: the first solver counts 1
+                and the second `CLARABEL_QP_COST`; a second solve the budget has no
                 room for is left out.
         """
-        sol = self.solve_daqp(qp)
+        sol = self.solve_sparse(qp) if isinstance(qp, Qp) else self.solve_daqp(qp)
         if sol.success:
             return sol
         if not allow_clarabel or budget - 1 < CLARABEL_QP_COST:
             sol.status = f"{sol.status}{_NOT_RECHECKED}"
             return sol
         if verify_failure or not math.isnan(sol.violation):
-            return self._clarabel(qp, sol)
+            return self._second(qp, sol)
         return sol
 
-    def recheck(self, qp: CondensedQp, key: tuple, sol: QpSolution) -> QpSolution:
-        """Clarabel on a QP daqp (`sol`, from `solve(..., allow_clarabel=False)`) did not
-        solve: the check `solve` would have made, made later."""
+    def recheck(self, qp: PlannerQp, key: tuple, sol: QpSolution) -> QpSolution:
+        """The second solver on a QP the first (`sol`, from `solve(...,
+        allow_clarabel=False)`) did not solve: the check `solve` would have made,
+        made later."""
         if sol.success or sol.clarabel_solves:
             return sol
-        return self._clarabel(qp, replace(sol, status=sol.status.replace(_NOT_RECHECKED,
-                                                                         "")))
+        return self._second(qp, replace(sol, status=sol.status.replace(_NOT_RECHECKED,
+                                                                       "")))
 
     @staticmethod
-    def _clarabel(qp: CondensedQp, sol: QpSolution) -> QpSolution:
-        second = solve_clarabel(qp)
+    def solve_sparse(qp: Qp) -> QpSolution:
+        """Clarabel on a sparse QP (the first solver of long horizons)."""
+        sol = solve_clarabel(qp)
+        if not sol.success:
+            sol.violation = float("nan") if sol.status == "PrimalInfeasible" else math.inf
+        return sol
+
+    @staticmethod
+    def _second(qp: PlannerQp, sol: QpSolution) -> QpSolution:
+        sparse = isinstance(qp, Qp)
+        second = solve_osqp(qp) if sparse else solve_clarabel(qp)
         second.solve_time_s += sol.solve_time_s
         second.clarabel_solves = 1
         second.violation = sol.violation
         if second.success:
             return second
-        return QpSolution(False, None, math.inf, "daqp+clarabel",
-                          f"daqp: {sol.status}; clarabel: {second.status}",
+        return QpSolution(False, None, math.inf, f"{sol.solver}+{second.solver}",
+                          f"{sol.solver}: {sol.status}; {second.solver}: {second.status}",
                           sol.iterations, second.solve_time_s, sol.violation, 1)
 
 
@@ -149,25 +172,51 @@ _CLARABEL_SETTINGS = clarabel.DefaultSettings()
 _CLARABEL_SETTINGS.verbose = False
 
 
-def solve_clarabel(qp: CondensedQp) -> QpSolution:
-    """Clarabel (the `clarabel` package) on the dense QP: A z + s = b with s in the zero
+def solve_clarabel(qp: PlannerQp) -> QpSolution:
+    """Clarabel (the `clarabel` package) on the QP: A z + s = b with s in the zero
     cone for the equality rows, then in the nonnegative cone for A z <= u and
-    -A z <= -l (finite bounds only). Successful when Clarabel solves it and the
-    solution meets every constraint to `FEASIBILITY_TOL`."""
+    -A z <= -l (finite bounds only); a sparse QP on its own entries (`Qp.exact_csc`).
+    Successful when Clarabel solves it and the solution meets every constraint to
+    `FEASIBILITY_TOL`."""
     start = time.perf_counter()
-    eq = qp.sense == EQUALITY
+    if isinstance(qp, Qp):
+        P, A_all = qp.exact_csc()
+        eq = np.isfinite(qp.l) & (qp.l == qp.u)
+        rows = lambda mask: A_all[np.flatnonzero(mask)]  # noqa: E731
+    else:
+        P, A_all = qp.P_upper_csc, qp.A
+        eq = qp.sense == EQUALITY
+        rows = lambda mask: sp.csr_matrix(A_all[mask])  # noqa: E731
     up = ~eq & np.isfinite(qp.u)
     lo = ~eq & np.isfinite(qp.l)
-    A = sp.csc_matrix(np.concatenate([qp.A[eq], qp.A[up], -qp.A[lo]]))
+    A = sp.vstack([rows(eq), rows(up), -rows(lo)], format="csc")
     b = np.concatenate([qp.u[eq], qp.u[up], -qp.l[lo]])
     cones = [cone for cone, size in ((clarabel.ZeroConeT, int(eq.sum())),
                                      (clarabel.NonnegativeConeT, int(up.sum() + lo.sum())))
              for cone in ([cone(size)] if size else [])]
-    result = clarabel.DefaultSolver(qp.P_upper_csc, qp.f, A, b, cones,
-                                    _CLARABEL_SETTINGS).solve()
+    result = clarabel.DefaultSolver(P, qp.q, A, b, cones, _CLARABEL_SETTINGS).solve()
     status = str(result.status)
     x = np.asarray(result.x, float)
     ok = status in ("Solved", "AlmostSolved") and bool(np.all(np.isfinite(x))) \
         and qp.max_violation(x) <= FEASIBILITY_TOL
     return QpSolution(ok, x if ok else None, qp.cost(x) if ok else math.inf, "clarabel",
                       status, int(result.iterations), time.perf_counter() - start)
+
+
+def solve_osqp(qp: Qp) -> QpSolution:
+    """OSQP (the `osqp` package, a fresh workspace, polished, tolerances 1e-7) on a
+    sparse QP's own entries: the second opinion on a Clarabel failure there.
+    Successful when OSQP solves it and the solution meets every constraint to
+    `FEASIBILITY_TOL`."""
+    start = time.perf_counter()
+    P, A = qp.exact_csc()
+    solver = osqp.OSQP()
+    solver.setup(P, qp.q, A, qp.l, qp.u, verbose=False, eps_abs=1e-7, eps_rel=1e-7,
+                 polishing=True, max_iter=20000)
+    result = solver.solve(raise_error=False)
+    status = str(result.info.status)
+    x = None if result.x is None else np.asarray(result.x, float)
+    ok = x is not None and bool(np.all(np.isfinite(x))) \
+        and qp.max_violation(x) <= FEASIBILITY_TOL
+    return QpSolution(ok, x if ok else None, qp.cost(x) if ok else math.inf, "osqp",
+                      status, int(result.info.iter), time.perf_counter() - start)

@@ -329,3 +329,66 @@ def _in_progress_rows(qp):
         return np.zeros(0, int)
     a, e = next((a, e) for name, a, e in qp.row_names if name == "swing_acceleration")
     return np.arange(a, e)
+
+
+def test_long_horizons_are_built_sparse_with_the_same_optimum():
+    """Beyond SPARSE_ABOVE_INTERVALS the builder gives the sparse form (node states as
+    variables), which Clarabel solves; at horizons where both run (N = 20 and 60,
+    the sparse form forced) the two forms have the same verdicts and optimal cost (to
+    1e-6 relative) on standing, stepping, stopping, grouping, swinging and hopeless
+    QPs, and the same landings (1e-4 m)."""
+    from balance_mpc.systems.mpc_problem import Qp
+    for N in (20, 60):
+        core = BalanceMpcCore(B, CostWeights(alpha3=300.0),
+                              MpcParameters(horizon_intervals=N, max_qps_per_tick=None))
+        dense = core.builder
+        sparse = CondensedQpBuilder(core.body, core.weights, core.mpc)
+        sparse.SPARSE_ABOVE_INTERVALS = 0
+        gait = GaitState(swing_foot=RIGHT, liftoff_time_s=0.0, touchdown_time_s=0.3,
+                         target_m=0.25)
+        swinging = MeasuredState(com=np.array([X0 + 0.05, 0.7, 0.3]), trunk=np.zeros(3),
+                                 feet=np.array([[0.0, 0, 0], [0.1, 1.2, 0.5]]),
+                                 swing_target_m=0.25)
+        cases = [(state(v), core.schedule_for(GaitState(), 0.0, d1, d2, foot, keep))
+                 for v in (0.3, 1.0, 2.5) for d1, d2, foot, keep in (
+                     (1.0, 1.0, None, True), (0.3, 0.35, RIGHT, True),
+                     (0.25, 0.3, LEFT, False))]
+        cases += [(state(0.6), core.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT, False,
+                                                 fixed_landing_m=0.0)),
+                  (swinging, core.schedule_for(gait, 0.1, 0.2, 0.35, RIGHT))]
+        verdicts = []
+        for s, sch in cases:
+            a, b = dense.build(s, sch), sparse.build(s, sch)
+            assert isinstance(b, Qp) and not isinstance(a, Qp)
+            sa, sb = DenseQpSolver().solve(a, sch.key()), DenseQpSolver().solve(b, sch.key())
+            assert sa.success == sb.success, (sa.status, sb.status)
+            verdicts.append(sa.success)
+            if sa.success:
+                assert sb.solver == "clarabel"
+                assert sb.cost == pytest.approx(sa.cost, rel=1e-6)
+                feet = np.arange(a.layout.M)
+                np.testing.assert_allclose(sb.x[b.layout.foot(feet)], sa.x[a.layout.foot(feet)],
+                                           atol=1e-4)
+        assert any(verdicts) and not all(verdicts)
+    long = BalanceMpcCore(B, CostWeights(), MpcParameters(horizon_intervals=130))
+    qp = long.builder.build(state(0.5), long.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT))
+    assert isinstance(qp, Qp) and qp.schedule.n > CondensedQpBuilder.SPARSE_ABOVE_INTERVALS
+
+
+def test_a_long_horizon_plans_a_push():
+    """At N = 130 (the sparse form) the planner's first ticks after a 0.9 m/s push give
+    solved plans whose CoP at the nodes lies in their support bounds (to 1e-5), whose
+    states are the recursion of their jerks (1e-9) and whose first step lands ahead."""
+    core = BalanceMpcCore(B, CostWeights(), MpcParameters(horizon_intervals=130))
+    gait, t = GaitState(), 0.0
+    com = np.array([X0, 0.9, 0.0])
+    for _ in range(2):
+        plan, gait = core.plan(t, com, np.zeros(3), FEET, gait)
+        assert plan.status == "ok"
+        assert np.all(plan.cop[1:] >= plan.support_min[1:] - 1e-5)
+        assert np.all(plan.cop[1:] <= plan.support_max[1:] + 1e-5)
+        dt = np.diff(plan.node_times_s)
+        np.testing.assert_allclose(plan.com, integrate(com, plan.com_jerk, dt), atol=1e-9)
+        assert plan.steps and plan.steps[0].position_m > 0.05
+        t += core.mpc.period_s
+        com = plan.com_at(t)

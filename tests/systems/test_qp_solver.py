@@ -131,3 +131,29 @@ def test_clarabel_answers_a_qp_daqp_does_not_finish():
         qp_solver.DAQP_SETTINGS.update(saved)
     assert sol.success and sol.solver == "clarabel" and sol.clarabel_solves == 1
     assert sol.cost == pytest.approx(DenseQpSolver().solve_daqp(qp).cost, rel=1e-7)
+
+
+def test_a_sparse_qps_infeasibility_is_believed_when_osqp_agrees():
+    """The sparse form of a long horizon (forced here) is solved by Clarabel; its
+    infeasibility goes to OSQP, whose verdict is the answer (one second solve), and
+    without room for it in the budget it stays a failure that says it was not
+    re-checked, until `recheck`."""
+    from balance_mpc.systems.mpc_problem import Qp
+    core = BalanceMpcCore(B, CostWeights(), MpcParameters())
+    core.builder.SPARSE_ABOVE_INTERVALS = 0
+    state = MeasuredState(com=np.array([1.0, 3.0, 0.0]), trunk=np.zeros(3),
+                          feet=np.zeros((2, 3)))
+    sch = core.schedule_for(GaitState(), 0.0, 1.0, 1.0, None)
+    qp = core.builder.build(state, sch)
+    assert isinstance(qp, Qp)
+    s = DenseQpSolver()
+    checked = s.solve(qp, sch.key())
+    assert not checked.success and checked.clarabel_solves == 1
+    assert checked.status.startswith("clarabel: PrimalInfeasible; osqp: primal infeasible")
+    left = s.solve(qp, sch.key(), budget=1.5)
+    assert not left.success and "not re-checked" in left.status
+    assert s.recheck(qp, sch.key(), left).clarabel_solves == 1
+    fine = MeasuredState(com=np.array([X0, 0.3, 0.0]), trunk=np.zeros(3),
+                         feet=np.zeros((2, 3)))
+    sol = s.solve(core.builder.build(fine, sch), sch.key())
+    assert sol.success and sol.solver == "clarabel" and sol.clarabel_solves == 0
