@@ -23,7 +23,13 @@ The build is split by what each part depends on:
 A QP is then its pattern filled with the numbers in a fixed count of array operations
 (`_Pattern.evaluate`: one gather of the grid's rows, one product for the constants,
 R'R). Where a node's CoP has the same sole for its rear and front edge, the two bounds
-(17) are one two-sided row.
+(17) are one two-sided row; so is the reach of two measured soles; a swing-foot bound
+(16) that reads 0 whatever the landings is not built.
+
+The condensed QP's rows are dense over all 2 n jerks: its build and its dense solve
+grow as n^2 to n^3. A schedule of more than `SPARSE_ABOVE_INTERVALS` intervals is
+built in the sparse form instead (`mpc_problem.MpcProblem`), which `qp_solver` solves
+with Clarabel in a time about linear in n.
 """
 
 from __future__ import annotations
