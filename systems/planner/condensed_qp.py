@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Union
 
 import numpy as np
 import scipy.sparse as sp
@@ -239,6 +239,10 @@ _ENERGY_POWERS = np.array([1, 3, 5, 1])
 _PEAK_POWERS = np.array([0, 2, 4, 0])
 
 
+PlannerQp = Union[CondensedQp, Qp]
+"""A QP of the planner: condensed, or sparse for a long horizon (`CondensedQpBuilder`)."""
+
+
 class CondensedQpBuilder:
     """Builds the condensed QP of section II for a state and a schedule (numpy only).
 
@@ -281,7 +285,7 @@ class CondensedQpBuilder:
             self._grids[key] = found
         return found
 
-    def build(self, state: MeasuredState, schedule: Schedule) -> "CondensedQp | Qp":
+    def build(self, state: MeasuredState, schedule: Schedule) -> "PlannerQp":
         """The QP for `state` under `schedule`: condensed, or for a schedule of more
         than `SPARSE_ABOVE_INTERVALS` intervals the sparse form (`MpcProblem.build`:
         the same QP with the node states as variables, the same `schedule`, `state`,
@@ -585,7 +589,7 @@ class _Pattern:
             pw = D[:, None] ** _POWERS
             s = np.concatenate([wq, [1.0], pw.ravel()])
             x6 = feet[self.swing_foot][:, [0, 1, 2, 0, 1, 2]] * self.swing_mask
-            tail = (((pw[:, self.free_powers] * x6) @ self.free_map).ravel(),)
+            tail: tuple = (((pw[:, self.free_powers] * x6) @ self.free_map).ravel(),)
         else:
             s, tail = np.append(wq, 1.0), ()
         target = state.swing_target_m
@@ -690,7 +694,7 @@ class _Rows:
         widx = _expand(widxs, sizes, int)
         inf = np.zeros((2, m))
         sense = np.zeros(m, dtype=np.int32)
-        terms = ([], [], [], [], [])   # which bound (0 lo, 1 hi), start, size, coef, pidx
+        terms: tuple = ([], [], [], [], [])   # bound (0 lo, 1 hi), start, size, coef, pidx
         for which, bounds in ((0, los), (1, his)):
             for k, size, bound in zip(starts, sizes, bounds):
                 if bound is None:

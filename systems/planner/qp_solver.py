@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Optional, Union
+from typing import Optional
 
 import clarabel
 import daqp
@@ -38,9 +38,7 @@ import scipy.sparse as sp
 
 from balance_mpc.models.parameters import CLARABEL_QP_COST
 from balance_mpc.systems.mpc_problem import Qp
-from balance_mpc.systems.planner.condensed_qp import EQUALITY, CondensedQp
-
-PlannerQp = Union[CondensedQp, Qp]
+from balance_mpc.systems.planner.condensed_qp import EQUALITY, CondensedQp, PlannerQp
 
 DAQP_SETTINGS = dict(primal_tol=1e-6, dual_tol=1e-12, iter_limit=1000)
 """daqp's tolerances (its defaults): constraints met to 1e-6, multipliers' signs to
@@ -156,8 +154,7 @@ class DenseQpSolver:
 
     @staticmethod
     def _second(qp: PlannerQp, sol: QpSolution) -> QpSolution:
-        sparse = isinstance(qp, Qp)
-        second = solve_osqp(qp) if sparse else solve_clarabel(qp)
+        second = solve_osqp(qp) if isinstance(qp, Qp) else solve_clarabel(qp)
         second.solve_time_s += sol.solve_time_s
         second.clarabel_solves = 1
         second.violation = sol.violation
@@ -215,8 +212,8 @@ def solve_osqp(qp: Qp) -> QpSolution:
                  polishing=True, max_iter=20000)
     result = solver.solve(raise_error=False)
     status = str(result.info.status)
-    x = None if result.x is None else np.asarray(result.x, float)
-    ok = x is not None and bool(np.all(np.isfinite(x))) \
-        and qp.max_violation(x) <= FEASIBILITY_TOL
+    x = np.full(qp.num_variables, np.nan) if result.x is None \
+        else np.asarray(result.x, float)
+    ok = bool(np.all(np.isfinite(x))) and qp.max_violation(x) <= FEASIBILITY_TOL
     return QpSolution(ok, x if ok else None, qp.cost(x) if ok else math.inf, "osqp",
                       status, int(result.info.iter), time.perf_counter() - start)
