@@ -407,22 +407,18 @@ class _Pattern:
         Em, Pm = builder._energy_map_1s, builder._peak_map_1s
         ge = Em / (w.alpha3 * np.sqrt(self.T)) if S else Em
         p_fixed = _P_FROZEN + len(frozen)
-        # Per swing s its free terms at p[p_swing + s (me + mp) + ...]: the energy
-        # residuals' (me), then the peak accelerations' (mp).
-        me, mp = Em.shape[0], Pm.shape[0]
-        p_swing = p_fixed + len(fixed)
-        n_p = p_swing + S * (me + mp)
+        p_energy = p_fixed + len(fixed)
+        p_peak = p_energy + S * Em.shape[0]
+        n_p = p_peak + S * Pm.shape[0]
         s_one, s_pow = n, n + 1
-        # free = (D^powers [p0, v0, a0, p0, v0, a0]) @ free_map: both kinds at once.
-        self.free_powers = np.concatenate([_ENERGY_POWERS[:3], _PEAK_POWERS[:3]])
-        self.free_map = np.zeros((6, me + mp))
-        self.free_map[:3, :me], self.free_map[3:, me:] = ge[:, :3].T, Pm[:, :3].T
-        self.swing_mask = np.tile(self.swing_mask, 2) if S else self.swing_mask
+        self.energy_T, self.peak_T = ge[:, :3].T.copy(), Pm[:, :3].T.copy()
 
         # ---- Cost residuals (21): wt (quantity + constant) + landing terms -----------
         res = _Rows()
         res.add("velocity", "c1", nodes, 1 / w.alpha1, ii)
         res.add("trunk_rate", "th1", nodes, 1 / w.alpha2, ii)
+        res.add("com_jerk", "jc", ii, 1 / w.alpha4, ii)
+        res.add("trunk_jerk", "jt", ii, 1 / w.alpha5, ii)
         # |Z - F|: the CoP from the support's centre, the mean of the grounded soles'.
         k = res.add("cop", "Z", nodes, 1 / w.alpha6, ii, lo=[
             (-share.sum(1) * b.sole_center_from_ankle_m, _P_ONE),
@@ -438,13 +434,10 @@ class _Pattern:
             has = np.flatnonzero(prev >= 0)
             res.feet(k + has, prev[has], -FOOT_REGULARISATION, s_one)
         if S:
+            me = Em.shape[0]
             k = res.add("swing", "zero", np.zeros(S * me, int), 1.0, s_one,
-                        lo=[(1.0, p_swing + ((me + mp) * np.arange(S)[:, None]
-                                             + np.arange(me)).ravel())])
+                        lo=[(1.0, p_energy + np.arange(S * me))])
             self._step_feet(res, k, ge, col[swing], prev[swing], s_pow, _ENERGY_POWERS)
-        # The jerks' rows last: each is wt times one jerk, R'R's diagonal (`evaluate`).
-        res.add("com_jerk", "jc", ii, 1 / w.alpha4, ii)
-        res.add("trunk_jerk", "jt", ii, 1 / w.alpha5, ii)
 
         # ---- Constraints: lo <= wt quantity + landing terms <= hi ------------------
         heel, toe = self.heel, self.toe
@@ -546,13 +539,13 @@ class _Pattern:
         # landings and the swing's start (for a swing from rest: lift-off, mid-swing,
         # touch-down) reads |0| <= amax, never binding: it is not built.
         if S:
-            amax = b.swing_acceleration_max_mps2
+            mp, amax = Pm.shape[0], b.swing_acceleration_max_mps2
             tol = 1e-9 * np.max(np.abs(Pm))
             moving = np.array([steps[j].in_progress for j in swing])
             keep = (np.abs(Pm[:, [0, 3]]).max(1) > tol)[None, :] | (
                 moving[:, None] & (np.abs(Pm[:, 1:3]).max(1) > tol)[None, :])
             ss, mm = np.nonzero(keep)
-            cc = (-1.0, p_swing + ss * (me + mp) + me + mm)
+            cc = (-1.0, p_peak + ss * mp + mm)
             k = con.add("swing_acceleration", "zero", np.zeros(ss.size, int), 1.0, s_one,
                         lo=[cc, (-amax, _P_ONE)], hi=[cc, (amax, _P_ONE)])
             self._step_feet(con, k, Pm, col[swing], prev[swing], s_pow, _PEAK_POWERS,
@@ -572,7 +565,6 @@ class _Pattern:
         self.rear_col = np.where(rear_col >= 0, rear_col, L.nx)
         self.front_col = np.where(front_col >= 0, front_col, L.nx)
         self.rear_ref, self.front_ref = rear_ref, front_ref
-        self.jerk_diagonal = np.arange(2 * n) * (L.nx + 1)
 
     def evaluate(self, g: GridMaps, dt: np.ndarray, state: MeasuredState,
                  schedule: Schedule) -> CondensedQp:
@@ -588,8 +580,9 @@ class _Pattern:
                           for j in self.swing])
             pw = D[:, None] ** _POWERS
             s = np.concatenate([wq, [1.0], pw.ravel()])
-            x6 = feet[self.swing_foot][:, [0, 1, 2, 0, 1, 2]] * self.swing_mask
-            tail: tuple = (((pw[:, self.free_powers] * x6) @ self.free_map).ravel(),)
+            x3 = feet[self.swing_foot] * self.swing_mask     # [p0, v0, a0] per swing
+            tail: tuple = (((pw[:, _ENERGY_POWERS[:3]] * x3) @ self.energy_T).ravel(),
+                           ((pw[:, _PEAK_POWERS[:3]] * x3) @ self.peak_T).ravel())
         else:
             s, tail = np.append(wq, 1.0), ()
         target = state.swing_target_m
@@ -606,12 +599,8 @@ class _Pattern:
         c = self.L @ p
         m = wt.size
         R, r = rows[:mr], free[:mr] + wt[:mr] * c[:mr]
-        # The jerks' rows (the last nj of R, r zero there) add 2 wt^2 on H's diagonal.
-        Rd, rd = R[:mr - nj], r[:mr - nj]
-        H = Rd.T @ Rd
-        H.flat[self.jerk_diagonal] += wt[mr - nj:mr] ** 2
         return CondensedQp(
-            H=2.0 * H, f=2.0 * (Rd.T @ rd), const=float(rd @ rd), A=rows[mr:],
+            H=2.0 * (R.T @ R), f=2.0 * (R.T @ r), const=float(r @ r), A=rows[mr:],
             l=c[mr:m] + self.lo_inf - free[mr:], u=c[m:] + self.hi_inf - free[mr:],
             sense=self.sense.copy(), R=R, r=r, schedule=schedule, state=state, layout=L,
             row_names=self.row_names,
