@@ -27,7 +27,7 @@ import numpy as np
 from balance_mpc.models.parameters import CLARABEL_QP_COST, BodyParameters, MpcParameters
 from balance_mpc.systems.duration_search import DurationSearch
 from balance_mpc.systems.mpc_schedule import Schedule
-from balance_mpc.systems.planner.condensed_qp import CondensedQp, CondensedQpBuilder
+from balance_mpc.systems.planner.condensed_qp import CondensedQpBuilder, PlannerQp
 from balance_mpc.systems.planner.qp_solver import DenseQpSolver, QpSolution
 from balance_mpc.systems.planner.supports import MeasuredState
 
@@ -51,7 +51,7 @@ class Candidate:
     d1: float
     d2: float
     schedule: Schedule
-    qp: Optional[CondensedQp]
+    qp: Optional[PlannerQp]
     solution: QpSolution
     search: Optional[DurationSearch] = None
 

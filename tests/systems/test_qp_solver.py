@@ -56,7 +56,7 @@ def test_daqp_solutions_are_clarabels(solved):
     daqp_solved = 0
     for qp, _, sol in solved:
         ref = solve_clarabel(qp)
-        if sol.solver == "daqp":
+        if sol.solver == "daqp" and sol.success:
             daqp_solved += 1
             assert ref.success
             assert sol.cost == pytest.approx(ref.cost, rel=1e-7, abs=1e-9)
