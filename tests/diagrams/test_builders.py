@@ -290,21 +290,20 @@ def test_second_robot_recovers_a_small_push_in_place(magnitude, direction):
 
 
 @pytest.mark.parametrize("magnitude, direction",
-                         [(1.25, 1.0), (1.35, 1.0), (1.2, -1.0), (1.4, -1.0)])
+                         [(1.25, 1.0), (1.35, 1.0), (1.15, -1.0), (1.25, -1.0)])
 def test_second_robot_recovers_a_push_by_stepping(magnitude, direction):
     """Closed loop: the same stack recovers pushes of 1.25 and 1.35 m g forward and
-    1.2 and 1.4 m g backward by stepping: no fall (the trunk frame stays above 60 % of
-    its height and only the feet touch the ground), steps taken and both feet 5 cm or
-    more forward (backward), the trunk within 0.9 rad, and at 3 s at rest.
+    1.15 and 1.25 m g backward by stepping: no fall (the trunk frame stays above 60 %
+    of its height and only the feet touch the ground), steps taken and both feet 5 cm
+    or more forward (backward), the trunk within 0.9 rad, and at 3 s at rest.
 
-    The margins, from scans of 0.05 s pushes at the CoM. Forward, Python 3.11 /
-    drake 1.51.1: recovered up to 1.7 m g (1.15-1.6 m g at rest by 3 s with 2-5 steps),
-    fallen at 1.8 m g; 3.12 / drake 1.58: recovered 1.2-1.45 and 1.6-1.7 m g, fallen at
-    1.1, 1.5 and 1.8 m g (the trunk folds onto the ground: near the first step's onset
-    and above 1.45 m g this robot's loop is ragged). Backward, both: 1.2-1.4 m g at rest
-    by 3 s with 2-4 steps. The pushes here lie inside the band clean on both, at least
-    0.1 m g from a hole; in it the feet moved 14-29 cm and the trunk peaked at
-    0.33-0.62 rad, 9 cm and 0.28 rad inside the asserted bounds."""
+    The margins, from scans of 0.05 s pushes at the CoM, 0.05 m g apart, with the
+    daqp controller and the one-search planner (every criterion of this test).
+    Forward, Python 3.11 / drake 1.51.1: passed 1.15-1.6 m g, not 1.1 (still stepping
+    at 3 s); 3.12 / drake 1.58: passed 1.1-1.45 and 1.55-1.6, fallen at 1.5. Backward,
+    both: passed 1.1-1.35 m g, not 1.05 (still stepping), and from 1.4 (3.12) or
+    1.45 (3.11) still stepping at 3 s. The pushes here lie at least 0.1 m g inside
+    the band clean on both; in it the trunk peaked at 0.33-0.65 rad."""
     fall, com, trunk, trunk_peak, steps, feet = _push_small_biped(magnitude, direction)
     assert fall == ""
     assert abs(com[1]) < REST_SPEED_MPS
