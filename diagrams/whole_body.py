@@ -71,20 +71,10 @@ WHOLE_BODY_TIME_STEP_S = 2e-3
 """The whole-body plant's default time step (s), which is also the controller's
 default period: one QP per plant step, its update half a plant step after each step,
 so that the torques a step applies were computed from the state the step before made.
-
-2 ms and not Drake's usual 1 ms for speed: with the 1 kHz Python controller the Fig 4
-run stayed below real time (a real-time factor of 0.72 on a quiet machine, the
-controller 0.47 of the wall time, the plant's discrete update 0.13), and at 2 ms it
-runs 1.7 times as fast, faster than real time (benchmarks/whole_body_rtf.py). Measured
-on the 95 pushes of benchmarks/whole_body_robustness.py (its 11 of 1.40-1.60 m g
-forward, and 1.30-1.61 m g forward and backward; Python 3.11, drake 1.51.1): at 1 ms
-87 are recovered and 77 meet every criterion the Fig 4 tests ask, at 2 ms 91 and 69
-(the bigger forward pushes overshoot the trunk bound more: the stance hip saturates
-holding the bent trunk through the grouping step). `plant_time_step_s=1e-3`
-(MakePushRecoverySimulation, simulate_whole_body; the benchmarks' `--time-step 0.001`)
-gives the 1 ms plant and controller back. A controller period of two steps of a 1 ms
-plant (torques held over two steps) was tried before and tracked the trunk worse
-(0.063 rad RMS on Fig 4, against 0.015 with this 2 ms plant)."""
+`plant_time_step_s=1e-3` (MakePushRecoverySimulation, simulate_whole_body; the
+benchmarks' `--time-step 0.001`) gives a 1 ms plant and controller. What each costs in
+speed and in recoveries: benchmarks/README.md (whole-body real-time factor and
+robustness sweep)."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
 
