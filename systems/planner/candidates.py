@@ -174,12 +174,6 @@ class CandidateSolver:
         finally:
             self._budget = None
 
-    @property
-    def in_budgeted_tick(self) -> bool:
-        """Inside a tick with a budget (`tick()`, `max_qps_per_tick` not None): its
-        QPs re-check daqp failures with Clarabel only as far as the budget allows."""
-        return self._budget is not None
-
     def budget_left(self) -> float:
         """QP solves left in this tick's budget (inf without a budget)."""
         cap = self._budget
