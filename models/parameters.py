@@ -174,6 +174,12 @@ class MpcParameters:
         min_step_duration_s: lower bound of a step's duration (s).
         max_step_duration_s: upper bound of a step's duration (s).
         step_threshold_m: a planned step shorter than this is not taken (m).
+        double_support_s: while the body keeps stepping, how long both feet carry the
+            CoP after each touch-down before the next foot lifts off (s), a finite
+            number > 0: the CoP is continuous (the jerks are piecewise constant), so
+            it needs a double support to pass from one sole to the other. The step
+            durations D1 and D2 are swing durations, lift-off to touch-down: a later
+            step lands D2 + double_support_s after the previous one.
         feet_grouped_m: the feet are side by side (grouped) when their ankles are
             less than this apart (m); a recovery that comes to a stop with them
             farther apart ends with a grouping step. 1 cm, what the Fig 4 and Fig 5
@@ -204,6 +210,7 @@ class MpcParameters:
     min_step_duration_s: float = 0.15
     max_step_duration_s: float = 0.6
     step_threshold_m: float = 0.02
+    double_support_s: float = 0.02
     feet_grouped_m: float = 0.01
     step_cost_margin: float = 1e-3
     duration_tolerance_s: float = 0.002
@@ -214,7 +221,7 @@ class MpcParameters:
                 "MpcParameters.horizon_intervals", self.horizon_intervals,
                 "an integer >= 1")
         for f in ("period_s", "step_duration_s", "min_step_duration_s",
-                  "max_step_duration_s", "duration_tolerance_s"):
+                  "max_step_duration_s", "duration_tolerance_s", "double_support_s"):
             v = getattr(self, f)
             require(_finite(v) and v > 0, f"MpcParameters.{f}", v, "a finite number > 0")
         require(self.max_qps_per_tick is None or (

@@ -28,7 +28,8 @@ Constraints, at every node of the horizon:
     (15) |c - f| <= l_max for every foot on the ground (and for a landing foot at its
          touch-down), (16) |f''| <= the bound, at PEAK_FRACTIONS of every swing,
     (17) the CoP inside the support: the stance foot's sole in single support, the
-         hull of both soles in double support. Each node's CoP lies in the supports
+         hull of both soles in double support; also at every interval's midpoint, in
+         its support, which bounds the cubic's sag between nodes. Each node's CoP lies in the supports
          of both intervals it joins (their intersection: the stance sole where a foot
          lifts off or lands), except at a foot-to-foot transfer, where a swing lands
          as the next lifts off and the two soles have nothing in common.
@@ -284,10 +285,11 @@ class MpcProblem:
         self.weights = weights
         self.mpc = mpc
         # The largest schedule: steps that fit in the horizon at the shortest duration
-        # (plus the one in progress and one crossing the end), each adding a node.
+        # (plus the one in progress and one crossing the end), each adding a node at
+        # its touch-down and one at its lift-off.
         H = mpc.horizon_intervals * mpc.period_s
         self.max_steps = int(np.ceil(H / mpc.min_step_duration_s)) + 2
-        self.max_intervals = mpc.horizon_intervals + self.max_steps
+        self.max_intervals = mpc.horizon_intervals + 2 * self.max_steps
         # Row blocks and patterns per padded layout (see row_layout, shape).
         self._shapes: dict = {}
         self._index_cache: dict = {}
@@ -300,11 +302,12 @@ class MpcProblem:
     @staticmethod
     def row_layout(n: int, M: int):
         """Fixed row blocks for up to n intervals and M steps: ({name: (start, size)},
-        total rows). Rows: initial 6, dynamics 6 n, CoP at the intervals' ends 2 n
-        and starts 2 n, trunk 2 n, reach 2 n + M,
+        total rows). Rows: initial 6, dynamics 6 n, CoP at the intervals' ends 2 n,
+        starts 2 n and midpoints 2 n, trunk 2 n, reach 2 n + M,
         swing bound |PEAK_FRACTIONS| M, frozen and fixed landing 2, feet order 1."""
         blocks = (("initial_state", 6), ("dynamics", 6 * n), ("cop_rear", n),
                   ("cop_front", n), ("cop_rear_start", n), ("cop_front_start", n),
+                  ("cop_rear_mid", n), ("cop_front_mid", n),
                   ("trunk_angle", n), ("hip_torque", n),
                   ("leg_reach", 2 * n + M),
                   ("swing_acceleration", len(quintic.PEAK_FRACTIONS) * M),
@@ -351,6 +354,11 @@ class MpcProblem:
             o, _ = off[name]
             for i in range(n):
                 A[o + i, L.state(i, np.array([0, 2, 5]))] = True
+                A[o + i, feet] = True
+        for name in ("cop_rear_mid", "cop_front_mid"):
+            o, _ = off[name]
+            for i in range(n):
+                A[o + i, L.state(np.array([i, i + 1])[:, None], np.array([0, 2, 5]))] = True
                 A[o + i, feet] = True
         o, _ = off["trunk_angle"]
         for i in range(n):
@@ -457,7 +465,7 @@ class MpcProblem:
         sup = self._support(schedule, state, L, ix)
         steps = self._steps(rows, schedule, state, L)
         P_data, q, const, residual = self._cost(pattern, ix, L, sup, steps, dt)
-        self._cop_rows(rows, ix, L, sup)
+        self._cop_rows(rows, ix, L, sup, dt)
         for j, s in enumerate(schedule.steps):
             if s.fixed_landing_m is not None:
                 rows.add("landing_fixed", 1, [0], [int(L.foot(j))], 1.0,
@@ -607,14 +615,24 @@ class MpcProblem:
                     np.concatenate([np.zeros(n_s), mr0]))
         return P_data, q, float(mr0 @ mr0), residual
 
-    def _cop_rows(self, rows: "_Rows", ix: dict, L: "Layout", sup: "_Support") -> None:
+    def _cop_rows(self, rows: "_Rows", ix: dict, L: "Layout", sup: "_Support",
+                  dt: np.ndarray) -> None:
         """(17) the CoP (8), z = c - kc c'' - kt theta'', in the support polygon at the
-        intervals' ends (Z - rear >= heel, Z - front <= toe) and at their starts where
-        the support changes; and the feet kept in order after a last step.
+        intervals' ends (Z - rear >= heel, Z - front <= toe), at their midpoints and at
+        their starts where the support changes; and the feet kept in order after a
+        last step.
+
+        The midpoint rows bound the cubic's sag between nodes. Under constant jerks z
+        is a cubic on each interval with z'' = c'' (c = theta = 0), and a
+        cubic's midpoint is the mean of its ends less dt^2 / 8 times the mean of its
+        second derivatives: z_mid = (z_i + z_{i+1}) / 2 - dt_i^2 / 16 (c''_i + c''_{i+1}).
 
         At a start where the support changes, each node lies in the supports of both
         intervals it joins (their intersection), so that a foot lifting off at a node
-        carries no CoP there. The first interval's start is the measured CoP, which no
+        carries no CoP there; at a lift-off from double support that intersection is
+        the stance sole, so the double support's end rows are the stance sole's (the
+        rows at the start of the single support would repeat them with the other side
+        of the bound). The first interval's start is the measured CoP, which no
         row can move (`first_liftoff_waits` keeps a step from lifting a loaded foot
         there). A foot-to-foot transfer at a node (a swing landing as the next lifts
         off, with no double support between) has no common support: there the CoP is
@@ -629,9 +647,16 @@ class MpcProblem:
         n = ii.size
         z_vals = np.array([1.0, -kc, -kt])
         cols, consts, single = sup.cols, sup.consts, sup.single
-        for name, edge, lo, hi in (("cop_rear", sup.rear_col, sup.rear_c + heel, np.inf),
-                                   ("cop_front", sup.front_col, -np.inf,
-                                    sup.front_c + toe)):
+        # At a lift-off node (a double support ending on one of its feet) the double
+        # support's end rows are the next interval's: the CoP lies on the stance sole.
+        liftoff = np.flatnonzero(~single[:-1] & single[1:])
+        end = [a.copy() for a in (sup.rear_col, sup.rear_c, sup.front_col, sup.front_c)]
+        for a, b_ in zip(end, (sup.rear_col, sup.rear_c, sup.front_col, sup.front_c)):
+            a[liftoff] = b_[liftoff + 1]
+        end_rear_col, end_rear_c, end_front_col, end_front_c = end
+        for name, edge, lo, hi in (("cop_rear", end_rear_col, end_rear_c + heel, np.inf),
+                                   ("cop_front", end_front_col, -np.inf,
+                                    end_front_c + toe)):
             has = edge >= 0
             rows.add(name, n, np.concatenate([z_rows, ii[has]]),
                      np.concatenate([z_cols.ravel(), edge[has]]),
@@ -641,12 +666,13 @@ class MpcProblem:
         transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
                                                    | (consts[1:, 0] != consts[:-1, 0]))
         z_start_cols = L.state(np.repeat(ii, 3), np.tile([0, 2, 5], n))
-        for name, edge, edge_c, lo, hi in (
-                ("cop_rear_start", sup.rear_col, sup.rear_c, sup.rear_c + heel, np.inf),
-                ("cop_front_start", sup.front_col, sup.front_c, -np.inf,
-                 sup.front_c + toe)):
+        for name, edge, edge_c, e_edge, e_c, lo, hi in (
+                ("cop_rear_start", sup.rear_col, sup.rear_c, end_rear_col, end_rear_c,
+                 sup.rear_c + heel, np.inf),
+                ("cop_front_start", sup.front_col, sup.front_c, end_front_col,
+                 end_front_c, -np.inf, sup.front_c + toe)):
             free = transfer.copy()
-            free[1:] |= (edge[1:] == edge[:-1]) & (edge_c[1:] == edge_c[:-1])
+            free[1:] |= (edge[1:] == e_edge[:-1]) & (edge_c[1:] == e_c[:-1])
             free[0] = True
             keep = ~free[z_rows]
             has = (edge >= 0) & ~free
@@ -654,6 +680,22 @@ class MpcProblem:
                      np.concatenate([z_start_cols[keep], edge[has]]),
                      np.concatenate([np.tile(z_vals, n)[keep], -np.ones(int(has.sum()))]),
                      np.where(free, -np.inf, lo), np.where(free, np.inf, hi))
+        # The CoP is a cubic on each interval with z'' = c'': its midpoint is
+        # (z_i + z_{i+1}) / 2 - dt_i^2 / 16 (c''_i + c''_{i+1}), over node states only.
+        q = dt ** 2 / 16.0
+        m_cols = np.concatenate([L.state(np.repeat(ii, 3), np.tile([0, 2, 5], n)),
+                                 L.state(np.repeat(ii + 1, 3), np.tile([0, 2, 5], n))])
+        m_vals = np.concatenate([np.stack([np.full(n, 0.5), -0.5 * kc - q,
+                                           np.full(n, -0.5 * kt)], 1).ravel()] * 2)
+        m_rows = np.concatenate([np.repeat(ii, 3)] * 2)
+        for name, edge, lo, hi in (("cop_rear_mid", sup.rear_col, sup.rear_c + heel,
+                                    np.inf),
+                                   ("cop_front_mid", sup.front_col, -np.inf,
+                                    sup.front_c + toe)):
+            has = edge >= 0
+            rows.add(name, n, np.concatenate([m_rows, ii[has]]),
+                     np.concatenate([m_cols, edge[has]]),
+                     np.concatenate([m_vals, -np.ones(int(has.sum()))]), lo, hi)
         after_step = ~single & ((cols[:, 0] >= 0) | (cols[:, 1] >= 0))
         if np.any(after_step):
             i = int(np.flatnonzero(after_step)[-1])

@@ -3,13 +3,23 @@
 The gait model (section II-B, (19)), in the sagittal plane with two feet:
 
 - The first step of the horizon is either the one in progress (single support, with D1
-  left to go) or one that starts now from double support (lasting D1). A step from
-  double support lifts off now, or, while the foot still carries the CoP, one interval
-  later (`with_weight_shift`), its touch-down kept.
-- After it, either the body keeps stepping (`keep_stepping`): the other foot lifts off
-  at the touch-down and every later step lasts D2, feet alternating, until the
-  horizon's end; so the number of steps follows from the durations and nothing requires
-  the body to stop in one step. Or it stops: double support on both feet until the end.
+  left to go), one that starts now from double support (lasting D1), or one due to lift
+  off later in the double support after a touch-down (a later step of the last plan,
+  whose lift-off time has not come: planned as a step from the ground, its foot at
+  rest until its lift-off, a node). A step from double support lifts off now, or, while
+  the foot still carries the CoP, one interval later (`with_weight_shift`), its
+  touch-down kept.
+- After it, either the body keeps stepping (`keep_stepping`): both feet carry the CoP
+  for `double_support_s` after each touch-down (the CoP is continuous, the jerks being
+  piecewise constant: it needs a double support to pass from one sole to the other),
+  then the other foot lifts off and swings for D2, feet alternating, until the
+  horizon's end; so the number of steps follows from the durations and nothing
+  requires the body to stop in one step. Or it stops: double support on both feet
+  until the end.
+- D1 and D2 are swing durations, lift-off to touch-down; touch-downs are at
+  t_0 = D1 (time left from the plan's start) and t_j = t_{j-1} + double_support_s + D2.
+  (19)'s V matrices follow: a sampling time belongs to the step whose swing holds it,
+  else to the double support of the feet landed last.
 - The "standing" schedule has no step: double support on both known feet all along.
 - A "grouping" step is a first step whose landing is fixed beside the other foot, then
   standing: how a recovery ends with the feet side by side.
@@ -20,7 +30,10 @@ touch-down whatever its duration (a uniform grid alone gives the cost a +-15 % s
 in the duration, with false optima), and after each touch-down the CoP has a whole T to
 move onto the new sole, as on the paper's grid. (Inserting touch-downs into the uniform
 grid instead leaves arbitrarily short intervals after them, over which the CoP would
-have to jump: the optimal cost then jumps by up to 20 % with the duration.) The cost is
+have to jump: the optimal cost then jumps by up to 20 % with the duration.) Lift-offs
+within the horizon are nodes too, inserted into that grid: a stepping gait's, each
+`double_support_s` after a touch-down, split the interval after it at the same place
+whatever the durations, so they add no sliver that moves with them. The cost is
 weighted by interval length (dt_i / T), a quadrature of the paper's sums.
 """
 
@@ -32,6 +45,7 @@ from typing import List, Optional
 
 import numpy as np
 
+from balance_mpc.models.parameters import MpcParameters
 from balance_mpc.systems.plan import LEFT, RIGHT
 
 _SNAP = 1e-6  # touch-downs closer than this to a grid node are put on the node (s)
@@ -142,51 +156,71 @@ def with_weight_shift(schedule: Schedule) -> Schedule:
                                touchdown_node=list(schedule.touchdown_node))
 
 
+_DEFAULT_DOUBLE_SUPPORT_S = MpcParameters().double_support_s
+
+
 def build_schedule(*, horizon_intervals: int, period_s: float,
                    first_swing_foot: Optional[int], first_in_progress: bool = False,
                    first_elapsed_s: float = 0.0, d1_s: float = 0.3, d2_s: float = 0.3,
                    keep_stepping: bool = True, fixed_landing_m: Optional[float] = None,
-                   direction: int = 1) -> Schedule:
+                   direction: int = 1,
+                   double_support_s: float = _DEFAULT_DOUBLE_SUPPORT_S) -> Schedule:
     """The schedule of one horizon.
 
     Args:
         horizon_intervals: N.
         period_s: T (s).
         first_swing_foot: the foot of the first step; None gives the standing schedule.
-        first_in_progress: whether that foot is already swinging.
-        first_elapsed_s: how long it has been swinging (s), 0 from double support.
+        first_in_progress: whether that step is under way (the gait's swing foot).
+        first_elapsed_s: how long ago it lifted off (s), 0 from double support; < 0
+            for a step due to lift off -first_elapsed_s from now (in the double support
+            after a touch-down): planned as a step from the ground, its foot at rest.
         d1_s: time left until the first step's touch-down (s), > 0.
-        d2_s: duration of every later step (s), > 0.
+        d2_s: D2, the swing duration of every later step, lift-off to touch-down (s),
+            > 0.
         keep_stepping: steps go on after the first (else: stand after it).
         fixed_landing_m: imposes the first step's landing x (a grouping step).
         direction: +1 (-1) if a last step lands ahead of (behind) the other foot.
+        double_support_s: how long both feet carry the CoP after each touch-down
+            before the next foot lifts off when the body keeps stepping (s), > 0
+            (`MpcParameters.double_support_s`).
 
     Returns:
         The Schedule.
     """
     N, T = horizon_intervals, period_s
     H = N * T
+    if not (np.isfinite(double_support_s) and double_support_s > 0):
+        raise ValueError(f"build_schedule: double_support_s = {double_support_s} s must "
+                         f"be a finite number > 0")
     steps: List[ScheduledStep] = []
     if first_swing_foot is not None:
-        steps.append(ScheduledStep(first_swing_foot, -first_elapsed_s, d1_s,
-                                   first_in_progress, None, fixed_landing_m))
+        waiting = first_in_progress and first_elapsed_s < -_SNAP
+        liftoff = -first_elapsed_s if first_in_progress else 0.0
+        steps.append(ScheduledStep(first_swing_foot, liftoff, d1_s,
+                                   first_in_progress and not waiting, None,
+                                   fixed_landing_m))
         if keep_stepping and fixed_landing_m is None:
+            if not (np.isfinite(d2_s) and d2_s > 0):
+                raise ValueError(f"build_schedule: d2_s = {d2_s} s must be a finite "
+                                 f"number > 0")
             foot = RIGHT if first_swing_foot == LEFT else LEFT
             last_of_foot = {first_swing_foot: 0}
-            liftoff = d1_s
-            while liftoff < H - _SNAP:
-                steps.append(ScheduledStep(foot, liftoff, liftoff + d2_s, False,
+            touchdown = d1_s
+            while touchdown + double_support_s < H - _SNAP:
+                steps.append(ScheduledStep(foot, touchdown + double_support_s,
+                                           touchdown + double_support_s + d2_s, False,
                                            last_of_foot.get(foot)))
                 last_of_foot[foot] = len(steps) - 1
                 foot = RIGHT if foot == LEFT else LEFT
-                liftoff += d2_s
+                touchdown += double_support_s + d2_s
         else:
             keep_stepping = False
     # The grid: nodes every T from the plan's start and again from every touch-down,
-    # which is a node itself. After a touch-down the CoP thus has a whole T to move onto
-    # the new sole (its path is continuous: c'' is), as on the paper's uniform grid;
-    # only the interval *before* a touch-down may be short. A touch-down within the
-    # last T of the horizon is treated as beyond it.
+    # which is a node itself, so that the grid after a touch-down does not move with
+    # its time; only the interval *before* a touch-down may be short. A touch-down
+    # within the last T of the horizon is treated as beyond it. Lift-offs are nodes
+    # too, inserted into that grid (below).
     landing = [s.touchdown_s for s in steps if s.touchdown_s <= H - T + _SNAP]
     times = [0.0]
     for end in landing + [H]:
@@ -198,18 +232,28 @@ def build_schedule(*, horizon_intervals: int, period_s: float,
         if end - times[-1] > _SNAP:
             times.append(end)
     node_times = np.array(times)
-    touchdown_node = []
     for s in steps:
         if s.touchdown_s <= H - T + _SNAP:
             k = int(np.argmin(np.abs(node_times - s.touchdown_s)))
             s.touchdown_s = float(node_times[k])  # a touch-down snapped onto a node
-            touchdown_node.append(k)
-        else:
-            touchdown_node.append(-1)
-    # Later steps lift off when the one before lands (after any snapping).
+    # Later steps lift off double_support_s after the one before lands (after any
+    # snapping). A lift-off within the horizon is a node, so that the support switches
+    # exactly there (one after a touch-down treated as beyond the horizon is beyond
+    # it too).
     for a, b in zip(steps[:-1], steps[1:]):
-        if not b.in_progress:
-            b.liftoff_s = a.touchdown_s
+        b.liftoff_s = a.touchdown_s + double_support_s
+    for j, s in enumerate(steps):
+        beyond = j > 0 and steps[j - 1].touchdown_s > H - T + _SNAP
+        if s.in_progress or beyond or not (_SNAP < s.liftoff_s < H - _SNAP):
+            continue
+        k = int(np.argmin(np.abs(node_times - s.liftoff_s)))
+        if abs(node_times[k] - s.liftoff_s) <= _SNAP:
+            s.liftoff_s = float(node_times[k])
+        else:
+            node_times = np.insert(node_times, np.searchsorted(node_times, s.liftoff_s),
+                                   s.liftoff_s)
+    touchdown_node = [int(np.argmin(np.abs(node_times - s.touchdown_s)))
+                      if s.touchdown_s <= H - T + _SNAP else -1 for s in steps]
     return Schedule(steps, node_times, swing_of_intervals(node_times, steps), touchdown_node,
                     keep_stepping=keep_stepping and len(steps) > 1,
                     direction=1 if direction >= 0 else -1)

@@ -804,17 +804,27 @@ def solve_durations_with_ipopt(core: BalanceMpcCore, state: MeasuredState,
         cells=list(results.values()))
 
 
+_EXACT_TOLERANCE = 1e-10
+"""Clarabel's feasibility and gap tolerances in `exact_qp_solution`. Its defaults
+(1e-8) leave up to 7e-6 m of violation on the sparse QP of a long schedule (Fig 1's
+0.1 s steps: the CoP rows at the nodes and at the midpoints between them are nearly
+parallel), and a cost below the true optimum by 7e-6 relative."""
+
+
 def exact_qp_solution(qp):
-    """A QP solved by Clarabel (an interior-point method, through Drake) with its
-    default settings on a MathematicalProgram of its own: a check that does not rest
-    on the production path's OSQP. Returns (optimal cost, x), or (inf, None) when
+    """A QP solved by Clarabel (an interior-point method, through Drake) on a
+    MathematicalProgram of its own, to `_EXACT_TOLERANCE`: a check that does not rest
+    on the production path's solvers. Returns (optimal cost, x), or (inf, None) when
     Clarabel does not succeed."""
     prog = MathematicalProgram()
     x = prog.NewContinuousVariables(qp.num_variables, "x")
     prog.AddQuadraticCost(qp.P, qp.q, qp.const, x, is_convex=True)
     rows = np.isfinite(qp.l) | np.isfinite(qp.u)
     prog.AddLinearConstraint(qp.A[rows], qp.l[rows], qp.u[rows], x)
-    result = ClarabelSolver().Solve(prog)
+    options = SolverOptions()
+    for name in ("tol_feas", "tol_gap_abs", "tol_gap_rel"):
+        options.SetOption(ClarabelSolver.id(), name, _EXACT_TOLERANCE)
+    result = ClarabelSolver().Solve(prog, None, options)
     if not result.is_success():
         return math.inf, None
     return float(result.get_optimal_cost()), np.asarray(result.GetSolution(x), float)

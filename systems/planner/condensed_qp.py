@@ -48,7 +48,7 @@ from balance_mpc.systems.mpc_problem import MpcProblem, Qp
 from balance_mpc.systems.mpc_schedule import Schedule, with_weight_shift
 from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S, MeasuredState,
                                                   first_liftoff_waits, stance_foot_of,
-                                                  supports)
+                                                  support_direction, supports)
 
 FOOT_REGULARISATION = 1e-4
 """Residual weight on step lengths (m^-1): makes F-bar unique without alpha3."""
@@ -78,9 +78,10 @@ class CondensedLayout:
         return 2 * self.n + np.asarray(j)
 
 
-KINDS = ("zero", "Z", "c", "c1", "th", "th1", "th2", "jc", "jt")
+KINDS = ("zero", "Z", "c", "c1", "th", "th1", "th2", "jc", "jt", "Zm")
 """The node quantities a row of the QP can be made of (`GridMaps.W`): none, the CoP
-(8), the CoM and its velocity, the trunk angle, rate and acceleration, the jerks."""
+(8), the CoM and its velocity, the trunk angle, rate and acceleration, the jerks, and
+the CoP at the midpoint of an interval."""
 _KIND = {name: k for k, name in enumerate(KINDS)}
 
 
@@ -89,7 +90,8 @@ class GridMaps:
     """The node quantities of one time grid as rows over the jerks and the state.
 
     Row `kind * (n + 1) + k` of `W` (kind: its index in `KINDS`) is the quantity at
-    node k (for "jc" and "jt": the jerk of interval k, zero for k = n), as
+    node k (for "jc" and "jt": the jerk of interval k, for "Zm" the CoP at the
+    midpoint of interval k; zero for k = n), as
     coefficients of [jc (n), jt (n), c^ (3), theta^ (3)]: the jerks and the measured
     CoM and trunk states. Every row of the QP that involves the motion is a weight
     times one of these rows plus landing terms (`CondensedQpBuilder.build`).
@@ -105,9 +107,17 @@ class GridMaps:
     W: np.ndarray
 
 
-def grid_quantities(S: np.ndarray, U: np.ndarray, kc: float, kt: float) -> np.ndarray:
-    """`GridMaps.W` of the prediction matrices S, U (`node_maps`) and the CoP
-    coefficients (h/g, j/(m g)) of (8): Z = c - kc c'' - kt theta''."""
+def grid_quantities(S: np.ndarray, U: np.ndarray, kc: float, kt: float,
+                    dt: np.ndarray) -> np.ndarray:
+    """`GridMaps.W` of the prediction matrices S, U (`node_maps`) of the grid of
+    intervals dt (s) and the CoP coefficients (h/g, j/(m g)) of (8):
+    Z = c - kc c'' - kt theta''.
+
+    The CoP at the midpoint of interval k, h = dt_k / 2 after node k, under the
+    constant jerks (jc_k, jt_k): c(h) = c + h c' + h^2/2 c'' + h^3/6 jc_k,
+    c''(h) = c'' + h jc_k and theta''(h) = theta'' + h jt_k, so
+    Zm_k = c + h c' + (h^2/2 - kc) c'' - kt theta'' + (h^3/6 - kc h) jc_k - kt h jt_k.
+    """
     n1, n = U.shape[1], U.shape[2]
     SU = np.concatenate([U, S], 2)        # (3, n + 1, n + 3): [jerks | state] per axis
     com = np.r_[0:n, 2 * n:2 * n + 3]     # the CoM's columns of W, then the trunk's
@@ -123,6 +133,12 @@ def grid_quantities(S: np.ndarray, U: np.ndarray, kc: float, kt: float) -> np.nd
     i = np.arange(n)
     W[_KIND["jc"], i, i] = 1.0
     W[_KIND["jt"], i, n + i] = 1.0
+    h = (np.asarray(dt, float) / 2.0)[:, None]
+    zm = W[_KIND["Zm"]]
+    zm[:n, com] = SU[0][:n] + h * SU[1][:n] + (h ** 2 / 2 - kc) * SU[2][:n]
+    zm[:n, trunk] = -kt * SU[2][:n]
+    zm[i, i] += h[:, 0] ** 3 / 6 - kc * h[:, 0]
+    zm[i, n + i] += -kt * h[:, 0]
     return W.reshape(len(KINDS) * n1, 2 * n + 6)
 
 
@@ -278,8 +294,9 @@ class CondensedQpBuilder:
         key = node_times_s.tobytes()
         found = self._grids.get(key)
         if found is None:
+            dt = np.diff(node_times_s) if dt is None else dt
             S, U = node_maps(node_times_s, dt)
-            found = GridMaps(S, U, grid_quantities(S, U, self.kc, self.kt))
+            found = GridMaps(S, U, grid_quantities(S, U, self.kc, self.kt, dt))
             if len(self._grids) >= self.MAX_GRIDS:
                 del self._grids[next(iter(self._grids))]
             self._grids[key] = found
@@ -334,7 +351,7 @@ class CondensedQpBuilder:
                                            [s.touchdown_s for s in steps]).tolist())
         x_left, x_right = float(state.feet[0, 0]), float(state.feet[1, 0])
         return (schedule.n, landed, schedule.swing_of_interval.tobytes(),
-                tuple(schedule.touchdown_node), schedule.direction,
+                tuple(schedule.touchdown_node), support_direction(schedule, state),
                 tuple((s.foot, s.in_progress, s.previous_step,
                        s.fixed_landing_m is not None, _landing_frozen(s)) for s in steps),
                 x_left <= x_right, x_left == x_right)
@@ -443,39 +460,56 @@ class _Pattern:
         heel, toe = self.heel, self.toe
         con = _Rows()
 
-        def cop_rows(name, i, node, both=True):
-            """(17) at `node` in interval i's support; one two-sided row where its
-            rear and front edges are the same (the same sole, or measured soles)."""
-            one = rear_col[i] == front_col[i] if both else np.zeros(i.size, bool)
+        # At a lift-off node (a double support ending on one of its feet) the double
+        # support's end rows are the next interval's: the CoP lies on the stance sole.
+        liftoff = np.flatnonzero(~single[:-1] & single[1:])
+        end = [a.copy() for a in (rear_col, rear_ref, front_col, front_ref)]
+        for a, b_ in zip(end, (rear_col, rear_ref, front_col, front_ref)):
+            a[liftoff] = b_[liftoff + 1]
+        end_rear_col, end_rear_ref, end_front_col, end_front_ref = end
+
+        def cop_rows(name, i, node, edges, both=True, kind="Z"):
+            """(17) at `node` in the support `edges` (rear column, rear ref, front
+            column, front ref) of intervals i (the CoP `kind`: at nodes, or "Zm" at
+            the midpoints of intervals `node`); one two-sided row where its rear and
+            front edges are the same (the same sole, or measured soles)."""
+            rc, rr, fc, fr = edges
+            one = rc[i] == fc[i] if both else np.zeros(i.size, bool)
             for label, sel, lo, hi, edge in (
-                    (name, one, True, True, rear_col),
-                    (f"{name}_rear", ~one, True, False, rear_col),
-                    (f"{name}_front", ~one, False, True, front_col)):
+                    (name, one, True, True, rc),
+                    (f"{name}_rear", ~one, True, False, rc),
+                    (f"{name}_front", ~one, False, True, fc)):
                 if not np.any(sel):
                     continue
                 j = i[sel]
-                k = con.add(label, "Z", node[sel], 1.0, s_one,
-                            lo=[(1.0, rear_ref[j]), (heel, _P_ONE)] if lo else None,
-                            hi=[(1.0, front_ref[j]), (toe, _P_ONE)] if hi else None)
+                k = con.add(label, kind, node[sel], 1.0, s_one,
+                            lo=[(1.0, rr[j]), (heel, _P_ONE)] if lo else None,
+                            hi=[(1.0, fr[j]), (toe, _P_ONE)] if hi else None)
                 has = edge[j] >= 0
                 con.feet(k + np.flatnonzero(has), edge[j][has], -1.0, s_one)
 
-        # (17) the CoP at the intervals' ends, in the interval's support ...
-        cop_rows("cop", ii, nodes)
+        # (17) the CoP at the intervals' ends and midpoints, in the interval's support
+        # (the midpoints bound the cubic's sag between nodes) ...
+        cop_rows("cop", ii, nodes, end)
+        cop_rows("cop_mid", ii, ii, (rear_col, rear_ref, front_col, front_ref),
+                 kind="Zm")
         # ... and at their starts where the support changes (see MpcProblem.build):
         # not at the plan's start (the measured CoP), not at a foot-to-foot transfer,
-        # not where the edge is the previous interval's.
+        # not where the edge is the previous interval's at its end.
         transfer = np.zeros(n, bool)
         transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
                                                    | ~same_x(cref[1:, 0], cref[:-1, 0]))
         starts = []
-        for edge, ref in ((rear_col, rear_ref), (front_col, front_ref)):
+        for edge, ref, e_edge, e_ref in ((rear_col, rear_ref, end_rear_col, end_rear_ref),
+                                         (front_col, front_ref, end_front_col,
+                                          end_front_ref)):
             free = transfer.copy()
-            free[1:] |= (edge[1:] == edge[:-1]) & same_x(ref[1:], ref[:-1])
+            free[1:] |= (edge[1:] == e_edge[:-1]) & same_x(ref[1:], e_ref[:-1])
             free[0] = True
             starts.append(~free)
         both = starts[0] & starts[1]
-        cop_rows("cop_start", np.flatnonzero(both), np.flatnonzero(both))
+        cop_rows("cop_start", np.flatnonzero(both), np.flatnonzero(both),
+                 (rear_col, rear_ref, front_col, front_ref))
         for name, only, lo in (("cop_start_rear", starts[0] & ~both, True),
                                ("cop_start_front", starts[1] & ~both, False)):
             i = np.flatnonzero(only)

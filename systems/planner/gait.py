@@ -2,9 +2,10 @@
 
 Contract: a `GaitState` is the planner's memory between ticks (plain data, kept in the
 LeafSystem's abstract state). Each tick, `advance_gait` lands a swing whose touch-down
-time has come (the next step lifting off at that touch-down if the last plan kept
-stepping), `read_contacts` lets the feet_state's in_contact flags override the gait
-(a foot held in the air is not support), `schedule_for` turns the gait and a pair of
+time has come (the next step, if the last plan kept stepping, lifting off
+`MpcParameters.double_support_s` after that touch-down), `read_contacts` lets the
+feet_state's in_contact flags override the gait (a foot held in the air is not
+support), `schedule_for` turns the gait and a pair of
 durations into the horizon's `Schedule`, and `commit` is the gait after executing the
 chosen candidate. `choose_swing_foot` picks the foot of a step from double support.
 All are functions of their arguments; nothing here solves a QP. Times in s, x in m.
@@ -34,17 +35,21 @@ class GaitState:
 
     Attributes:
         swing_foot: LEFT, RIGHT, or DOUBLE_SUPPORT (-1).
-        liftoff_time_s: when the swing in progress began (s).
+        liftoff_time_s: when the swing in progress began, or, for a step that follows
+            a touch-down, when it is due to begin (s): until then its foot is on the
+            ground and it is planned as a step from the ground.
         touchdown_time_s: when it is planned to land (s).
         target_m: where it is planned to land (m).
         next_swing_foot: the foot that steps first from double support with the feet
             together.
         durations_s: the last optimal (D1, D2) (s), the warm start of the duration
-            search: D1 the swing's whole duration from its lift-off
+            search, both swing durations: D1 this step's from its lift-off
             (`liftoff_time_s`) to its touch-down, D2 a later step's, from its lift-off
-            at the previous touch-down to its own.
-        keep_stepping: whether the other foot lifts off when this swing lands.
+            `MpcParameters.double_support_s` after the previous touch-down to its own.
+        keep_stepping: whether the other foot lifts off after this swing lands.
         next_target_m: where that next step is planned to land (m).
+        next_liftoff_delay_s: how long after this touch-down it lifts off (s): the
+            last plan's double support.
         grouping: whether the swing in progress is the final grouping step.
         search: the duration search of the swing in progress (None: none yet).
     """
@@ -57,6 +62,7 @@ class GaitState:
     durations_s: Tuple[float, float] = (0.3, 0.3)
     keep_stepping: bool = False
     next_target_m: float = 0.0
+    next_liftoff_delay_s: float = 0.0
     grouping: bool = False
     search: Optional[DurationSearch] = None
 
@@ -65,27 +71,31 @@ def schedule_for(mpc: MpcParameters, gait: GaitState, t: float, d1: float, d2: f
                  first_foot: Optional[int], keep_stepping: bool = True,
                  fixed_landing_m: Optional[float] = None,
                  direction: int = 1) -> Schedule:
-    """The schedule for remaining first-step time d1 and later durations d2 (s);
-    `first_foot=None` is the standing schedule."""
+    """The schedule for remaining first-step time d1 (to its touch-down) and later
+    swing durations d2 (s); `first_foot=None` is the standing schedule. A step of the
+    gait whose lift-off time is still to come is planned from the ground, lifting off
+    then."""
     in_progress = gait.swing_foot != DOUBLE_SUPPORT
     return build_schedule(
         horizon_intervals=mpc.horizon_intervals, period_s=mpc.period_s,
         first_swing_foot=first_foot, first_in_progress=in_progress,
         first_elapsed_s=(t - gait.liftoff_time_s) if in_progress else 0.0,
         d1_s=d1, d2_s=d2, keep_stepping=keep_stepping,
-        fixed_landing_m=fixed_landing_m, direction=direction)
+        fixed_landing_m=fixed_landing_m, direction=direction,
+        double_support_s=mpc.double_support_s)
 
 
 def advance_gait(gait: GaitState, t: float) -> GaitState:
     """The gait at time t: a swing whose touch-down time has come has landed, and
-    the next step, if the last plan kept stepping, lifted off at that touch-down."""
+    the next step, if the last plan kept stepping, is under way: its foot lifts off
+    `next_liftoff_delay_s` after that touch-down and swings D2."""
     while gait.swing_foot != DOUBLE_SUPPORT and t >= gait.touchdown_time_s - 1e-9:
         if gait.keep_stepping:
             d2 = gait.durations_s[1]
+            liftoff = gait.touchdown_time_s + gait.next_liftoff_delay_s
             gait = dataclasses.replace(
-                gait, swing_foot=1 - gait.swing_foot,
-                liftoff_time_s=gait.touchdown_time_s,
-                touchdown_time_s=gait.touchdown_time_s + d2,
+                gait, swing_foot=1 - gait.swing_foot, liftoff_time_s=liftoff,
+                touchdown_time_s=liftoff + d2,
                 target_m=gait.next_target_m, durations_s=(d2, d2),
                 keep_stepping=False, grouping=False, search=None)
         else:
@@ -167,4 +177,5 @@ def commit(gait: GaitState, t: float, chosen: Candidate) -> GaitState:
         durations_s=(total1, chosen.d2 if keep and chosen.d2 > 0
                      else gait.durations_s[1]),
         keep_stepping=keep, next_target_m=chosen.landing_m(1) if keep else 0.0,
+        next_liftoff_delay_s=steps[1].liftoff_s - first.touchdown_s if keep else 0.0,
         grouping=first.fixed_landing_m is not None, search=chosen.search)

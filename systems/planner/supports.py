@@ -68,6 +68,32 @@ def first_liftoff_waits(body: BodyParameters, state: MeasuredState,
     return outside > UNLOADED_TOLERANCE_M
 
 
+def support_direction(schedule: Schedule, state: MeasuredState) -> int:
+    """+1 (-1) when, in the schedule's double supports after a step, the foot that
+    landed last is in front of (behind) the other: the order that makes the hull of
+    both soles linear in the landings.
+
+    A schedule that stops after its first step has one such double support, on the
+    side `Schedule.direction` says. A schedule that keeps stepping has one after every
+    touch-down (`MpcParameters.double_support_s`), all on the side of travel: in a
+    swing, the side of its landing planned last tick (`swing_target_m`) from the
+    stance foot; else (or when that landing is beside it) the side of the CoM's
+    velocity, or of the CoM from the feet's middle when it is still (the rule by
+    which the trailing foot steps first from double support).
+    """
+    if not schedule.keep_stepping or not schedule.steps:
+        return schedule.direction
+    feet_x = np.asarray(state.feet, float)[:, 0]
+    first = schedule.steps[0]
+    if state.swing_target_m is not None:
+        ahead = float(state.swing_target_m) - feet_x[stance_foot_of(first.foot)]
+        if abs(ahead) > 1e-3:
+            return 1 if ahead > 0 else -1
+    com = np.asarray(state.com, float)
+    motion = com[1] if abs(com[1]) > 1e-3 else com[0] - feet_x.mean()
+    return 1 if motion >= 0 else -1
+
+
 def supports(schedule: Schedule, state: MeasuredState, layout):
     """The feet carrying the CoP on each interval, as (column or -1, constant) of
     their ground x (a landed step's variable, or a foot's measured x).
@@ -107,11 +133,11 @@ def supports(schedule: Schedule, state: MeasuredState, layout):
     consts = np.stack([np.where(single, const[stance, ii], const[0]), const[1]],
                       axis=1)
     # Double support: on known feet, the rear is the one behind (the left on a tie);
-    # after a last step, the step's side is known (schedule.direction), which keeps
-    # the hull of both soles linear.
+    # after a step, the side of the foot landed last is known (`support_direction`),
+    # which keeps the hull of both soles linear.
     known = (landed[0] < 0) & (landed[1] < 0)
     last = (landed[1] > landed[0]).astype(int)   # slot of the foot landed last
-    after_step = last if schedule.direction > 0 else 1 - last
+    after_step = last if support_direction(schedule, state) > 0 else 1 - last
     behind_first = (const[0] <= const[1]).astype(int)  # front slot on known feet
     front = np.where(single, 0, np.where(known, behind_first, after_step))
     rear = np.where(single, 0, 1 - front)

@@ -49,8 +49,9 @@ def condensed_in_sparse(sparse, qp, z):
 def assert_same_qp(core, state_, schedule):
     """The condensed QP of (state, schedule), solved by daqp, against the sparse QP
     (node states as variables) solved by Clarabel: the same verdict; when solvable,
-    daqp's optimum mapped into the sparse variables meets the sparse constraints to
-    1e-8 and has the same cost in both forms (1e-10 relative), no cheaper than
+    daqp's optimum meets the condensed constraints to daqp's primal tolerance (1e-6)
+    and, mapped into the sparse variables, the sparse ones as closely (to 1e-8), with
+    the same cost in both forms (1e-10 relative), no cheaper than
     Clarabel's (to 1e-7, absolute and relative: Clarabel's own tolerance is 1e-8);
     Clarabel's optimum mapped into the condensed variables meets those constraints to
     1e-6; the jerks and landings agree to 2e-3 (relative to max(1, |value|): the
@@ -64,7 +65,8 @@ def assert_same_qp(core, state_, schedule):
     if not sol.success:
         return False
     x = condensed_in_sparse(sparse, qp, sol.x)
-    assert sparse.max_violation(x) < 1e-8
+    assert qp.max_violation(sol.x) <= 1e-6
+    assert sparse.max_violation(x) <= qp.max_violation(sol.x) + 1e-8
     assert sparse.cost(x) == pytest.approx(sol.cost, rel=1e-10, abs=1e-12)
     assert sol.cost <= ref_cost + 1e-7 * (1.0 + ref_cost)
     assert sol.cost == pytest.approx(ref_cost, rel=1e-7, abs=1e-7)
@@ -336,7 +338,11 @@ def test_long_horizons_are_built_sparse_with_the_same_optimum():
     variables), which Clarabel solves; at horizons where both run (N = 20 and 60,
     the sparse form forced) the two forms have the same verdicts and optimal cost (to
     1e-6 relative) on standing, stepping, stopping, grouping, swinging and hopeless
-    QPs, and the same landings (1e-4 m)."""
+    QPs, and the same landings: to 1e-5 m with Clarabel at tight tolerances
+    (`exact_qp_solution`), to 3e-4 m with the production solve's defaults (at 0.3
+    m/s the later landings enter the cost through the 1e-4 step-length
+    regularisation only, and a 1e-8 relative cost tolerance leaves them 1e-4 m
+    loose)."""
     from balance_mpc.systems.mpc_problem import Qp
     for N in (20, 60):
         core = BalanceMpcCore(B, CostWeights(alpha3=300.0),
@@ -368,7 +374,10 @@ def test_long_horizons_are_built_sparse_with_the_same_optimum():
                 assert sb.cost == pytest.approx(sa.cost, rel=1e-6)
                 feet = np.arange(a.layout.M)
                 np.testing.assert_allclose(sb.x[b.layout.foot(feet)], sa.x[a.layout.foot(feet)],
-                                           atol=1e-4)
+                                           atol=3e-4)
+                _, x_tight = exact_qp_solution(b)
+                np.testing.assert_allclose(x_tight[b.layout.foot(feet)],
+                                           sa.x[a.layout.foot(feet)], atol=1e-5)
         assert any(verdicts) and not all(verdicts)
     long = BalanceMpcCore(B, CostWeights(), MpcParameters(horizon_intervals=130))
     qp = long.builder.build(state(0.5), long.schedule_for(GaitState(), 0.0, 0.3, 0.3, RIGHT))

@@ -36,16 +36,11 @@ def converged_core(alpha3=300.0, **mpc):
 
 def sparse_reference(c, state, schedule):
     """The optimal cost of the sparse form of the same QP (`MpcProblem`, node states as
-    variables), by Drake's ClarabelSolver: an independent formulation and solver."""
-    from pydrake.solvers import ClarabelSolver, MathematicalProgram
-    qp = c.problem.build(state, schedule)
-    prog = MathematicalProgram()
-    x = prog.NewContinuousVariables(qp.num_variables, "x")
-    prog.AddQuadraticCost(qp.P, qp.q, qp.const, x, is_convex=True)
-    finite = np.isfinite(qp.l) | np.isfinite(qp.u)
-    prog.AddLinearConstraint(qp.A[finite], qp.l[finite], qp.u[finite], x)
-    result = ClarabelSolver().Solve(prog)
-    return result.is_success(), float(result.get_optimal_cost())
+    variables), by Drake's ClarabelSolver at tight tolerances (`exact_qp_solution`):
+    an independent formulation and solver."""
+    from balance_mpc.systems.step_timing_reference import exact_qp_solution
+    cost, x = exact_qp_solution(c.problem.build(state, schedule))
+    return x is not None, cost
 
 
 @pytest.mark.parametrize("v, d", [(0.3, 0.3), (1.0, 0.23), (1.0, 0.4), (0.8, 0.17)])
@@ -109,11 +104,14 @@ def test_invariants_over_the_horizon():
 def test_cost_equals_equation_21():
     """The QP's optimal value equals (21) recomputed from the plan by hand: the sums
     over the uniform nodes of c'^2/a1^2 + th'^2/a2^2 + jerks^2/a4^2, a5^2 + (z - F)^2
-    /a6^2, plus the swing term (1/T) int f''^2 / a3^2 = 120/7 L^2 / (T D^3 a3^2)."""
+    /a6^2 (F the stance sole's centre, in double support the mean of both), plus the
+    swing term (1/T) int f''^2 / a3^2 = 120/7 L^2 / (T D^3 a3^2) of every swing of
+    duration D."""
     w = CostWeights(alpha3=300.0)
-    c = BalanceMpcCore(B, w, MpcParameters())
-    d = 0.25   # touch-downs at 0.25, 0.5, 0.75: on the uniform grid
-    sch = c.schedule_for(GaitState(), 0.0, d, d, RIGHT)
+    c = BalanceMpcCore(B, w, MpcParameters(double_support_s=0.05))
+    # Touch-downs at 0.25, 0.5, 0.75 and lift-offs 0.05 after them: the uniform grid.
+    d1, d2 = 0.25, 0.2
+    sch = c.schedule_for(GaitState(), 0.0, d1, d2, RIGHT)
     cand = c.solve_schedule(standing_state(0.9), sch)
     plan = c.assemble_plan(0.0, cand, cand.qp.state)
     assert sch.n == 20
@@ -122,24 +120,23 @@ def test_cost_equals_equation_21():
     total += np.sum(plan.trunk[1:, 1] ** 2) / w.alpha2 ** 2
     total += np.sum(plan.com_jerk ** 2) / w.alpha4 ** 2
     total += np.sum(plan.trunk_jerk ** 2) / w.alpha5 ** 2
-    # Support centre per node: the stance foot's sole centre.
-    feet = {LEFT: 0.0, RIGHT: 0.0}
     centre = []
     times = plan.node_times_s
     for i in range(1, 21):
         mid = 0.5 * (times[i - 1] + times[i])
+        feet = {LEFT: 0.0, RIGHT: 0.0}
         for s in plan.steps:
             if s.touchdown_time_s <= mid:
                 feet[s.foot] = s.position_m
         swinging = [s.foot for s in plan.steps if s.liftoff_time_s < mid < s.touchdown_time_s]
-        stance = 1 - swinging[0]
-        centre.append(feet[stance] + B.sole_center_from_ankle_m)
-        feet = {LEFT: 0.0, RIGHT: 0.0}
+        grounded = [1 - swinging[0]] if swinging else [LEFT, RIGHT]
+        centre.append(np.mean([feet[f] for f in grounded]) + B.sole_center_from_ankle_m)
     total += np.sum((plan.cop[1:] - np.array(centre)) ** 2) / w.alpha6 ** 2
     start = {LEFT: 0.0, RIGHT: 0.0}
-    for s in plan.steps:
+    for j, s in enumerate(plan.steps):
         L = s.position_m - start[s.foot]
-        total += 120 / 7 * L ** 2 / (T * d ** 3 * w.alpha3 ** 2)
+        D = d1 if j == 0 else d2
+        total += 120 / 7 * L ** 2 / (T * D ** 3 * w.alpha3 ** 2)
         total += (1e-4 * L) ** 2  # the documented step-length regularisation
         start[s.foot] = s.position_m
     assert cand.cost == pytest.approx(total, rel=1e-6)
@@ -200,9 +197,9 @@ def test_bad_parameters_refused_at_construction():
 
 def test_schedules_beyond_the_padded_shape():
     """A schedule with more steps than the sparse form's padded shape allows (0.1 s
-    steps, below min_step_duration_s, as Fig 1 uses) solves exactly: the sparse form's
-    optimal cost (its own layout) to 1e-6 relative."""
-    c = converged_core()
+    swings, below min_step_duration_s, as Fig 1 uses, 0.01 s double supports) solves
+    exactly: the sparse form's optimal cost (its own layout) to 1e-6 relative."""
+    c = converged_core(double_support_s=0.01)
     sch = c.schedule_for(GaitState(), 0.0, 0.1, 0.1, RIGHT)
     assert len(sch.steps) > c.problem.max_steps
     cand = c.solve_schedule(standing_state(1.0), sch)
