@@ -19,8 +19,10 @@ these derivatives with the input's own.
 
 The QP's shape (which rows and variables are in use, and their pattern) is a
 piecewise-constant function of d: it changes where a node of the time grid appears or
-goes, or a touch-down time t_j = d1 + j d2 (relative to the plan's start, step j = 0,
-1, ...) crosses a grid node or the horizon's end. Inside a "cell", where the shape is
+goes, or a touch-down time t_j = d1 + j (d2 + double_support_s) (relative to the
+plan's start, step j = 0, 1, ...; d2 a later step's swing, each lifting off
+`MpcParameters.double_support_s` after the touch-down before it) crosses a grid node
+or the horizon's end. Inside a "cell", where the shape is
 constant, the node times are affine in d and everything is smooth. Ipopt is therefore
 run one cell at a time, the cell imposed as linear constraints on d (kept a small
 margin inside it, so that the finite differences never leave it; see `_Problem`).
@@ -366,9 +368,14 @@ def _split(z):
 
 
 # ---- cells ------------------------------------------------------------------------------
-def _touchdown_coefficients(num_steps: int) -> np.ndarray:
-    """Rows c_j with t_j = c_j . d (the gait model (19)): t_0 = d1, t_j = d1 + j d2."""
-    return np.array([[1.0, float(j)] for j in range(num_steps)]).reshape(-1, 2)
+def _touchdown_coefficients(num_steps: int, double_support_s: float
+                            ) -> Tuple[np.ndarray, np.ndarray]:
+    """(C, b) with t_j = C_j . d + b_j, the touch-down times of the gait model (19)
+    (`mpc_schedule`): t_0 = d1, t_j = d1 + j (d2 + double_support_s), d2 being the
+    swing of a later step and each lifting off double_support_s after the touch-down
+    before it."""
+    j = np.arange(num_steps, dtype=float)
+    return np.stack([np.ones(num_steps), j], 1).reshape(-1, 2), j * double_support_s
 
 
 def _events(schedule) -> np.ndarray:
@@ -460,12 +467,13 @@ class _Problem:
         T, N = self.core.mpc.period_s, self.core.mpc.horizon_intervals
         d = np.asarray(d, float)
         bands = []
-        for j, (c, s) in enumerate(zip(_touchdown_coefficients(len(schedule.steps)),
-                                       schedule.steps)):
-            tj = float(c @ d)
+        C, b = _touchdown_coefficients(len(schedule.steps), self.core.mpc.double_support_s)
+        for j, (c, off, s) in enumerate(zip(C, b, schedule.steps)):
+            tj = float(c @ d + off)
             if schedule.touchdown_node[j] >= 0 and abs(s.touchdown_s - tj) > 2 * _SNAP_S:
                 raise SolverError(f"step {j} touches down at {s.touchdown_s} s, not at "
-                                  f"d1 + {j} d2 = {tj} s as (19) has it")
+                                  f"d1 + {j} (d2 + double_support_s) = {tj} s as the "
+                                  f"gait model has it")
             bands.append(min(_multiple(tj, T), N))
         lengths = tuple(_multiple(dt, T) for dt in schedule.dt)
         times = schedule.node_times_s
@@ -545,8 +553,8 @@ class _Problem:
             else:
                 rows.append((c, off, max(k * T, 0.0) + mg, (k + 1) * T - mg))
 
-        for c in _touchdown_coefficients(M):
-            band(c, 0.0, float(c @ d), N)
+        for c, off in zip(*_touchdown_coefficients(M, self.core.mpc.double_support_s)):
+            band(c, off, float(c @ d + off), N)
         nodes = C[:n + 1], b[:n + 1]
         events = C[n + 1:], b[n + 1:]
         for i in range(n):
