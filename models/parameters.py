@@ -177,9 +177,11 @@ class MpcParameters:
         double_support_s: while the body keeps stepping, how long both feet carry the
             CoP after each touch-down before the next foot lifts off (s), a finite
             number > 0: the CoP is continuous (the jerks are piecewise constant), so
-            it needs a double support to pass from one sole to the other. The step
-            durations D1 and D2 are swing durations, lift-off to touch-down: a later
-            step lands D2 + double_support_s after the previous one.
+            it needs a double support to pass from one sole to the other. One
+            interval by default, as much time as the paper's grid gives the CoP to
+            move after a touch-down. The step durations D1 and D2 are swing
+            durations, lift-off to touch-down: a later step lands D2 +
+            double_support_s after the previous one.
         feet_grouped_m: the feet are side by side (grouped) when their ankles are
             less than this apart (m); a recovery that comes to a stop with them
             farther apart ends with a grouping step. 1 cm, what the Fig 4 and Fig 5
@@ -210,7 +212,7 @@ class MpcParameters:
     min_step_duration_s: float = 0.15
     max_step_duration_s: float = 0.6
     step_threshold_m: float = 0.02
-    double_support_s: float = 0.02
+    double_support_s: float = 0.05
     feet_grouped_m: float = 0.01
     step_cost_margin: float = 1e-3
     duration_tolerance_s: float = 0.002

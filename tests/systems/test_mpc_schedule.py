@@ -141,12 +141,13 @@ def test_a_schedule_that_stops_keeps_its_direction():
 
 
 def test_the_schedule_and_the_planner_share_the_default_double_support():
-    """build_schedule's default double support is MpcParameters' (0.02 s), shorter
-    than an interval: its lift-off node splits the interval after each touch-down."""
+    """build_schedule's default double support is MpcParameters' (one interval,
+    0.05 s): the lift-off after a touch-down falls on the grid's node T after it, and
+    adds no node."""
     m = MpcParameters()
-    assert m.double_support_s == pytest.approx(0.02) and m.double_support_s < m.period_s
+    assert m.double_support_s == pytest.approx(m.period_s)
     sch = build_schedule(horizon_intervals=m.horizon_intervals, period_s=m.period_s,
                          first_swing_foot=LEFT, d1_s=0.3, d2_s=0.3)
     assert sch.steps[1].liftoff_s == pytest.approx(0.3 + m.double_support_s)
     assert sch.steps[1].touchdown_s == pytest.approx(0.6 + m.double_support_s)
-    assert np.min(np.abs(sch.node_times_s - 0.32)) < 1e-12
+    assert np.allclose(np.diff(sch.node_times_s), m.period_s)
