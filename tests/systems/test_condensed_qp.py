@@ -127,11 +127,14 @@ def test_weight_shift_and_swings(converged):
 
 
 def test_fig1_short_steps_and_no_hip(converged):
-    """Fig 1's 0.1 s steps (more steps than the sparse form's padding) and a core with
-    the trunk locked (no hip strategy): the same optimum in both forms."""
-    c = converged
+    """Fig 1's 0.1 s swings with 0.02 s double supports (more steps than the sparse
+    form's padding) and a core with the trunk locked (no hip strategy): the same
+    optimum in both forms."""
+    short = BalanceMpcCore(B, CostWeights(alpha3=300.0),
+                           MpcParameters(double_support_s=0.02, max_qps_per_tick=None))
     for d in (0.1, 0.12):
-        assert assert_same_qp(c, state(1.0), c.schedule_for(GaitState(), 0.0, d, d, RIGHT))
+        assert assert_same_qp(short, state(1.0), short.schedule_for(GaitState(), 0.0, d, d,
+                                                                    RIGHT))
     locked = BalanceMpcCore(B, CostWeights(alpha3=300.0),
                             MpcParameters(hip_strategy=False, max_qps_per_tick=None))
     assert assert_same_qp(locked, state(0.8), locked.schedule_for(GaitState(), 0.0, 0.3,
