@@ -33,7 +33,8 @@ class MeasuredState:
         trunk: [theta, theta', theta''] (rad, rad/s, rad/s^2).
         feet: (2, 3) [x, x', x''] of the LEFT and RIGHT ankles (m, m/s, m/s^2).
         swing_target_m: the landing x planned last tick for the foot in swing, if any;
-            used only when the swing is about to land.
+            the landing of a swing about to land, and the side of travel of a
+            stepping gait (`support_direction`).
     """
 
     com: np.ndarray
