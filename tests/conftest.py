@@ -15,6 +15,7 @@ balance_mpc.diagrams.figures.test_mode), never skipped.
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -33,10 +34,21 @@ def deny_drake_network(cache_dir: Path) -> None:
     os.environ.pop("TEST_TMPDIR", None)
 
 
+_CACHE_DIRS = []
+
+
 def pytest_configure(config):
-    deny_drake_network(Path(tempfile.mkdtemp(prefix="balance_mpc_drake_cache_")))
+    cache_dir = Path(tempfile.mkdtemp(prefix="balance_mpc_drake_cache_"))
+    _CACHE_DIRS.append(cache_dir)
+    deny_drake_network(cache_dir)
     os.environ.setdefault("BALANCE_MPC_TEST_MODE", "1")
     os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def pytest_unconfigure(config):
+    """Removes the stand-in cache: a test run leaves nothing in the temp folder."""
+    while _CACHE_DIRS:
+        shutil.rmtree(_CACHE_DIRS.pop(), ignore_errors=True)
 
 
 import pytest  # noqa: E402
