@@ -80,12 +80,14 @@ from balance_mpc.diagrams import whole_body
 from balance_mpc.diagrams.whole_body import WholeBodyScenario, simulate_whole_body
 from balance_mpc.models.humanoid import AddHumanoid, HumanoidParameters, HumanoidPlantConfig
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
-from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk, WholeBodyIk
 from balance_mpc.systems.plan_logger import PlanLogger
 from balance_mpc.systems.push_source import PushSource
-from balance_mpc.systems.state_estimator import HumanoidStateEstimator
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
-from balance_mpc.systems.whole_body_controller import WholeBodyController
+from balance_mpc.systems.whole_body.controller_system import WholeBodyController
+from balance_mpc.systems.whole_body.estimator_system import HumanoidStateEstimator
+from balance_mpc.systems.whole_body.ground_reaction import GroundReaction
+from balance_mpc.systems.whole_body.ik import SagittalWholeBodyIk
+from balance_mpc.systems.whole_body.ik_system import WholeBodyIk
 
 CATEGORIES = {
     "planner": [BalanceMpcPlanner],
@@ -93,7 +95,7 @@ CATEGORIES = {
     "IK": [SagittalWholeBodyIk, WholeBodyIk],
     "controller": [WholeBodyController],
     "estimator": [HumanoidStateEstimator],
-    "other Python": [PushSource, PlanLogger, whole_body._GroundReaction,
+    "other Python": [PushSource, PlanLogger, GroundReaction,
                      whole_body._FallMonitor],
 }
 

@@ -46,13 +46,14 @@ from balance_mpc.models.biped_names import BipedNames
 from balance_mpc.models.errors import SolverError, finite_number, require
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
-from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
 from balance_mpc.systems.plan import PlannedStep
 from balance_mpc.systems.plan_logger import PlanLogger, PlanRecord
-from balance_mpc.systems.state_estimator import HumanoidStateEstimator
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
-from balance_mpc.systems.whole_body_controller import (WholeBodyController,
-                                                       WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.estimator_system import HumanoidStateEstimator
+from balance_mpc.systems.whole_body.ik import SagittalWholeBodyIk
+from balance_mpc.systems.whole_body.controller_parameters import (
+    WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.controller_system import WholeBodyController
 
 WHOLE_BODY_MIN_STEP_DURATION_S = 0.3
 """The planner's shortest step for the whole body (s), the paper's second step. With

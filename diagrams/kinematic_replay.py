@@ -58,7 +58,7 @@ from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.errors import require
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
                                          StandingPosition)
-from balance_mpc.systems.inverse_kinematics import SagittalWholeBodyIk
+from balance_mpc.systems.whole_body.ik import SagittalWholeBodyIk
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator, height_bump
 
 _FPS = 50.0

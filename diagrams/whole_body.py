@@ -34,16 +34,11 @@ from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.geometry import (Cylinder, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
-                              SceneGraph, Sphere)
-from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import (AddMultibodyPlant, ContactResults,
-                                    ExternallyAppliedSpatialForceMultiplexer,
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
+from pydrake.multibody.plant import (AddMultibodyPlant, ExternallyAppliedSpatialForceMultiplexer,
                                     MultibodyPlant)
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBuilder,
-                                       EventStatus, LeafSystem)
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import (Adder, DiscreteTimeDelay, LogVectorOutput,
                                         VectorLogSink)
 
@@ -61,10 +56,14 @@ from balance_mpc.models.parameters import BodyParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.plan_logger import PlanLogger
 from balance_mpc.systems.push_source import PushSource
-from balance_mpc.systems.state_estimator import HumanoidStateEstimator
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
-from balance_mpc.systems.whole_body_controller import (WholeBodyController,
-                                                       WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.controller_parameters import (
+    WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.controller_system import WholeBodyController
+from balance_mpc.systems.whole_body.estimator_system import HumanoidStateEstimator
+from balance_mpc.systems.whole_body.ground_reaction import (  # noqa: F401 (re-exported)
+    GR_COP, GR_FX, GR_FZ, GR_LEFT_N, GR_OTHER, GR_RIGHT_N, GroundReaction)
+from balance_mpc.systems.whole_body.overlay import RecoveryOverlay
 
 LOG_PERIOD_S = 0.005
 WHOLE_BODY_TIME_STEP_S = 2e-3
@@ -77,141 +76,6 @@ speed and in recoveries: benchmarks/README.md (whole-body real-time factor and
 robustness sweep)."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
-
-# Entries of the ground reaction meter's output.
-GR_FX, GR_FZ, GR_COP, GR_LEFT_N, GR_RIGHT_N, GR_OTHER = range(6)
-
-
-class _GroundReaction(LeafSystem):
-    """The ground's force on the humanoid, read off the plant's point contacts.
-
-    Output `ground_reaction` (6): [f_x, f_z (N) of all contacts on the humanoid, CoP x
-    (m) = sum x_i f_z,i / sum f_z,i of the contacts on the feet (NaN when they carry
-    less than 1 N), normal force on the left foot, on the right foot (N), number of
-    contacts on bodies other than the feet].
-    """
-
-    def __init__(self, plant: MultibodyPlant):
-        super().__init__()
-        instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
-        self._humanoid = {int(i) for i in plant.GetBodyIndices(instance)}
-        self._feet = [int(plant.GetBodyByName(n, instance).index())
-                      for n in HumanoidNames.FEET]
-        self._others = self._humanoid - set(self._feet)  # its bodies but the feet
-        self._contact_port = self.DeclareAbstractInputPort(
-            "contact_results", AbstractValue.Make(ContactResults()))
-        self._output_port = self.DeclareVectorOutputPort("ground_reaction", 6, self._Calc)
-
-    def get_contact_results_input_port(self):
-        return self._contact_port
-
-    def get_ground_reaction_output_port(self):
-        return self._output_port
-
-    def TouchesOtherBodies(self, results: ContactResults) -> bool:
-        """Whether a contact of `results` is on a body of the humanoid other than the
-        feet (the output's GR_OTHER > 0), read without the forces: the fall monitor
-        asks this every plant step, the loggers want the whole output only every
-        log period."""
-        # _HumanoidBody's choice of body, inlined (this runs at every plant step).
-        humanoid, others = self._humanoid, self._others
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            b = int(info.bodyB_index())
-            if (b if b in humanoid else int(info.bodyA_index())) in others:
-                return True
-        return False
-
-    def _HumanoidBody(self, info):
-        """(the humanoid's body in the contact `info`, the sign that turns
-        contact_force() into the force on it), or (None, 0) when the contact is not
-        the humanoid's: contact_force() acts on body B, body A gets its opposite."""
-        b = int(info.bodyB_index())
-        if b in self._humanoid:
-            return b, 1.0
-        a = int(info.bodyA_index())
-        return (a, -1.0) if a in self._humanoid else (None, 0.0)
-
-    def _Calc(self, context: Context, output: BasicVector) -> None:
-        # Plain floats (the same sums as with numpy vectors, without their overhead).
-        results: ContactResults = self._contact_port.Eval(context)
-        feet = self._feet
-        fx = fz = moment = fz_feet = 0.0
-        normals = [0.0, 0.0]
-        others = 0
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            body, sign = self._HumanoidBody(info)
-            if body is None:
-                continue
-            f_i = info.contact_force()
-            fx_i, fz_i = sign * float(f_i[0]), sign * float(f_i[2])
-            fx += fx_i
-            fz += fz_i
-            if body in feet:
-                normals[feet.index(body)] += fz_i
-                moment += float(info.contact_point()[0]) * fz_i
-                fz_feet += fz_i
-            else:
-                others += 1
-        cop = moment / fz_feet if fz_feet > 1.0 else math.nan
-        output.SetFromVector([fx, fz, cop, normals[0], normals[1], float(others)])
-
-
-class _Overlay(LeafSystem):
-    """Draws the CoM, the CoP (a vertical marker standing on the ground beside the
-    feet) and the push (an arrow ending at its application point, while it acts; the
-    first acting one of `pushes`, applied at the trunk points `p_TQs`)."""
-
-    def __init__(self, meshcat, plant: MultibodyPlant, pushes: List[PushSource],
-                 p_TQs: List[np.ndarray], period_s: float):
-        super().__init__()
-        self._meshcat = meshcat
-        self._plant = plant
-        self._plant_context = plant.CreateDefaultContext()
-        self._instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
-        self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
-        self._pushes = list(pushes)
-        self._p_TQs = [np.asarray(p, float) for p in p_TQs]
-        self._state_port = self.DeclareVectorInputPort("state",
-                                                       plant.num_multibody_states())
-        self._ground_port = self.DeclareVectorInputPort("ground_reaction", 6)
-        self.DeclarePeriodicPublishEvent(period_s, 0.0, self._Draw)
-        meshcat.SetObject("overlay/com", Sphere(0.03), Rgba(0.1, 0.1, 0.1, 1.0))
-        meshcat.SetObject("overlay/cop", Cylinder(0.008, 0.12), Rgba(0.1, 0.3, 0.9, 1.0))
-        meshcat.SetObject("overlay/push", Cylinder(0.015, 0.3), Rgba(0.9, 0.1, 0.1, 1.0))
-        meshcat.SetProperty("overlay/push", "visible", False)
-
-    def get_state_input_port(self):
-        return self._state_port
-
-    def get_ground_reaction_input_port(self):
-        return self._ground_port
-
-    def _Draw(self, context: Context) -> EventStatus:
-        m, plant, pc = self._meshcat, self._plant, self._plant_context
-        plant.SetPositionsAndVelocities(pc, self._state_port.Eval(context))
-        c = plant.CalcCenterOfMassPositionInWorld(pc, [self._instance])
-        # Drawn in front of the humanoid's plane (y = 0.15) so that the body hides none.
-        m.SetTransform("overlay/com", RigidTransform([c[0], 0.15, c[2]]))
-        cop = self._ground_port.Eval(context)[GR_COP]
-        if math.isfinite(cop):
-            m.SetTransform("overlay/cop", RigidTransform([cop, 0.15, 0.06]))
-        t = context.get_time()
-        acting = [(f, p_TQ) for f, p_TQ in ((s.force_W(t), p_TQ) for s, p_TQ in
-                                             zip(self._pushes, self._p_TQs))
-                  if np.linalg.norm(f) > 0]
-        active = bool(acting)
-        m.SetProperty("overlay/push", "visible", active)
-        if active:
-            f, p_TQ = acting[0]
-            p_WQ = self._trunk.EvalPoseInWorld(pc) @ p_TQ
-            d = f / np.linalg.norm(f)
-            # Cylinder's axis (z) along the push, its far end at the application point.
-            R = RotationMatrix.MakeFromOneVector(d, 2)
-            m.SetTransform("overlay/push", RigidTransform(R, p_WQ - 0.15 * d))
-        return EventStatus.Succeeded()
-
 
 def WholeBodyScenario(**fields) -> Scenario:
     """A whole-body Scenario: `Scenario(model="whole_body", **fields)` whose planner
@@ -287,7 +151,7 @@ class WholeBodySimulation:
     controller: WholeBodyController
     estimator: HumanoidStateEstimator
     push: PushSource
-    ground_reaction: LeafSystem
+    ground_reaction: GroundReaction
     plan_logger: PlanLogger
     loggers: Dict[str, VectorLogSink]
     scenario: Scenario
@@ -370,7 +234,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
             builder.Connect(source.get_force_output_port(), total.get_input_port(k))
             builder.Connect(source.get_spatial_forces_output_port(), mux.get_input_port(k))
         push_force, push_spatial = total.get_output_port(), mux.get_output_port()
-    ground = builder.AddNamedSystem("ground_reaction", _GroundReaction(plant))
+    ground = builder.AddNamedSystem("ground_reaction", GroundReaction(plant))
 
     # What the estimator and the controller read: the plant's state, or that state
     # sensing_delay_ticks control periods ago.
@@ -412,7 +276,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
                                                     MeshcatVisualizerParams())
-        overlay = builder.AddNamedSystem("overlay", _Overlay(meshcat, plant, sources, p_TQs,
+        overlay = builder.AddNamedSystem("overlay", RecoveryOverlay(meshcat, plant, sources, p_TQs,
                                                              1 / 32))
         builder.Connect(plant.get_state_output_port(), overlay.get_state_input_port())
         builder.Connect(ground.get_ground_reaction_output_port(),

@@ -30,7 +30,7 @@ def test_mass_and_com_change_the_plant_not_the_controller_model():
     instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
     trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
     pc = plant.GetMyContextFromRoot(root)
-    model = sim.controller._context  # the controller's own context of the plant
+    model = sim.controller.core.plant_context  # the controller's own context of the plant
     assert abs(plant.CalcTotalMass(pc, [instance]) - 1.1 * 76.0) < 1e-9
     assert abs(plant.CalcTotalMass(model, [instance]) - 76.0) < 1e-9
     np.testing.assert_allclose(trunk.CalcCenterOfMassInBodyFrame(pc),

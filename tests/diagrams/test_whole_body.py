@@ -86,7 +86,7 @@ def test_the_planner_plans_with_the_whole_body_margins():
     assert sim.planner.body.theta_min_rad == b.theta_min_rad
     for hip in ("hip_left", "hip_right"):
         assert sim.plant.GetJointActuatorByName(hip).effort_limit() == b.hip_torque_max_Nm
-    assert sim.controller._trunk_limits == (b.theta_min_rad, b.theta_max_rad)
+    assert sim.controller.core.trunk_pitch_limits_rad == (b.theta_min_rad, b.theta_max_rad)
     tight = PlannerBody(dataclasses.replace(b, theta_max_rad=0.4, hip_torque_max_Nm=60.0))
     assert (tight.theta_max_rad, tight.hip_torque_max_Nm) == (0.4, 60.0)
 

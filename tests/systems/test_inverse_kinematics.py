@@ -1,4 +1,4 @@
-"""Tests of the whole-body IK (balance_mpc.systems.inverse_kinematics).
+"""Tests of the whole-body IK (balance_mpc.systems.whole_body.ik, .ik_system).
 
 Every check of a solution goes through the plant's own forward kinematics, never the
 IK's planar model. Two models: the shipped humanoid (AddHumanoid, a PlanarJoint base),
@@ -20,8 +20,8 @@ from pydrake.systems.framework import DiagramBuilder
 
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.humanoid import AddHumanoid, HumanoidPlantConfig
-from balance_mpc.systems.inverse_kinematics import (LEG_JOINT_NAMES, SagittalWholeBodyIk,
-                                                    WholeBodyIk)
+from balance_mpc.systems.whole_body.ik import LEG_JOINT_NAMES, SagittalWholeBodyIk
+from balance_mpc.systems.whole_body.ik_system import WholeBodyIk
 
 ANKLE_Z = 0.07          # ankle height of the foot targets (m)
 PERIOD = 0.005          # IK update period (s)

@@ -1,4 +1,4 @@
-"""Tests of HumanoidStateEstimator (balance_mpc.systems.state_estimator)."""
+"""Tests of HumanoidStateEstimator (balance_mpc.systems.whole_body.estimator_system)."""
 
 import math
 
@@ -26,7 +26,7 @@ from balance_mpc.models.humanoid import (
     StandingPosition,
 )
 from balance_mpc.models.parameters import BodyParameters
-from balance_mpc.systems.state_estimator import HumanoidStateEstimator
+from balance_mpc.systems.whole_body.estimator_system import HumanoidStateEstimator
 
 TABLE_I = BodyParameters()
 E = HumanoidStateEstimator

@@ -1,4 +1,4 @@
-"""Tests of WholeBodyController (balance_mpc.systems.whole_body_controller)."""
+"""Tests of WholeBodyController (balance_mpc.systems.whole_body.controller_system)."""
 
 from pathlib import Path
 
@@ -14,8 +14,9 @@ from balance_mpc.diagrams.whole_body import InitialPositions
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.humanoid import AddHumanoid, HumanoidNames, HumanoidPlantConfig
 from balance_mpc.models.parameters import BodyParameters
-from balance_mpc.systems.whole_body_controller import (WholeBodyController,
-                                                       WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.controller_parameters import (
+    WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.controller_system import WholeBodyController
 
 BODY = BodyParameters()
 G = BODY.gravity_mps2
@@ -300,7 +301,7 @@ def test_daqp_answers_are_the_qp_minimisers(standing):
     higher than that of Drake's ClarabelSolver on a MathematicalProgram of the same
     QP (to 1e-8 of its magnitude), which meets the rows too."""
     plant, q0, controller, context = standing
-    workspace = controller._qp
+    workspace = controller.core._qp
     solve = workspace.solve
     problems = []
     workspace.solve = _recording(workspace, problems)
@@ -329,7 +330,7 @@ def test_a_daqp_failure_goes_to_clarabel(standing):
     daqp made to fail, the four hand-made ticks are answered by "clarabel" with
     torques within 1e-3 N m of daqp's."""
     plant, q0, controller, context = standing
-    workspace = controller._qp
+    workspace = controller.core._qp
     for case in _hand_cases(plant, q0):
         controller.Clear(context)
         by_daqp = Fix(controller, context, **case)
@@ -350,9 +351,9 @@ def test_an_infeasible_qp_is_reported_and_the_torques_kept(standing, caplog):
     names the time, and the torques are the last tick's."""
     plant, q0, controller, context = standing
     state = np.r_[q0, np.zeros(plant.num_velocities())]
-    workspace = controller._qp
+    workspace = controller.core._qp
     solve = workspace.solve
-    fric, box_f = controller._rows_fric.start, controller._rows_box.start + controller._f0
+    fric, box_f = controller.core._rows_fric.start, controller.core._rows_box.start + controller.core._f0
 
     def infeasible(P, q, A, l, u):
         u = u.copy()
@@ -410,7 +411,7 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     >= 0, the near-upper joint's vdot <= 2 (q_upper - q) / T^2 and its reaction <= 0;
     every other reaction 0, every other vdot and the trunk barrier's slack free."""
     plant, q0, controller, context = standing
-    workspace = controller._qp
+    workspace = controller.core._qp
     solve = workspace.solve
     bounds = []
 
@@ -418,9 +419,9 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
         bounds[:] = [l.copy(), u.copy()]
         return solve(P, q, A, l, u)
 
-    ac = controller._actuated
-    joint_q = controller._joint_q
-    lower, upper = controller._q_lower, controller._q_upper
+    ac = controller.core._actuated
+    joint_q = controller.core._joint_q
+    lower, upper = controller.core._q_lower, controller.core._q_upper
     low, high = 2, 4  # two actuated joints, by their index among the actuated
     q = q0.copy()
     q[joint_q[low]] = lower[low] + 0.01
@@ -434,8 +435,8 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     finally:
         workspace.solve = solve
     l, u = bounds
-    box = controller._rows_box.start
-    f0, r0, s0, nv = controller._f0, controller._r0, controller._s0, plant.num_velocities()
+    box = controller.core._rows_box.start
+    f0, r0, s0, nv = controller.core._f0, controller.core._r0, controller.core._s0, plant.num_velocities()
     big = 1e19
     f_lo, f_hi = l[box + f0:box + r0], u[box + f0:box + r0]
     assert np.all(f_lo[:4] < -big) and np.all(f_hi[:4] > big)
@@ -456,7 +457,7 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     rest[[low, high]] = False
     assert np.all(r_lo[rest] == 0.0) and np.all(r_hi[rest] == 0.0)
     assert l[box + s0] < -big and u[box + s0] > big
-    fric = controller._rows_fric
+    fric = controller.core._rows_fric
     assert np.all(l[fric] < -big)
     assert np.all(u[fric][:4] == 0.0) and np.all(u[fric][4:] > big)
 

@@ -1,15 +1,16 @@
 """HumanoidStateEstimator: the planner's reduced state read off the humanoid's state.
 
-It is a "perfect" estimator: everything comes from the plant's true state (and, when
-connected, its contact results) by kinematics; there is no noise and no filter.
+The LeafSystem over `HumanoidStateEstimatorCore` (whole_body.estimator), which does the
+kinematics; this system declares the ports and caches the plant context and the
+contact sums per Context. It is a "perfect" estimator: everything comes from the
+plant's true state (and, when connected, its contact results) by kinematics; there is
+no noise and no filter.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Optional
 
-import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
@@ -17,8 +18,7 @@ from pydrake.systems.framework import (BasicVector, Context, InputPort, LeafSyst
                                        OutputPort, ValueProducer)
 
 from balance_mpc.models.biped_names import BipedNames
-from balance_mpc.models.errors import ParameterError, require
-from balance_mpc.models.errors import finite_number as _finite
+from balance_mpc.systems.whole_body.estimator import HumanoidStateEstimatorCore
 
 
 class HumanoidStateEstimator(LeafSystem):
@@ -83,31 +83,11 @@ class HumanoidStateEstimator(LeafSystem):
                 in the plant (the error names the field), or bad thresholds.
         """
         super().__init__()
-        require(isinstance(plant, MultibodyPlant) and plant.is_finalized(), "plant", plant,
-                "a finalized MultibodyPlant")
-        require(_finite(contact_force_threshold_N) and contact_force_threshold_N >= 0,
-                "contact_force_threshold_N", contact_force_threshold_N,
-                "a finite number >= 0")
-        require(_finite(sole_height_threshold_m), "sole_height_threshold_m",
-                sole_height_threshold_m, "a finite number")
-        names = BipedNames() if names is None else names
-        require(isinstance(names, BipedNames), "names", names, "a BipedNames or None")
-        model_instance = names.FindModelInstance(plant, model_instance)
-        self._names = names
+        self._core = HumanoidStateEstimatorCore(
+            plant, model_instance=model_instance, names=names,
+            contact_force_threshold_N=contact_force_threshold_N,
+            sole_height_threshold_m=sole_height_threshold_m)
         self._plant = plant
-        self._instance = model_instance
-        self._force_threshold_N = float(contact_force_threshold_N)
-        self._height_threshold_m = float(sole_height_threshold_m)
-
-        self._trunk = plant.GetBodyByName(names.trunk, model_instance)
-        self._ankles = [plant.GetJointByName(name, model_instance).frame_on_child()
-                        for name in names.ankles]
-        self._sole_points = [[plant.GetFrameByName(heel, model_instance),
-                              plant.GetFrameByName(toe, model_instance)]
-                             for heel, toe in zip(names.heels, names.toes)]
-        self._humanoid_bodies = {int(i) for i in plant.GetBodyIndices(model_instance)}
-        self._feet = [int(plant.GetBodyByName(name, model_instance).index())
-                      for name in names.feet]
 
         self._state_port = self.DeclareVectorInputPort("state",
                                                        plant.num_multibody_states())
@@ -138,9 +118,14 @@ class HumanoidStateEstimator(LeafSystem):
                                                              self._CalcComHeight)
 
     @property
+    def core(self) -> HumanoidStateEstimatorCore:
+        """The plain-Python estimator this system calls."""
+        return self._core
+
+    @property
     def names(self) -> BipedNames:
         """The names the biped's parts were found by."""
-        return self._names
+        return self._core.names
 
     def get_state_input_port(self) -> InputPort:
         """The `state` input port: the plant's [q; v]."""
@@ -174,83 +159,22 @@ class HumanoidStateEstimator(LeafSystem):
         """The plant's context at this system's input state (a cache entry)."""
         return self._plant_context_entry.Eval(context)
 
-    def _ContactResults(self, context: Context) -> Optional[ContactResults]:
-        if not self._contact_results_port.HasValue(context):
-            return None
-        results = self._contact_results_port.Eval(context)
-        if results.num_hydroelastic_contacts() > 0:
-            raise ParameterError(
-                f"contact_results holds {results.num_hydroelastic_contacts()} hydroelastic "
-                f"contacts; HumanoidStateEstimator reads point contacts only: build the "
-                f"plant with contact_model='point' (see HumanoidPlantConfig).")
-        return results
-
     def _CalcContactSums(self, context: Context, value: AbstractValue) -> None:
-        """(f_W, normal_N): the sum of the contact forces on the humanoid (N, in W) and
-        the normal force on each foot (N, left then right); (None, None) without
-        contact results."""
-        results = self._ContactResults(context)
-        if results is None:
-            value.set_value((None, None))
-            return
-        f_W = np.zeros(3)
-        normal_N = [0.0, 0.0]
-        humanoid, foot_bodies = self._humanoid_bodies, self._feet
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            a, b = int(info.bodyA_index()), int(info.bodyB_index())
-            force = info.contact_force()
-            # contact_force() is the force on body B; A gets its opposite.
-            if b in humanoid:
-                f_W += force
-            if a in humanoid:
-                f_W -= force
-            sides = [side for side, foot in enumerate(foot_bodies) if foot in (a, b)]
-            if not sides:
-                continue
-            # nhat_BA_W points from B into A; compression pushes B along -nhat_BA_W.
-            f_n = -force.dot(info.point_pair().nhat_BA_W)
-            for side in sides:
-                normal_N[side] += f_n
-        value.set_value((f_W, normal_N))
+        """The core's ContactSums of the connected contact results (None if none)."""
+        port = self._contact_results_port
+        value.set_value(self._core.ContactSums(
+            port.Eval(context) if port.HasValue(context) else None))
 
     def _CalcComState(self, context: Context, output: BasicVector) -> None:
-        plant_context = self._PlantContext(context)
-        p = self._plant.CalcCenterOfMassPositionInWorld(plant_context, [self._instance])
-        v = self._plant.CalcCenterOfMassTranslationalVelocityInWorld(plant_context,
-                                                                     [self._instance])
-        a = 0.0
-        f_W = self._contact_sums_entry.Eval(context)[0]
-        if f_W is not None:
-            mass = self._plant.CalcTotalMass(plant_context, [self._instance])
-            g_W = self._plant.gravity_field().gravity_vector()
-            a = f_W[0] / mass + g_W[0]
-        output.SetFromVector([p[0], v[0], a])
+        output.SetFromVector(self._core.ComState(
+            self._PlantContext(context), self._contact_sums_entry.Eval(context)[0]))
 
     def _CalcTrunkState(self, context: Context, output: BasicVector) -> None:
-        plant_context = self._PlantContext(context)
-        R_WT = self._trunk.EvalPoseInWorld(plant_context).rotation().matrix()
-        w_WT_W = self._trunk.EvalSpatialVelocityInWorld(plant_context).rotational()
-        output.SetFromVector([math.atan2(R_WT[0, 2], R_WT[2, 2]), w_WT_W[1], 0.0])
+        output.SetFromVector(self._core.TrunkState(self._PlantContext(context)))
 
     def _CalcFeetState(self, context: Context, output: BasicVector) -> None:
-        plant_context = self._PlantContext(context)
-        normal_N = self._contact_sums_entry.Eval(context)[1]
-        feet = np.zeros(8)
-        for side in (0, 1):
-            ankle = self._ankles[side]
-            x = ankle.CalcPoseInWorld(plant_context).translation()[0]
-            xdot = ankle.CalcSpatialVelocityInWorld(plant_context).translational()[0]
-            if normal_N is not None:
-                in_contact = normal_N[side] > self._force_threshold_N
-            else:
-                sole_z = min(frame.CalcPoseInWorld(plant_context).translation()[2]
-                             for frame in self._sole_points[side])
-                in_contact = sole_z < self._height_threshold_m
-            feet[4 * side:4 * side + 4] = [x, xdot, 0.0, 1.0 if in_contact else 0.0]
-        output.SetFromVector(feet)
+        output.SetFromVector(self._core.FeetState(
+            self._PlantContext(context), self._contact_sums_entry.Eval(context)[1]))
 
     def _CalcComHeight(self, context: Context, output: BasicVector) -> None:
-        plant_context = self._PlantContext(context)
-        p = self._plant.CalcCenterOfMassPositionInWorld(plant_context, [self._instance])
-        output.SetFromVector([p[2]])
+        output.SetFromVector(self._core.ComHeight(self._PlantContext(context)))

@@ -1,4 +1,7 @@
-"""`WholeBodyController`: the plan realised by the humanoid's joint torques.
+"""`WholeBodyControllerCore`: the plan realised by the humanoid's joint torques.
+
+The plain-Python core of `WholeBodyController` (whole_body.controller_system), which
+calls it once per control period; the QP's solve is in whole_body.controller_qp.
 
 Every control period (1 ms by default; the push-recovery Diagram runs it once per step
 of its 2 ms plant, whole_body.WHOLE_BODY_TIME_STEP_S) one quadratic program
@@ -81,309 +84,46 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, fields
-from typing import List, Optional, Tuple
+from typing import Optional, Tuple
 
-import clarabel
-import daqp
 import numpy as np
 from numpy.typing import ArrayLike
-import scipy.sparse as sp
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import (Context, InputPort, LeafSystem, OutputPort,
-                                       ValueProducer)
 
-from balance_mpc.models.errors import require
-from balance_mpc.models.errors import finite_number as _finite
 from balance_mpc.models.biped_names import BipedNames
+from balance_mpc.models.errors import finite_number as _finite
+from balance_mpc.models.errors import require
 from balance_mpc.models.humanoid import StandingPosition
 from balance_mpc.models.parameters import BodyParameters
+from balance_mpc.systems.whole_body.controller_parameters import (
+    QpTick, WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.controller_qp import _INF, QpWorkspace
 
 _log = logging.getLogger("balance_mpc.whole_body_controller")
 
-_DAQP_SETTINGS = dict(primal_tol=1e-6, dual_tol=1e-12, iter_limit=1000)
-_DAQP_EQUALITY = 5  # daqp's sense of a row held at l = u
-_DAQP_FLAGS = {-1: "infeasible", -2: "cycling", -3: "unbounded", -4: "iteration limit",
-               -5: "nonconvex", -6: "initial active set infeasible"}
-_CLARABEL_SETTINGS = clarabel.DefaultSettings()
-_CLARABEL_SETTINGS.verbose = False
-FEASIBILITY_TOL = 1e-5
-"""Largest violation of a row of the QP in an accepted answer (N, N m or rad/s^2)."""
-# A bound this large is no bound (daqp and the test of finite bounds agree).
-_INF = 1e30
 # A joint closer than this to its limit is not braked: the joint-limit rows hold it
 # there (joint_limit_margin_rad), and v^2 / (2 d) would grow without bound (rad).
 _BRAKING_MIN_DISTANCE_RAD = 0.01
 
 
-@dataclass
-class WholeBodyControllerParameters:
-    """Gains (1/s^2 for kp, 1/s for kd), weights (dimensionless) and limits of the QP.
-
-    Each task's residual is an acceleration (m/s^2 or rad/s^2), except the CoP task's, a
-    distance (m): sum_i (x_i - z_plan) f_z,i / (m g); forces and limit reactions are
-    penalised in units of m g (N) and m g x 1 m (N m). A weight multiplies the square of
-    its residual.
-
-    Attributes:
-        com_kp, com_kd: PD of the CoM x on the plan.
-        com_height_kp, com_height_kd: PD of the CoM height on h.
-        trunk_kp, trunk_kd: PD of the trunk pitch on the plan.
-        swing_kp, swing_kd: PD of a swing ankle's x on the interpolator's.
-        swing_height_kp, swing_height_kd: PD of a swing ankle's height.
-        foot_pitch_kp, foot_pitch_kd: PD keeping a swing foot flat.
-        support_kd: damping of a support foot's velocity (its acceleration target is
-            -support_kd v).
-        posture_kp, posture_kd: PD of the joints on the reference posture.
-        trunk_limit_deceleration_radps2: a_b, the braking deceleration of the trunk
-            pitch barrier (rad/s^2).
-        trunk_limit_time_constant_s: tau, how quickly the barrier brings the pitch rate
-            back onto its braking curve (s).
-        trunk_limit_margin_rad: the barrier's bounds are this far inside the limits
-            (rad).
-        support_weight: support foot acceleration task.
-        com_weight: CoM acceleration task.
-        cop_weight: CoP task.
-        trunk_weight: trunk angular acceleration task.
-        swing_weight: swing foot acceleration task.
-        posture_weight: joint acceleration towards the posture.
-        trunk_limit_weight: slack of the trunk pitch barrier (rad/s^2).
-        force_weight: ground forces.
-        limit_weight: joint-limit reactions.
-        acceleration_weight: all accelerations (regularisation).
-        friction_coefficient: mu of the friction cones, a margin below the ground's
-            1.0 (the QP's model of the contact is rigid, the plant's compliant). 0.45
-            (was 0.6) is measured, not derived: on the pushes of WholeBodyScenario's
-            sweep it slid the supports less than 0.6 did; 0.35-0.4 lost a recovery.
-        joint_limit_margin_rad: a joint this close to a limit is kept from crossing it
-            (rad).
-        joint_limit_horizon_s: ... within this time (s).
-        support_height_m: a foot the interpolator puts on the ground supports (carries
-            force) only when its lower sole point is less than this high (m).
-        com_height_trunk_drop: the CoM height target is h - c m_T d_T / m
-            (1 - cos theta), c this number (dimensionless): with c = 1 the CoM drops
-            as much as the trunk's own bend (mass m_T, its CoM d_T = 0.317 m above
-            the hips) lowers it, so the legs keep their height; with c = 0 it stays
-            at h and the legs must stretch as the trunk bends (3.8 cm at 0.6 rad),
-            which in the Fig 4 grouping step drove the stance knee onto its straight
-            limit at 2.5 rad/s and jerked that foot off its heel (a 2 cm slide).
-        support_joint_braking_radps2: a_b, the deceleration by which a support leg's
-            joint must be able to stop before its limit (rad/s^2); 0 turns the braking
-            off. 200 is measured, not derived (with the 1 ms plant of before
-            WHOLE_BODY_TIME_STEP_S): on the 95 pushes of the whole-body
-            robustness sweep (1.3-1.6 m g, forward and backward; see the README) it
-            raised the pushes that meet every Fig 4 criterion from 46 to 58 with the
-            converged search and kept them at 58 with the real-time iteration, by
-            fewer slips (75 -> 86 and 78 -> 88 pushes without one), for a few more
-            feet left 1-2 cm apart (69 -> 63 and 72 -> 63 grouped); 100 recovered
-            more pushes (91 and 92 of 95, against 87 and 88) but met every criterion
-            on fewer (52, 49). On the Fig 4 push the support knees come to their
-            limit at 2.2-3.2 rad/s (6.6-19 rad/s without), with either search; with
-            the 2 ms plant at 2.2-2.7 rad/s (9.4 without).
-        support_joint_braking_weight: the braking task's weight.
-    """
-
-    com_kp: float = 100.0
-    com_kd: float = 20.0
-    com_height_kp: float = 100.0
-    com_height_kd: float = 20.0
-    trunk_kp: float = 100.0
-    trunk_kd: float = 20.0
-    swing_kp: float = 900.0
-    swing_kd: float = 60.0
-    swing_height_kp: float = 2500.0
-    swing_height_kd: float = 100.0
-    foot_pitch_kp: float = 900.0
-    foot_pitch_kd: float = 60.0
-    support_kd: float = 20.0
-    posture_kp: float = 25.0
-    posture_kd: float = 10.0
-    trunk_limit_deceleration_radps2: float = 15.0
-    trunk_limit_time_constant_s: float = 0.05
-    trunk_limit_margin_rad: float = 0.02
-    support_weight: float = 1000.0
-    com_weight: float = 10.0
-    cop_weight: float = 1000.0
-    trunk_weight: float = 1.0
-    swing_weight: float = 10.0
-    posture_weight: float = 1e-3
-    trunk_limit_weight: float = 100.0
-    force_weight: float = 1e-3
-    limit_weight: float = 1.0
-    acceleration_weight: float = 1e-6
-    friction_coefficient: float = 0.45
-    joint_limit_margin_rad: float = 0.05
-    joint_limit_horizon_s: float = 0.02
-    support_height_m: float = 0.01
-    com_height_trunk_drop: float = 1.0
-    support_joint_braking_radps2: float = 200.0
-    support_joint_braking_weight: float = 1000.0
-
-    def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            require(_finite(v) and v >= 0, f"WholeBodyControllerParameters.{f.name}", v,
-                    "a finite number >= 0")
-        for name in ("friction_coefficient", "joint_limit_horizon_s", "support_height_m",
-                     "support_weight", "com_weight", "trunk_limit_deceleration_radps2",
-                     "trunk_limit_time_constant_s"):
-            v = getattr(self, name)
-            require(v > 0, f"WholeBodyControllerParameters.{name}", v, "a number > 0")
-
-
-@dataclass
-class QpTick:
-    """What one controller tick did.
-
-    Attributes:
-        time_s: the tick's time (s).
-        solve_time_s: wall time of the QP solve(s) (s).
-        total_time_s: wall time of the whole tick, dynamics and QP (s).
-        solver: "daqp", "clarabel" (daqp failed; see _QpWorkspace), or "failed"
-            (both failed: the last torques were kept).
-        status: the solver's status text.
-        supports: (left, right) whether each foot was a support.
-        cop_m: the CoP x of the QP's ground forces (m), NaN without support.
-        saturated: whether a torque was at its limit.
-        trunk_acceleration_radps2: the trunk pitch acceleration of the QP's solution
-            (rad/s^2), NaN when it failed.
-        braked: the names of the joints that the braking task braked (see
-            support_joint_braking_radps2).
-        joint_accelerations_radps2: the actuated joints' accelerations of the QP's
-            solution, in actuator order (rad/s^2), NaN when it failed.
-    """
-
-    time_s: float
-    solve_time_s: float
-    total_time_s: float
-    solver: str
-    status: str
-    supports: tuple
-    cop_m: float
-    saturated: bool
-    trunk_acceleration_radps2: float = math.nan
-    braked: tuple = ()
-    joint_accelerations_radps2: Optional[np.ndarray] = None
-
-
-class _QpWorkspace:
-    """min 1/2 x'Px + q'x s.t. l <= Ax <= u, whose first nx rows of A are the identity
-    (bounds on the variables), solved by daqp.
-
-    daqp (a dual active-set method for dense QPs) takes the identity rows as simple
-    bounds and a row with l = u as an equality; its answer is accepted when daqp
-    reports it optimal and it meets every row to `FEASIBILITY_TOL` (the rows' units:
-    N, N m, rad/s^2). It starts cold each tick. The controller's QP is always feasible
-    (see the module docstring), so a daqp failure is not believed alone: Clarabel (an
-    interior-point method, the `clarabel` package on the same dense QP) re-checks it,
-    and its answer, when it has one that meets the rows, is taken; when both fail the
-    tick is reported failed (the controller keeps the last torques).
-    """
-
-    def __init__(self, nx: int, nc: int):
-        self.nx, self.nc = nx, nc
-        self._sense = np.zeros(nc, np.int32)
-        self.daqp_status = ""
-        self.clarabel_status = ""
-
-    def solve(self, P, q, A, l, u) -> Tuple[Optional[np.ndarray], str, str]:
-        """Returns (x or None, solver name: "daqp", "clarabel" or "failed", status)."""
-        x = self.solve_daqp(P, q, A, l, u)
-        if x is not None:
-            return x, "daqp", "optimal"
-        x = self.solve_clarabel(P, q, A, l, u)
-        if x is not None:
-            return x, "clarabel", f"daqp: {self.daqp_status}; clarabel: solved"
-        return None, "failed", f"daqp: {self.daqp_status}; clarabel: " \
-                               f"{self.clarabel_status}"
-
-    def solve_daqp(self, P, q, A, l, u) -> Optional[np.ndarray]:
-        """daqp's minimiser, or None (with `daqp_status` saying why)."""
-        sense = self._sense
-        np.equal(l, u, out=sense, casting="unsafe")
-        sense *= _DAQP_EQUALITY
-        x, _, flag, _ = daqp.solve(P, q, A[self.nx:], u, l, sense, **_DAQP_SETTINGS)
-        if flag != 1:
-            self.daqp_status = _DAQP_FLAGS.get(int(flag), f"exit flag {int(flag)}")
-            return None
-        violation = _violation(A, l, u, x)
-        if not violation <= FEASIBILITY_TOL:  # NaN included
-            self.daqp_status = f"optimal, but a row is {violation:.1e} off its bound"
-            return None
-        return x
-
-    def solve_clarabel(self, P, q, A, l, u) -> Optional[np.ndarray]:
-        """Clarabel's minimiser, or None (with `clarabel_status` saying why): A x + s
-        = b with s in the zero cone for the rows with l = u, then in the nonnegative
-        cone for A x <= u and -A x <= -l (finite bounds only)."""
-        eq = l == u
-        up = ~eq & (u < _INF)
-        lo = ~eq & (l > -_INF)
-        A_c = sp.csc_matrix(np.concatenate([A[eq], A[up], -A[lo]]))
-        b = np.concatenate([u[eq], u[up], -l[lo]])
-        cones = [cone(n) for cone, n in ((clarabel.ZeroConeT, int(eq.sum())),
-                                         (clarabel.NonnegativeConeT,
-                                          int(up.sum() + lo.sum()))) if n]
-        result = clarabel.DefaultSolver(sp.csc_matrix(np.triu(P)), q, A_c, b, cones,
-                                        _CLARABEL_SETTINGS).solve()
-        self.clarabel_status = str(result.status)
-        x = np.asarray(result.x, float)
-        if self.clarabel_status not in ("Solved", "AlmostSolved") \
-                or not _violation(A, l, u, x) <= FEASIBILITY_TOL:
-            return None
-        return x
-
-
-def _violation(A, l, u, x) -> float:
-    """The largest distance of A x outside [l, u] (the rows' units)."""
-    Ax = A @ x
-    return float(max((l - Ax).max(), (Ax - u).max()))
-
-
-class WholeBodyController(LeafSystem):
-    """Joint torques that realise the balance plan (see the module docstring).
-
-    Input ports:
-        state: the plant's [q; v] (plant.num_multibody_states()).
-        com_reference (3): the plan's CoM [x, xdot, xddot] now (m, m/s, m/s^2).
-        trunk_reference (3): the plan's trunk [theta, thetadot, thetaddot] (rad, ...).
-        cop_reference (1): the plan's CoP x now (m).
-        feet_state (8): the swing-foot interpolator's [x, xdot, xddot, in_contact] of the
-            left then the right ankle (m, m/s, m/s^2, 1 or 0).
-        feet_pose (6): the interpolator's [x, z, pitch] of the left then the right ankle
-            (m, m, rad).
-        desired_state (optional): a full plant state [q; v] whose joint coordinates are
-            the posture reference (e.g. WholeBodyIk's desired_state).
-
-    Output ports:
-        actuation: the joint torques u (plant.num_actuators(), N m), in the plant's
-            actuator order, within the effort limits: discrete state, computed by a
-            periodic update every `update_period_s` (and at initialization) from the
-            inputs at that time and held until the next one. The update's offset is
-            half a period by default: with a discrete plant of the same period, the
-            torques the plant applies at a step were computed from the state its last
-            step made.
+class WholeBodyControllerCore:
+    """Joint torques that realise the balance plan, one QP a tick (see the module
+    docstring): the plant's model, the QP's layout and its per-tick assembly, with no
+    ports. It evaluates the plant on a context of its own (`plant_context`).
 
     Args:
         plant: the finalized plant holding the biped (e.g. the humanoid added by
-            AddHumanoid); used through a context of its own.
+            AddHumanoid).
         parameters: gains and weights; None means WholeBodyControllerParameters().
         nominal_positions: the plant's q whose CoM height is the target h and whose
-            joints are the posture reference when desired_state is not connected; None
+            joints are the posture reference when no desired state is given; None
             means StandingPosition(plant) (the humanoid's; give them for another
             biped).
         model_instance: the biped's model instance; None means the one whose body is
             named `names.trunk`.
         names: the names of the biped's trunk, leg joints, feet, heels and toes; None
             means BipedNames(), the humanoid's.
-        update_period_s: the control period (s), e.g. the plant's time step or a
-            multiple of it (the torques are held between updates).
-        update_offset_s: the time of the first periodic update (s), in
-            [0, update_period_s); None means half the period. Put it half a plant step
-            off the plant's steps: an update at the time of a plant step reads the
-            state before that step.
         trunk_pitch_limits_rad: (theta_min, theta_max) of the trunk pitch (rad); None
             means Table I's (BodyParameters().theta_min_rad, .theta_max_rad).
 
@@ -398,17 +138,7 @@ class WholeBodyController(LeafSystem):
                  nominal_positions: Optional[ArrayLike] = None,
                  model_instance: Optional[ModelInstanceIndex] = None,
                  names: Optional[BipedNames] = None,
-                 update_period_s: float = 1e-3,
-                 update_offset_s: Optional[float] = None,
                  trunk_pitch_limits_rad: Optional[Tuple[float, float]] = None):
-        super().__init__()
-        require(_finite(update_period_s) and update_period_s > 0, "update_period_s",
-                update_period_s, "a finite number > 0")
-        if update_offset_s is None:
-            update_offset_s = 0.5 * update_period_s
-        require(_finite(update_offset_s) and 0 <= update_offset_s < update_period_s,
-                "update_offset_s", update_offset_s,
-                "a finite number >= 0 and < update_period_s, or None")
         require(isinstance(plant, MultibodyPlant) and plant.is_finalized(), "plant", plant,
                 "a finalized MultibodyPlant")
         p = WholeBodyControllerParameters() if parameters is None else parameters
@@ -495,58 +225,32 @@ class WholeBodyController(LeafSystem):
                             for side in range(2)]
         self._q_lower = plant.GetPositionLowerLimits()[self._joint_q]
         self._q_upper = plant.GetPositionUpperLimits()[self._joint_q]
-
-        self._state_port = self.DeclareVectorInputPort("state", nq + nv)
-        self._com_ref_port = self.DeclareVectorInputPort("com_reference", 3)
-        self._trunk_ref_port = self.DeclareVectorInputPort("trunk_reference", 3)
-        self._cop_ref_port = self.DeclareVectorInputPort("cop_reference", 1)
-        self._feet_state_port = self.DeclareVectorInputPort("feet_state", 8)
-        self._feet_pose_port = self.DeclareVectorInputPort("feet_pose", 6)
-        self._desired_state_port = self.DeclareVectorInputPort("desired_state", nq + nv)
-        # The torques are discrete state. By default the update comes half a period
-        # after each step of a discrete plant of the same period, so that the plant
-        # applies torques computed from its latest state (and not from the one before);
-        # a slower controller over a 1 ms plant takes an offset of half a plant step.
-        self._period = float(update_period_s)
-        self._offset = float(update_offset_s)
-        self._torque_index = self.DeclareDiscreteState(nu)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._period, self._offset,
-                                                self._Update)
-        self.DeclareInitializationDiscreteUpdateEvent(self._Update)
-        self._actuation_port = self.DeclareStateOutputPort("actuation", self._torque_index)
-
         self._build_qp()
-        # The tick records: a cache entry that nothing invalidates, appended to by the
-        # update (what Drake's VectorLogSink does), so that they live in each Context.
-        self._ticks_entry = self.DeclareCacheEntry(
-            "the controller's tick records", ValueProducer(
-                allocate=lambda: AbstractValue.Make([]), calc=lambda context, value: None),
-            prerequisites_of_calc={self.nothing_ticket()})
 
-    # ---- ports ------------------------------------------------------------------------
-    def get_state_input_port(self) -> InputPort:
-        return self._state_port
+    @property
+    def plant(self) -> MultibodyPlant:
+        """The plant the controller reads."""
+        return self._plant
 
-    def get_com_reference_input_port(self) -> InputPort:
-        return self._com_ref_port
+    @property
+    def plant_context(self):
+        """The controller's own context of the plant (its nominal model)."""
+        return self._context
 
-    def get_trunk_reference_input_port(self) -> InputPort:
-        return self._trunk_ref_port
+    @property
+    def names(self) -> BipedNames:
+        """The names the biped's parts were found by."""
+        return self._names
 
-    def get_cop_reference_input_port(self) -> InputPort:
-        return self._cop_ref_port
+    @property
+    def num_actuators(self) -> int:
+        """The number of torques (plant.num_actuators())."""
+        return self._nu
 
-    def get_feet_state_input_port(self) -> InputPort:
-        return self._feet_state_port
-
-    def get_feet_pose_input_port(self) -> InputPort:
-        return self._feet_pose_port
-
-    def get_desired_state_input_port(self) -> InputPort:
-        return self._desired_state_port
-
-    def get_actuation_output_port(self) -> OutputPort:
-        return self._actuation_port
+    @property
+    def trunk_pitch_limits_rad(self) -> Tuple[float, float]:
+        """(theta_min, theta_max) of the trunk pitch barrier (rad)."""
+        return self._trunk_limits
 
     @property
     def parameters(self) -> WholeBodyControllerParameters:
@@ -567,21 +271,6 @@ class WholeBodyController(LeafSystem):
         h - com_height_trunk_drop m_T d_T / m (1 - cos theta) (see the parameters)."""
         return self._h_target - self._p.com_height_trunk_drop * self._trunk_drop_m * (
             1.0 - math.cos(trunk_pitch_rad))
-
-    def GetTicks(self, context: Context) -> List[QpTick]:
-        """The tick records (QpTick) of this system's `context`, oldest first; a tick
-        whose QP failed (and kept the last torques) has solver "failed"."""
-        self.ValidateContext(context)
-        return self._ticks_entry.get_mutable_cache_entry_value(
-            context).GetMutableValueOrThrow()
-
-    def FindTicks(self, root_context: Context) -> List[QpTick]:
-        """The tick records of this system in a Diagram's root context."""
-        return self.GetTicks(self.GetMyContextFromRoot(root_context))
-
-    def Clear(self, context: Context) -> None:
-        """Forgets the tick records of `context`."""
-        self.GetTicks(context).clear()
 
     # ---- the QP -----------------------------------------------------------------------
     def _build_qp(self) -> None:
@@ -614,7 +303,7 @@ class WholeBodyController(LeafSystem):
             r, c = self._rows_fric.start + 2 * i, self._f0 + 2 * i
             self._A[r, c:c + 2] = [1.0, -mu]
             self._A[r + 1, c:c + 2] = [-1.0, -mu]
-        self._qp = _QpWorkspace(nx, nc)
+        self._qp = QpWorkspace(nx, nc)
         # Constant parts of each tick's QP.
         p = self._p
         self._diag = np.diag_indices(nx)
@@ -652,9 +341,28 @@ class WholeBodyController(LeafSystem):
         lo[self._box_r] = hi[self._box_r] = 0.0
         self._lo_template, self._hi_template = lo, hi
 
-    def _Update(self, context: Context, discrete_state) -> None:
-        """One control tick: solves the QP from the inputs now and holds its torques
-        until the next tick.
+    def Solve(self, time_s: float, state: np.ndarray, com_reference: np.ndarray,
+              trunk_reference: np.ndarray, cop_reference: float, feet_state: np.ndarray,
+              feet_pose: np.ndarray, desired_state: Optional[np.ndarray],
+              last_torques: np.ndarray) -> Tuple[np.ndarray, QpTick]:
+        """One control tick: the torques of the QP at these inputs, and its record.
+
+        Args:
+            time_s: the tick's time (s), for its record and log line.
+            state: the plant's [q; v].
+            com_reference: the plan's CoM [x, xdot, xddot] (m, m/s, m/s^2).
+            trunk_reference: the plan's trunk [theta, thetadot, thetaddot] (rad, ...).
+            cop_reference: the plan's CoP x (m).
+            feet_state: the swing-foot interpolator's [x, xdot, xddot, in_contact] of
+                the left then the right ankle (m, m/s, m/s^2, 1 or 0).
+            feet_pose: its [x, z, pitch] of the left then the right ankle (m, m, rad).
+            desired_state: a full plant state [q; v] whose joint coordinates are the
+                posture reference, or None for the nominal posture.
+            last_torques: the torques to keep when the QP fails (N m).
+
+        Returns:
+            (u, record): the torques (N m, actuator order, within the effort limits)
+            and the tick's QpTick.
 
         It runs at every plant step (500 Hz to 1 kHz): the constant parts of the QP's
         bounds are templates built once (`_build_qp`), each product and index that two
@@ -665,17 +373,13 @@ class WholeBodyController(LeafSystem):
         start = time.perf_counter()
         p, plant, ctx, W = self._p, self._plant, self._context, self._W
         nv, nx, f0, r0, s0 = self._nv, self._nx, self._f0, self._r0, self._s0
-        x_state = self._state_port.Eval(context)
+        x_state = state
         plant.SetPositionsAndVelocities(ctx, x_state)
         q, v = x_state[:self._nq], x_state[self._nq:]
-        com_ref = self._com_ref_port.Eval(context)
-        trunk_ref = self._trunk_ref_port.Eval(context)
-        cop_ref = float(self._cop_ref_port.Eval(context)[0])
-        feet_state = self._feet_state_port.Eval(context)
-        feet_pose = self._feet_pose_port.Eval(context)
+        com_ref, trunk_ref, cop_ref = com_reference, trunk_reference, cop_reference
         qj, vj = q[self._joint_q], v[self._actuated]
-        if self._desired_state_port.HasValue(context):
-            xd = self._desired_state_port.Eval(context)
+        if desired_state is not None:
+            xd = desired_state
             q_post, v_post = xd[self._joint_q], xd[self._nq + self._actuated]
         else:
             q_post, v_post = self._q_post_nominal, self._v_post_nominal
@@ -844,16 +548,11 @@ class WholeBodyController(LeafSystem):
             # np.clip's result, without its per-call overhead.
             u = np.minimum(np.maximum(self._Ba.T @ tau, self._minus_effort), self._effort)
         else:
-            u = context.get_discrete_state(self._torque_index).get_value().copy()
+            u = np.array(last_torques, float)
             joint_accelerations = np.full(self._nu, np.nan)
             _log.warning("t = %.3f s: the whole-body QP failed (%s); keeping the last "
-                         "torques", context.get_time(), status)
+                         "torques", time_s, status)
         saturated = bool((np.abs(u) >= self._saturation).any())
-        # The log's entry directly: GetTicks' context validation is for callers, not
-        # for every control tick.
-        ticks = self._ticks_entry.get_mutable_cache_entry_value(
-            context).GetMutableValueOrThrow()
-        ticks.append(QpTick(
-            context.get_time(), solve_time, time.perf_counter() - start, solver, status,
-            supports, cop, saturated, alpha_qp, braked_names, joint_accelerations))
-        discrete_state.set_value(self._torque_index, u)
+        return u, QpTick(
+            time_s, solve_time, time.perf_counter() - start, solver, status,
+            supports, cop, saturated, alpha_qp, braked_names, joint_accelerations)
