@@ -14,7 +14,7 @@ tests/diagrams/test_whole_body.py asserts for Fig 4 hold, with the numbers behin
     cop         the CoP from the contact forces within 1 cm of the loaded soles;
     trunk       the trunk pitch within [theta_min - 0.05, theta_max + 0.1] of the
                 planner's body (PlannerBody);
-    slip        no loaded ankle ranges over more than 1 cm (recovery_metrics);
+    slip        no loaded ankle ranges over more than 1 cm (diagrams.outcome);
     grouped     the feet end within 1 cm of each other and of where the planner has them;
     steps       every measured step lasts at least 0.15 s.
 
@@ -38,7 +38,7 @@ import time
 
 import numpy as np
 
-from balance_mpc.diagrams.recovery_metrics import cop_outside_support_m, loaded_slip_m
+from balance_mpc.diagrams.outcome import cop_outside_support_m, loaded_slip_m
 from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M, PlannerBody,
                                              WholeBodyScenario, simulate_whole_body)
 from balance_mpc.models.parameters import PushParameters

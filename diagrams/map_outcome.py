@@ -29,137 +29,20 @@ lift, slip, soles_only, tracking, cop and controller do not apply and are None.
 from __future__ import annotations
 
 import dataclasses
-import functools
-import math
-from typing import Dict, List, Optional
+from typing import Dict
 
 import numpy as np
 
 from balance_mpc.diagrams.map_spec import Criteria
-from balance_mpc.diagrams.recovery_metrics import cop_outside_support_m
+from balance_mpc.diagrams.outcome import (contact_point_motion, cop_outside_support_m,
+                                         foot_moves, humanoid_plant, loaded_path_m,
+                                         sole_points)
 from balance_mpc.diagrams.scenario import Scenario
 
 CRITERIA = ("no_fall", "at_rest", "grouped", "trunk", "lift", "slip", "soles_only",
             "tracking", "cop", "controller")
 """The criteria of a recovery, in the order rows report them."""
 WHOLE_BODY_ONLY = ("lift", "slip", "soles_only", "tracking", "cop", "controller")
-
-
-def foot_moves(times: np.ndarray, feet_x: np.ndarray, loads_N: np.ndarray,
-               sole_heights: Optional[np.ndarray], loaded_N: float,
-               moved_min_m: float) -> List[Dict[str, float]]:
-    """The steps of a run: each horizontal move of an unloaded foot of `moved_min_m`
-    or more (m), whatever its height.
-
-    A foot is unloaded while its normal force is at most `loaded_N` (N). A move runs
-    from the last loaded sample before an unloaded stretch to the first loaded sample
-    after it (or the log's end).
-
-    Args:
-        times: (k,) sample times (s).
-        feet_x: (k, 2) x of the left, the right ankle (m).
-        loads_N: (k, 2) normal force on each foot (N).
-        sole_heights: (k, 2) the lower sole point's height (m), or None.
-        loaded_N: the load above which a foot is loaded (N).
-        moved_min_m: the move that counts as a step (m).
-
-    Returns:
-        The moves sorted by lift-off: {"foot", "liftoff_s", "touchdown_s", "length_m",
-        "lift_m"} ("lift_m" NaN without sole heights).
-    """
-    moves = []
-    n = len(times)
-    for foot in (0, 1):
-        unloaded = loads_N[:, foot] <= loaded_N
-        k = 1
-        while k < n:
-            if not unloaded[k]:
-                k += 1
-                continue
-            a = k
-            while k < n and unloaded[k]:
-                k += 1
-            b = min(k, n - 1)
-            length = float(feet_x[b, foot] - feet_x[a - 1, foot])
-            if abs(length) >= moved_min_m:
-                lift = (float(np.max(sole_heights[a - 1:b + 1, foot]))
-                        if sole_heights is not None else math.nan)
-                moves.append({"foot": foot, "liftoff_s": float(times[a - 1]),
-                              "touchdown_s": float(times[b]), "length_m": length,
-                              "lift_m": lift})
-    return sorted(moves, key=lambda m: (m["liftoff_s"], m["foot"]))
-
-
-def loaded_path_m(dx: np.ndarray, loads_N: np.ndarray, loaded_N: float) -> float:
-    """The largest cumulative horizontal motion of a foot while it is loaded (m): the
-    sum of |dx| over consecutive samples both with more than `loaded_N` (N) on it.
-
-    Args:
-        dx: (k - 1, 2) each foot's horizontal motion between consecutive samples (m).
-        loads_N: (k, 2) normal force on each foot (N).
-        loaded_N: the load above which a foot is loaded (N).
-    """
-    worst = 0.0
-    for foot in (0, 1):
-        loaded = loads_N[:, foot] > loaded_N
-        both = loaded[1:] & loaded[:-1]
-        worst = max(worst, float(np.sum(np.abs(dx[:, foot])[both])))
-    return worst
-
-
-def contact_point_motion(heel_xz: np.ndarray, toe_xz: np.ndarray,
-                         level_m: float = 1e-3) -> np.ndarray:
-    """(k - 1, 2): each sole's motion on the ground between consecutive samples (m).
-
-    The point that moves is the one the foot stands on at the later sample: the heel
-    when it is more than `level_m` lower than the toe, the toe when it is, else the
-    sole's middle. A foot rolling onto its toe (the ankle moving forward over a
-    toe at rest) then does not count as slipping.
-
-    Args:
-        heel_xz, toe_xz: (k, 2, 2) [foot, (x, z)] of each sole's heel and toe (m).
-    """
-    heel_x, toe_x = heel_xz[..., 0], toe_xz[..., 0]
-    dz = heel_xz[..., 1] - toe_xz[..., 1]
-    weight_toe = np.where(dz > level_m, 1.0, np.where(dz < -level_m, 0.0, 0.5))[1:]
-    point_now = weight_toe * toe_x[1:] + (1 - weight_toe) * heel_x[1:]
-    point_before = weight_toe * toe_x[:-1] + (1 - weight_toe) * heel_x[:-1]
-    return point_now - point_before
-
-
-@functools.lru_cache(maxsize=2)
-def _humanoid_plant(body_fields: tuple):
-    """A finalized plant of the humanoid with BodyParameters(*body_fields), for
-    kinematics (cached: a map's runs share it)."""
-    from pydrake.multibody.plant import AddMultibodyPlant
-    from pydrake.systems.framework import DiagramBuilder
-
-    from balance_mpc.models.humanoid import (AddHumanoid, HumanoidParameters,
-                                             HumanoidPlantConfig)
-    from balance_mpc.models.parameters import BodyParameters
-    body = BodyParameters(*body_fields)
-    plant, _ = AddMultibodyPlant(HumanoidPlantConfig(), DiagramBuilder())
-    AddHumanoid(plant, parameters=HumanoidParameters(body=body))
-    plant.Finalize()
-    return plant
-
-
-def sole_points(states: np.ndarray, body) -> tuple:
-    """(heel_xz, toe_xz), each (k, 2, 2): the soles' heel and toe points, per state
-    [q; v] of the humanoid with `body` (m)."""
-    from balance_mpc.models.humanoid import HumanoidNames
-    plant = _humanoid_plant(dataclasses.astuple(body))
-    context = plant.CreateDefaultContext()
-    frames = [[plant.GetFrameByName(n) for n in (HumanoidNames.HEELS[f],
-                                                 HumanoidNames.TOES[f])] for f in (0, 1)]
-    heel, toe = np.zeros((len(states), 2, 2)), np.zeros((len(states), 2, 2))
-    for k, x in enumerate(states):
-        plant.SetPositionsAndVelocities(context, x)
-        for f in (0, 1):
-            for out, frame in zip((heel, toe), frames[f]):
-                p = frame.CalcPoseInWorld(context).translation()
-                out[k, f] = p[0], p[2]
-    return heel, toe
 
 
 def _trunk_bounds(scenario: Scenario):
@@ -233,8 +116,8 @@ def run_outcome(result, scenario: Scenario, criteria: Criteria,
     }
     if whole:
         long_lifts = [m["lift_m"] for m in moves if abs(m["length_m"]) > c.step_length_m]
-        slip = loaded_path_m(contact_point_motion(*sole_points(result.state, b)), loads,
-                             loaded_N)
+        heel, toe = sole_points(humanoid_plant(dataclasses.astuple(b)), result.state)
+        slip = loaded_path_m(contact_point_motion(heel, toe), loads, loaded_N)
         cop_out = cop_outside_support_m(result, b)
         other = "other than the feet" in result.fall_reason
         out.update({

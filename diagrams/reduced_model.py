@@ -24,9 +24,9 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import Adder, LogVectorOutput, VectorLogSink
 
 from balance_mpc.diagrams.builders import AddBalancePlanner
+from balance_mpc.diagrams.outcome import StepRecord, judge_outcome, steps_from_feet_log
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.errors import finite_number, require
-from balance_mpc.models.lip_flywheel import capture_point
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
 from balance_mpc.systems.plan import STATUS_OK, STATUS_UNRECOVERABLE
@@ -119,25 +119,6 @@ def MakeReducedModelSimulation(scenario: Scenario, meshcat=None, *,
 
 
 @dataclass
-class StepRecord:
-    """A step as it happened in simulation."""
-
-    foot: int
-    liftoff_time_s: float
-    touchdown_time_s: float
-    start_m: float
-    landing_m: float
-
-    @property
-    def length_m(self) -> float:
-        return self.landing_m - self.start_m
-
-    @property
-    def duration_s(self) -> float:
-        return self.touchdown_time_s - self.liftoff_time_s
-
-
-@dataclass
 class ReducedResult:
     """What a reduced-model run produced.
 
@@ -190,24 +171,6 @@ class ReducedResult:
         return mass_kg * gravity_mps2 * (self.cop - ankle)
 
 
-def _steps_from_feet_log(t: np.ndarray, feet: np.ndarray) -> List[StepRecord]:
-    steps = []
-    for foot in (0, 1):
-        contact = feet[:, 4 * foot + 3] > 0.5
-        x = feet[:, 4 * foot]
-        k = 1
-        while k < len(t):
-            if contact[k - 1] and not contact[k]:
-                start = k
-                while k < len(t) and not contact[k]:
-                    k += 1
-                land = min(k, len(t) - 1)
-                steps.append(StepRecord(foot, float(t[start - 1]), float(t[land]),
-                                        float(x[start - 1]), float(x[land])))
-            k += 1
-    return sorted(steps, key=lambda s: s.liftoff_time_s)
-
-
 class _FallMonitor:
     """Ends a simulation when the reduced body has fallen.
 
@@ -251,48 +214,6 @@ class _FallMonitor:
             self.fall_time_s, self.reason = t, reason
             return EventStatus.ReachedTermination(self.sim.diagram, f"fell: {reason}")
         return EventStatus.Succeeded()
-
-
-REST_TRUNK_RATE_RADPS = 0.2
-"""A body at rest also has its trunk turning slower than this (rad/s): after a large
-push the trunk straightens up for a while after the CoM has stopped."""
-
-
-def judge_outcome(times, com, trunk, feet, steps, body, rest_speed_mps: float,
-                  fall_time_s: Optional[float], fall_reason: str):
-    """Whether a run recovered, since when it is at rest, and its one-line verdict.
-
-    Recovered: no fall, the CoM speed stays below `rest_speed_mps` from some time on,
-    the final capture point lies inside the feet on the ground, and the trunk is still
-    (|theta'| < REST_TRUNK_RATE_RADPS). Used by the reduced and the whole-body Diagrams
-    alike.
-
-    Returns:
-        (recovered, rest_time_s or None, verdict).
-    """
-    speed = np.abs(com[:, 1])
-    moving = np.nonzero(speed >= rest_speed_mps)[0]
-    rest_time = None
-    if fall_time_s is None:
-        if len(moving) == 0:
-            rest_time = float(times[0])
-        elif moving[-1] < len(times) - 1:
-            rest_time = float(times[moving[-1] + 1])
-    grounded = [feet[-1, 4 * f] for f in (0, 1) if feet[-1, 4 * f + 3] > 0.5]
-    xi = capture_point(com[-1, 0], com[-1, 1], body)
-    inside = bool(grounded) and (min(grounded) + body.heel_from_ankle_m - 1e-6 <= xi
-                                 <= max(grounded) + body.toe_from_ankle_m + 1e-6)
-    recovered = fall_time_s is None and rest_time is not None and inside \
-        and abs(trunk[-1, 1]) < REST_TRUNK_RATE_RADPS
-    if recovered:
-        verdict = (f"recovered: at rest from t = {rest_time:.2f} s after "
-                   f"{len(steps)} step(s)")
-    elif fall_time_s is not None:
-        verdict = f"fell at t = {fall_time_s:.3f} s: {fall_reason}"
-    else:
-        verdict = (f"not recovered by t = {times[-1]:.2f} s: CoM speed "
-                   f"{speed[-1]:.3f} m/s")
-    return recovered, rest_time, verdict
 
 
 def advance_with_progress(simulator: Simulator, duration_s: float,
@@ -366,7 +287,7 @@ def simulate_reduced(scenario: Scenario, *,
     com = logs["com"].data().T
     trunk = logs["trunk"].data().T
     feet = logs["feet"].data().T
-    steps = _steps_from_feet_log(times, feet)
+    steps = steps_from_feet_log(times, feet)
     b = scenario.body
     recovered, rest_time, verdict = judge_outcome(
         times, com, trunk, feet, steps, b, scenario.rest_speed_mps, monitor.fall_time_s,

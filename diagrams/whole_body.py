@@ -46,8 +46,9 @@ from balance_mpc.diagrams.builders import (  # noqa: F401 (re-exported)
     WHOLE_BODY_MIN_STEP_DURATION_S, WHOLE_BODY_PLANNER_HIP_TORQUE_NM,
     WHOLE_BODY_TRUNK_MAX_RAD, AddWholeBodyBalanceController, InitialPositions,
     PlannerBody, WholeBodyMpcParameters)
-from balance_mpc.diagrams.reduced_model import (REST_TRUNK_RATE_RADPS, StepRecord,
-                                               advance_with_progress, judge_outcome)
+from balance_mpc.diagrams.outcome import (REST_TRUNK_RATE_RADPS, StepRecord, judge_outcome,
+                                         rms, sole_heights, steps_from_contacts)
+from balance_mpc.diagrams.reduced_model import advance_with_progress
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
                                          HumanoidPlantConfig)
@@ -500,98 +501,6 @@ def InitialVelocities(plant: MultibodyPlant, positions: np.ndarray,
     return v * (com_velocity_mps / vc)
 
 
-def _contact_with_hysteresis(normal_force: np.ndarray, on_N: float,
-                             off_N: float) -> np.ndarray:
-    """Whether a foot is on the ground, per sample, from its normal force (N): it lands
-    when the force exceeds `on_N` and lifts off when it falls below `off_N` < on_N, so
-    that a loaded foot whose force flickers around one threshold does not chatter. The
-    first sample is on the ground (the initial stance)."""
-    contact = np.zeros(len(normal_force), bool)
-    state = True
-    for k, f in enumerate(normal_force):
-        if k > 0:
-            state = f > off_N if state else f > on_N
-        contact[k] = state
-    return contact
-
-
-def _steps_from_contacts(times: np.ndarray, normal_forces: np.ndarray, feet_x: np.ndarray,
-                         sole_heights: np.ndarray, planned_contact: np.ndarray, *,
-                         on_N: float = 50.0, off_N: float = 5.0, min_air_s: float = 0.03,
-                         min_contact_s: float = 0.02, min_lift_m: float = 0.01):
-    """The steps in a log of measured feet, and the lifts the plan did not ask for.
-
-    A foot is on the ground by its normal force with hysteresis (lands above `on_N`,
-    lifts off below `off_N`, N). A swing is each time a foot left the ground for at
-    least `min_air_s` (s) and its sole rose `min_lift_m` (m) meanwhile; a shorter loss
-    of contact, or one without a lift (a foot on the ground carrying almost no load),
-    is not one; a touch shorter than `min_contact_s` inside a swing (a scuff) does not
-    end it. A swing is a step when the plan (the swing-foot interpolator) has that foot
-    in the air at some time during it; otherwise it is an unplanned lift (a stance foot
-    thrown off the ground), reported apart and not counted as a step.
-
-    Args:
-        times: (k,) sample times (s).
-        normal_forces: (k, 2) normal force on the left, the right foot (N).
-        feet_x: (k, 2) ankle x of the left, the right foot (m).
-        sole_heights: (k, 2) height of the lower sole point of each foot (m).
-        planned_contact: (k, 2) whether the plan has each foot on the ground.
-
-    Returns:
-        (steps, unplanned lifts), each a list of StepRecord sorted by lift-off.
-    """
-    steps: List[StepRecord] = []
-    unplanned: List[StepRecord] = []
-    for foot in (0, 1):
-        contact = _contact_with_hysteresis(normal_forces[:, foot], on_N, off_N)
-        x = feet_x[:, foot]
-        runs, start = [], 0
-        for k in range(1, len(contact) + 1):
-            if k == len(contact) or contact[k] != contact[start]:
-                runs.append([bool(contact[start]), start, k])
-                start = k
-        # Merge a scuff into the swing around it, then drop flickers.
-        merged: List[list] = []
-        for run in runs:
-            if merged and run[0] and times[min(run[2], len(times) - 1)] - times[run[1]] \
-                    < min_contact_s and run[2] < len(contact):
-                run = [False, run[1], run[2]]
-            if merged and merged[-1][0] == run[0]:
-                merged[-1][2] = run[2]
-            else:
-                merged.append(run)
-        for in_contact, a, b in merged:
-            if in_contact or a == 0:
-                continue
-            land = min(b, len(times) - 1)
-            if times[land] - times[a] >= min_air_s and \
-                    np.max(sole_heights[a:b, foot]) >= min_lift_m:
-                record = StepRecord(foot, float(times[a - 1]), float(times[land]),
-                                    float(x[a - 1]), float(x[land]))
-                planned = not np.all(planned_contact[a:b, foot])
-                (steps if planned else unplanned).append(record)
-    order = lambda s: s.liftoff_time_s  # noqa: E731
-    return sorted(steps, key=order), sorted(unplanned, key=order)
-
-
-def _SoleHeights(plant: MultibodyPlant, states: np.ndarray) -> np.ndarray:
-    """(k, 2): per state, the height of the lower of each sole's heel and toe (m)."""
-    context = plant.CreateDefaultContext()
-    points = [[plant.GetFrameByName(n)
-               for n in (HumanoidNames.HEELS[s], HumanoidNames.TOES[s])] for s in (0, 1)]
-    out = np.zeros((len(states), 2))
-    for k, x in enumerate(states):
-        plant.SetPositionsAndVelocities(context, x)
-        for s in (0, 1):
-            out[k, s] = min(p.CalcPoseInWorld(context).translation()[2] for p in points[s])
-    return out
-
-
-def _rms(x: np.ndarray) -> float:
-    x = x[np.isfinite(x)]
-    return float(np.sqrt(np.mean(x**2))) if len(x) else math.nan
-
-
 def simulate_whole_body(scenario: Scenario, *,
                         progress: Optional[Callable[[float, float], None]] = None,
                         meshcat=None, stop_at_rest_s: Optional[float] = None,
@@ -664,10 +573,10 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
     cop_plan = logs["cop_plan"].data()[0]
     cop = ground[:, GR_COP]
     state = logs["state"].data().T
-    sole_heights = _SoleHeights(sim.plant, state)
+    heights = sole_heights(sim.plant, state)
     feet_plan = logs["feet_plan"].data().T
-    steps, unplanned = _steps_from_contacts(
-        times, ground[:, [GR_LEFT_N, GR_RIGHT_N]], feet[:, [0, 4]], sole_heights,
+    steps, unplanned = steps_from_contacts(
+        times, ground[:, [GR_LEFT_N, GR_RIGHT_N]], feet[:, [0, 4]], heights,
         feet_plan[:, [3, 7]] > 0.5)
     recovered, rest_time, verdict = judge_outcome(
         times, com, trunk, feet, steps, b, scenario.rest_speed_mps, monitor.fall_time_s,
@@ -685,16 +594,16 @@ def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
         cop_plan=cop_plan, hip_torque_plan=logs["hip_torque_plan"].data()[0],
         feet_plan=feet_plan, ground_normal_force=ground[:, GR_FZ],
         foot_normal_forces=ground[:, [GR_LEFT_N, GR_RIGHT_N]],
-        actuation=u, cop_rms_error_m=_rms(np.where(supported, cop - cop_plan, np.nan)),
-        com_rms_error_m=_rms(com[:, 0] - com_plan[:, 0]),
-        trunk_rms_error_rad=_rms(trunk[:, 0] - trunk_plan[:, 0]),
+        actuation=u, cop_rms_error_m=rms(np.where(supported, cop - cop_plan, np.nan)),
+        com_rms_error_m=rms(com[:, 0] - com_plan[:, 0]),
+        trunk_rms_error_rad=rms(trunk[:, 0] - trunk_plan[:, 0]),
         qp_solve_time_s=float(np.mean([k.solve_time_s for k in ticks])) if ticks
         else math.nan,
         controller_tick_time_s=float(np.mean([k.total_time_s for k in ticks])) if ticks
         else math.nan,
         qp_failures=sum(k.solver == "failed" for k in ticks),
         real_time_factor=sim_time / wall if wall > 0 else math.inf,
-        state=state, sole_heights=sole_heights, unplanned_lifts=unplanned,
+        state=state, sole_heights=heights, unplanned_lifts=unplanned,
         plant_time_step_s=float(sim.plant.time_step()),
         controller_period_s=float(
             sim.controller.GetUniquePeriodicDiscreteUpdateAttribute().period_sec()),

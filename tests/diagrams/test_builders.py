@@ -12,7 +12,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from balance_mpc.diagrams import (AddBalancePlanner, AddWholeBodyBalanceController,
                                   InitialPositions, PlannerBody, WholeBodyMpcParameters)
 from balance_mpc.diagrams.builders import WHOLE_BODY_MIN_STEP_DURATION_S, StepsTaken
-from balance_mpc.diagrams.reduced_model import REST_TRUNK_RATE_RADPS
+from balance_mpc.diagrams.outcome import REST_TRUNK_RATE_RADPS
 from balance_mpc.models.biped_names import BipedNames
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.humanoid import AddHumanoid, HumanoidPlantConfig

@@ -8,8 +8,7 @@ import pytest
 import yaml
 
 from balance_mpc.diagrams import cli, map_engines
-from balance_mpc.diagrams.map_outcome import (contact_point_motion, foot_moves,
-                                              loaded_path_m)
+from balance_mpc.diagrams.outcome import contact_point_motion, foot_moves, loaded_path_m
 from balance_mpc.diagrams.map_runs import (GROUP_FIELDS, bisection_round, expand_grid,
                                            perturbation, run_one, scenario_for_run)
 from balance_mpc.diagrams.map_spec import (BisectionSpec, MapSpec, PerturbationSpec,

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from balance_mpc.diagrams.recovery_metrics import cop_outside_support_m, loaded_slip_m
+from balance_mpc.diagrams.outcome import cop_outside_support_m, loaded_slip_m
 from balance_mpc.models.parameters import BodyParameters
 
 DT = 0.005

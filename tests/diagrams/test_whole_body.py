@@ -7,14 +7,15 @@ import numpy as np
 import pytest
 from pydrake.geometry import Meshcat
 
-from balance_mpc.diagrams.recovery_metrics import cop_outside_support_m, loaded_slip_m
+from balance_mpc.diagrams.outcome import (cop_outside_support_m, loaded_slip_m,
+                                         steps_from_contacts)
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.diagrams.whole_body import (FALL_TRUNK_HEIGHT_M,
                                              WHOLE_BODY_PLANNER_HIP_TORQUE_NM,
                                              WHOLE_BODY_TIME_STEP_S,
                                              WHOLE_BODY_TRUNK_MAX_RAD,
                                              MakePushRecoverySimulation, PlannerBody,
-                                             WholeBodyScenario, _steps_from_contacts,
+                                             WholeBodyScenario,
                                              simulate_whole_body)
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.humanoid import HumanoidNames
@@ -269,7 +270,7 @@ def test_step_extraction_debounces_contacts():
     x[100:, 1] = np.linspace(0.0, 0.3, k - 100)
     x[140:, 1] = x[140, 1]
     planned[swing, 1] = False
-    steps, unplanned = _steps_from_contacts(t, force, x, heights, planned)
+    steps, unplanned = steps_from_contacts(t, force, x, heights, planned)
     assert len(steps) == 1 and unplanned == []
     s = steps[0]
     assert s.foot == 1
@@ -277,7 +278,7 @@ def test_step_extraction_debounces_contacts():
         pytest.approx(0.7)
     assert s.landing_m == pytest.approx(x[140, 1])
     planned[:] = True
-    steps, unplanned = _steps_from_contacts(t, force, x, heights, planned)
+    steps, unplanned = steps_from_contacts(t, force, x, heights, planned)
     assert steps == [] and len(unplanned) == 1 and unplanned[0].foot == 1
 
 
