@@ -94,8 +94,8 @@ from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
 from balance_mpc.models.biped_names import BipedNames
 from balance_mpc.models.errors import finite_number as _finite
 from balance_mpc.models.errors import require
-from balance_mpc.models.humanoid import StandingPosition
 from balance_mpc.models.parameters import BodyParameters
+from balance_mpc.systems.whole_body.biped_model import ControlledBiped
 from balance_mpc.systems.whole_body.controller_parameters import (
     QpTick, WholeBodyControllerParameters)
 from balance_mpc.systems.whole_body.controller_qp import _INF, QpWorkspace
@@ -155,97 +155,35 @@ class WholeBodyControllerCore:
                 "(theta_min, theta_max), finite, more than twice "
                 "trunk_limit_margin_rad apart")
         self._trunk_limits = (float(limits[0]), float(limits[1]))
-        names = BipedNames() if names is None else names
-        require(isinstance(names, BipedNames), "names", names, "a BipedNames or None")
-        model_instance = names.FindModelInstance(plant, model_instance)
-        self._names = names
+        self._biped = ControlledBiped(plant, names=names, model_instance=model_instance,
+                                      nominal_positions=nominal_positions)
         self._p = p
-        self._plant = plant
-        self._instance = model_instance
-        self._context = plant.CreateDefaultContext()
-        nq, nv, nu = plant.num_positions(), plant.num_velocities(), plant.num_actuators()
-        self._nq, self._nv, self._nu = nq, nv, nu
-        q0 = StandingPosition(plant) if nominal_positions is None \
-            else np.asarray(nominal_positions, float)
-        require(q0.shape == (nq,) and bool(np.all(np.isfinite(q0))), "nominal_positions",
-                nominal_positions, f"{nq} finite numbers (the plant's q)")
-        self._q_nominal = q0.copy()
-        plant.SetPositions(self._context, q0)
-        self._h_target = float(plant.CalcCenterOfMassPositionInWorld(
-            self._context, [model_instance])[2])
-
-        self._W = plant.world_frame()
-        self._trunk = plant.GetBodyByName(names.trunk, model_instance).body_frame()
-        self._ankles = [plant.GetJointByName(n, model_instance).frame_on_child()
-                        for n in names.ankles]
-        # Heel then toe of each sole (left, then right): each sole's two points as
-        # positions in its foot's body frame, so that one query gives both.
-        self._soles = []
-        for side in range(2):
-            heel, toe = (plant.GetFrameByName(n, model_instance)
-                         for n in (names.heels[side], names.toes[side]))
-            require(heel.body().index() == toe.body().index(), "names", names,
-                    f"a heel and a toe on one body (side {side}: {heel.name()} is on "
-                    f"{heel.body().name()}, {toe.name()} on {toe.body().name()})")
-            self._soles.append((heel.body().body_frame(), np.column_stack(
-                [f.GetFixedPoseInBodyFrame().translation() for f in (heel, toe)])))
-        mass = plant.CalcTotalMass(self._context, [model_instance])
-        trunk_body = plant.GetBodyByName(names.trunk, model_instance)
-        # m_T |p_TTcm| / m: how far the whole-body CoM drops per unit of 1 - cos(theta)
-        # when the trunk bends about its frame's origin (the hips) (m).
-        self._trunk_drop_m = float(trunk_body.default_mass() * np.linalg.norm(
-            trunk_body.CalcCenterOfMassInBodyFrame(self._context)) / mass)
-        self._mg = mass * float(-plant.gravity_field().gravity_vector()[2])
-
-        B = plant.MakeActuationMatrix()
-        self._actuated = np.nonzero(np.abs(B).sum(axis=1) > 0)[0]
-        self._unactuated = np.nonzero(np.abs(B).sum(axis=1) == 0)[0]
-        require(len(self._actuated) == nu
-                and np.allclose(np.abs(B[self._actuated]).sum(axis=0), 1.0)
-                and np.allclose(B[self._actuated].T @ B[self._actuated], np.eye(nu)),
-                "plant", plant, "a plant whose actuators each drive one joint, one-to-one")
-        self._Ba = B[self._actuated]          # tau_actuated = Ba u, u = Ba^T tau
-        effort = np.array([plant.get_joint_actuator(i).effort_limit()
-                           for i in plant.GetJointActuatorIndices()])
-        self._effort = np.where(np.isfinite(effort), effort, 1e4)
-        # The joints are the actuated rows: their position indices for the limits.
-        joint_of_v = {}
-        for i in plant.GetJointIndices(model_instance):
-            joint = plant.get_joint(i)
-            if joint.num_velocities() == 1 and joint.num_positions() == 1:
-                joint_of_v[joint.velocity_start()] = joint
-        require(all(int(v) in joint_of_v for v in self._actuated), "plant", plant,
-                "a plant whose actuated velocities are those of 1-dof joints")
-        joints = [joint_of_v[int(v)] for v in self._actuated]
-        self._joint_q = np.array([j.position_start() for j in joints], int)
-        self._joint_names = [j.name() for j in joints]
-        # Per leg (left, right), which actuated joints move it: its hip, knee and
-        # ankle (the support joints that braking watches).
-        self._leg_joints = [np.array([j.name() in names.leg_joints[side] for j in joints])
-                            for side in range(2)]
-        self._q_lower = plant.GetPositionLowerLimits()[self._joint_q]
-        self._q_upper = plant.GetPositionUpperLimits()[self._joint_q]
         self._build_qp()
 
     @property
     def plant(self) -> MultibodyPlant:
         """The plant the controller reads."""
-        return self._plant
+        return self._biped.plant
+
+    @property
+    def biped(self) -> ControlledBiped:
+        """What the controller read off the plant (frames, actuators, joint limits)."""
+        return self._biped
 
     @property
     def plant_context(self):
         """The controller's own context of the plant (its nominal model)."""
-        return self._context
+        return self._biped.context
 
     @property
     def names(self) -> BipedNames:
         """The names the biped's parts were found by."""
-        return self._names
+        return self._biped.names
 
     @property
     def num_actuators(self) -> int:
         """The number of torques (plant.num_actuators())."""
-        return self._nu
+        return self._biped.nu
 
     @property
     def trunk_pitch_limits_rad(self) -> Tuple[float, float]:
@@ -259,17 +197,17 @@ class WholeBodyControllerCore:
     @property
     def effort_limits(self) -> np.ndarray:
         """The actuators' effort limits (N m), in actuator order."""
-        return self._effort.copy()
+        return self._biped.effort.copy()
 
     @property
     def com_height_target_m(self) -> float:
         """The CoM height h the controller keeps (m): the nominal posture's."""
-        return self._h_target
+        return self._biped.h_target
 
     def com_height_target(self, trunk_pitch_rad: float) -> float:
         """The CoM height the controller keeps with the trunk at this pitch (m):
         h - com_height_trunk_drop m_T d_T / m (1 - cos theta) (see the parameters)."""
-        return self._h_target - self._p.com_height_trunk_drop * self._trunk_drop_m * (
+        return self._biped.h_target - self._p.com_height_trunk_drop * self._biped.trunk_drop_m * (
             1.0 - math.cos(trunk_pitch_rad))
 
     # ---- the QP -----------------------------------------------------------------------
@@ -282,12 +220,12 @@ class WholeBodyControllerCore:
         (equalities), joint torques (their limits), friction cones (2 per point), then
         the trunk barrier.
         """
-        nv, nu = self._nv, self._nu
+        nv, nu = self._biped.nv, self._biped.nu
         self._f0 = nv
         self._r0 = nv + 8
         self._s0 = nv + 8 + nu
         self._nx = nx = nv + 8 + nu + 1
-        nb, na = len(self._unactuated), nu
+        nb, na = len(self._biped.unactuated), nu
         self._rows_box = slice(0, nx)
         self._rows_dyn = slice(nx, nx + nb)
         self._rows_tau = slice(nx + nb, nx + nb + na)
@@ -296,7 +234,7 @@ class WholeBodyControllerCore:
         nc = nx + nb + na + 9
         self._A = np.zeros((nc, nx))
         self._A[self._rows_box, :] = np.eye(nx)
-        self._A[self._rows_tau, self._r0:self._s0] = -self._mg * np.eye(nu)
+        self._A[self._rows_tau, self._r0:self._s0] = -self._biped.mg * np.eye(nu)
         self._A[self._row_trunk, self._s0] = 1.0
         mu = self._p.friction_coefficient
         for i in range(4):
@@ -310,23 +248,23 @@ class WholeBodyControllerCore:
         self._regularisation = 2.0 * np.r_[
             np.full(nv, p.acceleration_weight), np.full(8, p.force_weight),
             np.full(nu, p.limit_weight), p.trunk_limit_weight]
-        self._tau_max = np.abs(self._Ba) @ self._effort
+        self._tau_max = np.abs(self._biped.Ba) @ self._biped.effort
         self._S = np.zeros((nu, nv))  # the actuated joints' velocities out of v
-        self._S[np.arange(nu), self._actuated] = 1.0
-        self._saturation = self._effort - 1e-6
-        self._minus_effort = -self._effort
+        self._S[np.arange(nu), self._biped.actuated] = 1.0
+        self._saturation = self._biped.effort - 1e-6
+        self._minus_effort = -self._biped.effort
         self._zero3 = np.zeros(3)
         # The base's and the joints' rows of M, h, J^T: slices (views) when each set of
         # velocities is contiguous, as in the humanoid, else index arrays.
         self._unactuated_rows, self._actuated_rows = (
             slice(int(i[0]), int(i[-1]) + 1) if np.array_equal(i, np.arange(i[0], i[-1] + 1))
-            else i for i in (self._unactuated, self._actuated))
+            else i for i in (self._biped.unactuated, self._biped.actuated))
         self._xz_rows = np.array([0, 2, 3, 5])  # of two points' stacked [x, y, z] rows
         # sqrt of each task's weight, for the stacked rows (see _Update).
         self._root_weights = {name: math.sqrt(getattr(p, name)) for name in (
             "support_weight", "swing_weight", "com_weight", "trunk_weight",
             "posture_weight", "support_joint_braking_weight")}
-        self._q_post_nominal = self._q_nominal[self._joint_q]
+        self._q_post_nominal = self._biped.q_nominal[self._biped.joint_q]
         self._v_post_nominal = np.zeros(nu)
         # Templates of the bounds l <= A x <= u: the rows and columns that no tick
         # changes (friction cones, the base's accelerations, the barrier's slack),
@@ -335,7 +273,7 @@ class WholeBodyControllerCore:
         lo, hi = np.full(nc, -_INF), np.full(nc, _INF)
         lo[self._rows_fric], hi[self._rows_fric] = -_INF, 0.0
         box = self._rows_box.start
-        self._box_vdot_ac = box + self._actuated
+        self._box_vdot_ac = box + self._biped.actuated
         self._box_r = np.arange(box + self._r0, box + self._s0)
         self._box_f0 = box + self._f0
         lo[self._box_r] = hi[self._box_r] = 0.0
@@ -371,16 +309,16 @@ class WholeBodyControllerCore:
         than one by one; the matrices that enter a product are still taken by the
         same indexing, so that the product runs the same kernel on the same layout)."""
         start = time.perf_counter()
-        p, plant, ctx, W = self._p, self._plant, self._context, self._W
-        nv, nx, f0, r0, s0 = self._nv, self._nx, self._f0, self._r0, self._s0
+        p, plant, ctx, W = self._p, self._biped.plant, self._biped.context, self._biped.W
+        nv, nx, f0, r0, s0 = self._biped.nv, self._nx, self._f0, self._r0, self._s0
         x_state = state
         plant.SetPositionsAndVelocities(ctx, x_state)
-        q, v = x_state[:self._nq], x_state[self._nq:]
+        q, v = x_state[:self._biped.nq], x_state[self._biped.nq:]
         com_ref, trunk_ref, cop_ref = com_reference, trunk_reference, cop_reference
-        qj, vj = q[self._joint_q], v[self._actuated]
+        qj, vj = q[self._biped.joint_q], v[self._biped.actuated]
         if desired_state is not None:
             xd = desired_state
-            q_post, v_post = xd[self._joint_q], xd[self._nq + self._actuated]
+            q_post, v_post = xd[self._biped.joint_q], xd[self._biped.nq + self._biped.actuated]
         else:
             q_post, v_post = self._q_post_nominal, self._v_post_nominal
 
@@ -391,7 +329,7 @@ class WholeBodyControllerCore:
 
         Jc = np.empty((8, nv))
         px, pz = [0.0] * 4, [0.0] * 4
-        for side, (foot, p_FQ) in enumerate(self._soles):
+        for side, (foot, p_FQ) in enumerate(self._biped.soles):
             # Rows x and z of the heel's then the toe's translational Jacobian.
             Jc[4 * side:4 * side + 4] = plant.CalcJacobianTranslationalVelocity(
                 ctx, kv, foot, p_FQ, W, W)[self._xz_rows]
@@ -414,7 +352,7 @@ class WholeBodyControllerCore:
             task_targets.append(root_w * b)
 
         # Feet: rows [w_y, v_x, v_z] of the ankle frame.
-        for side, ankle in enumerate(self._ankles):
+        for side, ankle in enumerate(self._biped.ankles):
             J = plant.CalcJacobianSpatialVelocity(ctx, kv, ankle, zero, W, W)[[1, 3, 5]]
             # [w_y, a_x, a_z] of the bias acceleration ([rotational; translational]).
             a0 = plant.CalcBiasSpatialAcceleration(ctx, kv, ankle, zero, W, W) \
@@ -434,21 +372,21 @@ class WholeBodyControllerCore:
                 p.swing_height_kp * (feet_pose[3 * side + 1] - z)
                 - p.swing_height_kd * vel[2]])
             task(J, a_des - a0, "swing_weight")
-        R = self._trunk.CalcPoseInWorld(ctx).rotation().matrix()
+        R = self._biped.trunk.CalcPoseInWorld(ctx).rotation().matrix()
         theta = math.atan2(R[0, 2], R[2, 2])
         # CoM.
         h_target = self.com_height_target(theta)
         Jcom = plant.CalcJacobianCenterOfMassTranslationalVelocity(ctx, kv, W, W)
         acom = plant.CalcBiasCenterOfMassTranslationalAcceleration(ctx, kv, W, W)
-        c = plant.CalcCenterOfMassPositionInWorld(ctx, [self._instance])
+        c = plant.CalcCenterOfMassPositionInWorld(ctx, [self._biped.instance])
         cdot = Jcom @ v
         a_des = np.array([
             com_ref[2] + p.com_kp * (com_ref[0] - c[0]) + p.com_kd * (com_ref[1] - cdot[0]),
             p.com_height_kp * (h_target - c[2]) - p.com_height_kd * cdot[2]])
         task(Jcom[::2], a_des - acom[::2], "com_weight")
         # Trunk pitch: the y component of its angular velocity in W.
-        Jt = plant.CalcJacobianSpatialVelocity(ctx, kv, self._trunk, zero, W, W)[[1]]
-        at_y = plant.CalcBiasSpatialAcceleration(ctx, kv, self._trunk, zero, W, W) \
+        Jt = plant.CalcJacobianSpatialVelocity(ctx, kv, self._biped.trunk, zero, W, W)[[1]]
+        at_y = plant.CalcBiasSpatialAcceleration(ctx, kv, self._biped.trunk, zero, W, W) \
             .rotational()[1]
         thetadot = float(Jt[0] @ v)
         alpha = trunk_ref[2] + p.trunk_kp * (trunk_ref[0] - theta) \
@@ -465,14 +403,14 @@ class WholeBodyControllerCore:
         if a_brake > 0.0 and (supports[0] or supports[1]) and float(
                 np.abs(vj).max())**2 > 2.0 * a_brake * _BRAKING_MIN_DISTANCE_RAD:
             towards_lower = vj < 0.0
-            d = np.where(towards_lower, qj - self._q_lower, self._q_upper - qj)
-            support_leg = (self._leg_joints[0] & supports[0]) \
-                | (self._leg_joints[1] & supports[1])
+            d = np.where(towards_lower, qj - self._biped.q_lower, self._biped.q_upper - qj)
+            support_leg = (self._biped.leg_joints[0] & supports[0]) \
+                | (self._biped.leg_joints[1] & supports[1])
             braked = support_leg & (d > _BRAKING_MIN_DISTANCE_RAD) \
                 & (vj * vj > 2.0 * a_brake * d)
             if braked.any():
                 j = np.flatnonzero(braked)
-                braked_names = tuple(self._joint_names[i] for i in j)
+                braked_names = tuple(self._biped.joint_names[i] for i in j)
                 # Against the motion: -v |v| / (2 d).
                 task(self._S[j], -vj[j] * np.abs(vj[j]) / (2.0 * d[j]),
                      "support_joint_braking_weight")
@@ -489,7 +427,7 @@ class WholeBodyControllerCore:
         P[f0:r0, f0:r0] += 2.0 * p.cop_weight * (a_cop[:, None] * a_cop)
         P[self._diag] += self._regularisation
 
-        mg = self._mg
+        mg = self._biped.mg
         A = self._A
         ub, ac = self._unactuated_rows, self._actuated_rows
         JcT = Jc.T * mg
@@ -511,14 +449,14 @@ class WholeBodyControllerCore:
         tau_max = self._tau_max
         lo[self._rows_tau], hi[self._rows_tau] = -tau_max - h_ac, tau_max - h_ac
         T = p.joint_limit_horizon_s
-        near_lower = qj - self._q_lower < p.joint_limit_margin_rad
-        near_upper = self._q_upper - qj < p.joint_limit_margin_rad
+        near_lower = qj - self._biped.q_lower < p.joint_limit_margin_rad
+        near_upper = self._biped.q_upper - qj < p.joint_limit_margin_rad
         if near_lower.any():
-            vdot_lower = 2.0 * (self._q_lower - qj - vj * T) / T**2
+            vdot_lower = 2.0 * (self._biped.q_lower - qj - vj * T) / T**2
             lo[self._box_vdot_ac] = np.where(near_lower, vdot_lower, -_INF)
             hi[self._box_r] = np.where(near_lower, _INF, 0.0)
         if near_upper.any():
-            vdot_upper = 2.0 * (self._q_upper - qj - vj * T) / T**2
+            vdot_upper = 2.0 * (self._biped.q_upper - qj - vj * T) / T**2
             hi[self._box_vdot_ac] = np.where(near_upper, vdot_upper, _INF)
             lo[self._box_r] = np.where(near_upper, -_INF, 0.0)
         # A support point's f_z >= 0 is its two friction rows' sum, and a point that
@@ -539,17 +477,17 @@ class WholeBodyControllerCore:
         if x is not None:
             vdot, f, r = x[:nv], x[f0:r0], x[r0:s0]
             alpha_qp = float(Jt[0] @ vdot + at_y)
-            joint_accelerations = self._Ba.T @ vdot[ac]
+            joint_accelerations = self._biped.Ba.T @ vdot[ac]
             tau = M_ac @ vdot + h_ac - JcT_ac @ f - mg * r
             fz = f[1::2]
             fz_sum = fz.sum()
             if fz_sum > 1e-6:
                 cop = float(np.array(px) @ fz / fz_sum)
             # np.clip's result, without its per-call overhead.
-            u = np.minimum(np.maximum(self._Ba.T @ tau, self._minus_effort), self._effort)
+            u = np.minimum(np.maximum(self._biped.Ba.T @ tau, self._minus_effort), self._biped.effort)
         else:
             u = np.array(last_torques, float)
-            joint_accelerations = np.full(self._nu, np.nan)
+            joint_accelerations = np.full(self._biped.nu, np.nan)
             _log.warning("t = %.3f s: the whole-body QP failed (%s); keeping the last "
                          "torques", time_s, status)
         saturated = bool((np.abs(u) >= self._saturation).any())

@@ -419,9 +419,9 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
         bounds[:] = [l.copy(), u.copy()]
         return solve(P, q, A, l, u)
 
-    ac = controller.core._actuated
-    joint_q = controller.core._joint_q
-    lower, upper = controller.core._q_lower, controller.core._q_upper
+    ac = controller.core.biped.actuated
+    joint_q = controller.core.biped.joint_q
+    lower, upper = controller.core.biped.q_lower, controller.core.biped.q_upper
     low, high = 2, 4  # two actuated joints, by their index among the actuated
     q = q0.copy()
     q[joint_q[low]] = lower[low] + 0.01
