@@ -16,7 +16,7 @@ from balance_mpc.systems.whole_body import (FEASIBILITY_TOL, GR_COP, GR_FX, GR_F
                                             WholeBodyControllerCore,
                                             WholeBodyControllerParameters, WholeBodyIk)
 
-__all__ = [
+__all__ = [  # the same as balance_mpc.systems.whole_body.__all__ (a test checks it)
     "FEASIBILITY_TOL", "GR_COP", "GR_FX", "GR_FZ", "GR_LEFT_N", "GR_OTHER", "GR_RIGHT_N",
     "GroundReaction", "HumanoidStateEstimator", "HumanoidStateEstimatorCore",
     "IkSolution", "LEG_JOINT_NAMES", "QpTick", "QpWorkspace", "RecoveryOverlay",

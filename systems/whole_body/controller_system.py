@@ -46,25 +46,16 @@ class WholeBodyController(LeafSystem):
             step made.
 
     Args:
-        plant: the finalized plant holding the biped (e.g. the humanoid added by
-            AddHumanoid); used through a context of its own.
-        parameters: gains and weights; None means WholeBodyControllerParameters().
-        nominal_positions: the plant's q whose CoM height is the target h and whose
-            joints are the posture reference when desired_state is not connected; None
-            means StandingPosition(plant) (the humanoid's; give them for another
-            biped).
-        model_instance: the biped's model instance; None means the one whose body is
-            named `names.trunk`.
-        names: the names of the biped's trunk, leg joints, feet, heels and toes; None
-            means BipedNames(), the humanoid's.
+        plant, parameters, nominal_positions, model_instance, names,
+            trunk_pitch_limits_rad: those of WholeBodyControllerCore (the plant is read
+            through a context of the core's own; the nominal positions are the posture
+            reference when desired_state is not connected).
         update_period_s: the control period (s), e.g. the plant's time step or a
             multiple of it (the torques are held between updates).
         update_offset_s: the time of the first periodic update (s), in
             [0, update_period_s); None means half the period. Put it half a plant step
             off the plant's steps: an update at the time of a plant step reads the
             state before that step.
-        trunk_pitch_limits_rad: (theta_min, theta_max) of the trunk pitch (rad); None
-            means Table I's (BodyParameters().theta_min_rad, .theta_max_rad).
 
     Raises:
         ParameterError: for an unfinalized plant, a name of `names` that is not in

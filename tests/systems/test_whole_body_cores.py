@@ -140,5 +140,6 @@ def test_package_exports_the_whole_body_names():
     """Users import from the package: balance_mpc.systems re-exports the whole-body
     systems and cores under the names balance_mpc.systems.whole_body gives them."""
     from balance_mpc.systems import whole_body
+    assert sorted(systems.__all__) == sorted(whole_body.__all__)
     for name in whole_body.__all__:
         assert getattr(systems, name) is getattr(whole_body, name), name
