@@ -98,7 +98,8 @@ from balance_mpc.models.parameters import BodyParameters
 from balance_mpc.systems.whole_body.biped_model import ControlledBiped
 from balance_mpc.systems.whole_body.controller_parameters import (
     QpTick, WholeBodyControllerParameters)
-from balance_mpc.systems.whole_body.controller_qp import _INF, QpWorkspace
+from balance_mpc.systems.whole_body.controller_qp import QpWorkspace
+from balance_mpc.systems.whole_body.controller_rows import QpRows
 
 _log = logging.getLogger("balance_mpc.whole_body_controller")
 
@@ -171,6 +172,11 @@ class WholeBodyControllerCore:
         return self._biped
 
     @property
+    def rows(self) -> QpRows:
+        """The QP's variable layout and constraint rows."""
+        return self._rows
+
+    @property
     def plant_context(self):
         """The controller's own context of the plant (its nominal model)."""
         return self._biped.context
@@ -207,58 +213,28 @@ class WholeBodyControllerCore:
     def com_height_target(self, trunk_pitch_rad: float) -> float:
         """The CoM height the controller keeps with the trunk at this pitch (m):
         h - com_height_trunk_drop m_T d_T / m (1 - cos theta) (see the parameters)."""
-        return self._biped.h_target - self._p.com_height_trunk_drop * self._biped.trunk_drop_m * (
+        b = self._biped
+        return b.h_target - self._p.com_height_trunk_drop * b.trunk_drop_m * (
             1.0 - math.cos(trunk_pitch_rad))
 
     # ---- the QP -----------------------------------------------------------------------
     def _build_qp(self) -> None:
-        """The variable layout and the constant entries of A.
-
-        x = [vdot (nv), f (8: x, z of heel L, toe L, heel R, toe R, over m g),
-        r (nu: joint-limit reactions over m g x 1 m), s (1: the trunk barrier's slack,
-        rad/s^2)]. Rows of A: the identity (bounds on every variable), base dynamics
-        (equalities), joint torques (their limits), friction cones (2 per point), then
-        the trunk barrier.
-        """
+        """The QP's rows (QpRows), its workspace and the constant parts of its cost."""
         nv, nu = self._biped.nv, self._biped.nu
-        self._f0 = nv
-        self._r0 = nv + 8
-        self._s0 = nv + 8 + nu
-        self._nx = nx = nv + 8 + nu + 1
-        nb, na = len(self._biped.unactuated), nu
-        self._rows_box = slice(0, nx)
-        self._rows_dyn = slice(nx, nx + nb)
-        self._rows_tau = slice(nx + nb, nx + nb + na)
-        self._rows_fric = slice(nx + nb + na, nx + nb + na + 8)
-        self._row_trunk = nx + nb + na + 8
-        nc = nx + nb + na + 9
-        self._A = np.zeros((nc, nx))
-        self._A[self._rows_box, :] = np.eye(nx)
-        self._A[self._rows_tau, self._r0:self._s0] = -self._biped.mg * np.eye(nu)
-        self._A[self._row_trunk, self._s0] = 1.0
-        mu = self._p.friction_coefficient
-        for i in range(4):
-            r, c = self._rows_fric.start + 2 * i, self._f0 + 2 * i
-            self._A[r, c:c + 2] = [1.0, -mu]
-            self._A[r + 1, c:c + 2] = [-1.0, -mu]
-        self._qp = QpWorkspace(nx, nc)
+        self._rows = rows = QpRows(self._biped, self._p, self._trunk_limits)
+        nx = rows.nx
+        self._qp = QpWorkspace(nx, rows.nc)
         # Constant parts of each tick's QP.
         p = self._p
         self._diag = np.diag_indices(nx)
         self._regularisation = 2.0 * np.r_[
             np.full(nv, p.acceleration_weight), np.full(8, p.force_weight),
             np.full(nu, p.limit_weight), p.trunk_limit_weight]
-        self._tau_max = np.abs(self._biped.Ba) @ self._biped.effort
         self._S = np.zeros((nu, nv))  # the actuated joints' velocities out of v
         self._S[np.arange(nu), self._biped.actuated] = 1.0
         self._saturation = self._biped.effort - 1e-6
         self._minus_effort = -self._biped.effort
         self._zero3 = np.zeros(3)
-        # The base's and the joints' rows of M, h, J^T: slices (views) when each set of
-        # velocities is contiguous, as in the humanoid, else index arrays.
-        self._unactuated_rows, self._actuated_rows = (
-            slice(int(i[0]), int(i[-1]) + 1) if np.array_equal(i, np.arange(i[0], i[-1] + 1))
-            else i for i in (self._biped.unactuated, self._biped.actuated))
         self._xz_rows = np.array([0, 2, 3, 5])  # of two points' stacked [x, y, z] rows
         # sqrt of each task's weight, for the stacked rows (see _Update).
         self._root_weights = {name: math.sqrt(getattr(p, name)) for name in (
@@ -266,19 +242,6 @@ class WholeBodyControllerCore:
             "posture_weight", "support_joint_braking_weight")}
         self._q_post_nominal = self._biped.q_nominal[self._biped.joint_q]
         self._v_post_nominal = np.zeros(nu)
-        # Templates of the bounds l <= A x <= u: the rows and columns that no tick
-        # changes (friction cones, the base's accelerations, the barrier's slack),
-        # and what the others are when no joint is near a limit and every sole point
-        # carries force (each tick then sets its own).
-        lo, hi = np.full(nc, -_INF), np.full(nc, _INF)
-        lo[self._rows_fric], hi[self._rows_fric] = -_INF, 0.0
-        box = self._rows_box.start
-        self._box_vdot_ac = box + self._biped.actuated
-        self._box_r = np.arange(box + self._r0, box + self._s0)
-        self._box_f0 = box + self._f0
-        lo[self._box_r] = hi[self._box_r] = 0.0
-        self._lo_template, self._hi_template = lo, hi
-
     def Solve(self, time_s: float, state: np.ndarray, com_reference: np.ndarray,
               trunk_reference: np.ndarray, cop_reference: float, feet_state: np.ndarray,
               feet_pose: np.ndarray, desired_state: Optional[np.ndarray],
@@ -310,7 +273,8 @@ class WholeBodyControllerCore:
         same indexing, so that the product runs the same kernel on the same layout)."""
         start = time.perf_counter()
         p, plant, ctx, W = self._p, self._biped.plant, self._biped.context, self._biped.W
-        nv, nx, f0, r0, s0 = self._biped.nv, self._nx, self._f0, self._r0, self._s0
+        rows = self._rows
+        nv, nx, f0, r0, s0 = self._biped.nv, rows.nx, rows.f0, rows.r0, rows.s0
         x_state = state
         plant.SetPositionsAndVelocities(ctx, x_state)
         q, v = x_state[:self._biped.nq], x_state[self._biped.nq:]
@@ -428,47 +392,11 @@ class WholeBodyControllerCore:
         P[self._diag] += self._regularisation
 
         mg = self._biped.mg
-        A = self._A
-        ub, ac = self._unactuated_rows, self._actuated_rows
+        ac = self._rows.actuated_rows
         JcT = Jc.T * mg
         M_ac, JcT_ac, h_ac = M[ac], JcT[ac], h[ac]
-        A[self._rows_dyn, :nv], A[self._rows_dyn, f0:r0] = M[ub], -JcT[ub]
-        A[self._rows_tau, :nv], A[self._rows_tau, f0:r0] = M_ac, -JcT_ac
-        A[self._row_trunk, :nv] = Jt[0]
-        # The bounds: constant rows and columns from the templates.
-        lo, hi = self._lo_template.copy(), self._hi_template.copy()
-        # The trunk barrier: thetaddot = Jt vdot + at between the braking curves'.
-        a_b, tau = p.trunk_limit_deceleration_radps2, p.trunk_limit_time_constant_s
-        d_hi = self._trunk_limits[1] - p.trunk_limit_margin_rad - theta
-        d_lo = theta - self._trunk_limits[0] - p.trunk_limit_margin_rad
-        rate_hi = math.copysign(math.sqrt(2.0 * a_b * abs(d_hi)), d_hi)
-        rate_lo = -math.copysign(math.sqrt(2.0 * a_b * abs(d_lo)), d_lo)
-        lo[self._row_trunk] = (rate_lo - thetadot) / tau - at_y
-        hi[self._row_trunk] = (rate_hi - thetadot) / tau - at_y
-        lo[self._rows_dyn] = hi[self._rows_dyn] = -h[ub]
-        tau_max = self._tau_max
-        lo[self._rows_tau], hi[self._rows_tau] = -tau_max - h_ac, tau_max - h_ac
-        T = p.joint_limit_horizon_s
-        near_lower = qj - self._biped.q_lower < p.joint_limit_margin_rad
-        near_upper = self._biped.q_upper - qj < p.joint_limit_margin_rad
-        if near_lower.any():
-            vdot_lower = 2.0 * (self._biped.q_lower - qj - vj * T) / T**2
-            lo[self._box_vdot_ac] = np.where(near_lower, vdot_lower, -_INF)
-            hi[self._box_r] = np.where(near_lower, _INF, 0.0)
-        if near_upper.any():
-            vdot_upper = 2.0 * (self._biped.q_upper - qj - vj * T) / T**2
-            hi[self._box_vdot_ac] = np.where(near_upper, vdot_upper, _INF)
-            lo[self._box_r] = np.where(near_upper, -_INF, 0.0)
-        # A support point's f_z >= 0 is its two friction rows' sum, and a point that
-        # is no support has f = 0 and no friction rows: a bound that another row
-        # implies would make the vertex f = 0 degenerate (three rows through one
-        # point of the plane), which daqp can take for an infeasibility.
-        fric = self._rows_fric.start
-        for side in range(2):
-            if not supports[side]:
-                col = self._box_f0 + 4 * side
-                lo[col:col + 4] = hi[col:col + 4] = 0.0
-                hi[fric + 4 * side:fric + 4 * side + 4] = _INF
+        A, lo, hi = self._rows.Fill(M, h, JcT, M_ac, JcT_ac, h_ac, Jt[0], theta, thetadot,
+                                    at_y, qj, vj, supports)
 
         solve_start = time.perf_counter()
         x, solver, status = self._qp.solve(P, qv, A, lo, hi)
@@ -484,7 +412,8 @@ class WholeBodyControllerCore:
             if fz_sum > 1e-6:
                 cop = float(np.array(px) @ fz / fz_sum)
             # np.clip's result, without its per-call overhead.
-            u = np.minimum(np.maximum(self._biped.Ba.T @ tau, self._minus_effort), self._biped.effort)
+            u = np.minimum(np.maximum(self._biped.Ba.T @ tau, self._minus_effort),
+                           self._biped.effort)
         else:
             u = np.array(last_torques, float)
             joint_accelerations = np.full(self._biped.nu, np.nan)

@@ -353,7 +353,7 @@ def test_an_infeasible_qp_is_reported_and_the_torques_kept(standing, caplog):
     state = np.r_[q0, np.zeros(plant.num_velocities())]
     workspace = controller.core._qp
     solve = workspace.solve
-    fric, box_f = controller.core._rows_fric.start, controller.core._rows_box.start + controller.core._f0
+    fric, box_f = controller.core.rows.rows_fric.start, controller.core.rows.rows_box.start + controller.core.rows.f0
 
     def infeasible(P, q, A, l, u):
         u = u.copy()
@@ -435,8 +435,8 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     finally:
         workspace.solve = solve
     l, u = bounds
-    box = controller.core._rows_box.start
-    f0, r0, s0, nv = controller.core._f0, controller.core._r0, controller.core._s0, plant.num_velocities()
+    box = controller.core.rows.rows_box.start
+    f0, r0, s0, nv = controller.core.rows.f0, controller.core.rows.r0, controller.core.rows.s0, plant.num_velocities()
     big = 1e19
     f_lo, f_hi = l[box + f0:box + r0], u[box + f0:box + r0]
     assert np.all(f_lo[:4] < -big) and np.all(f_hi[:4] > big)
@@ -457,7 +457,7 @@ def test_bounds_on_the_variables_follow_supports_and_joint_limits(standing):
     rest[[low, high]] = False
     assert np.all(r_lo[rest] == 0.0) and np.all(r_hi[rest] == 0.0)
     assert l[box + s0] < -big and u[box + s0] > big
-    fric = controller.core._rows_fric
+    fric = controller.core.rows.rows_fric
     assert np.all(l[fric] < -big)
     assert np.all(u[fric][:4] == 0.0) and np.all(u[fric][4:] > big)
 
