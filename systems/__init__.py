@@ -8,18 +8,19 @@ here: `from balance_mpc.systems import WholeBodyController`.
 
 from balance_mpc.systems.whole_body import (FEASIBILITY_TOL, GR_COP, GR_FX, GR_FZ,
                                             GR_LEFT_N, GR_OTHER, GR_RIGHT_N, LEG_JOINT_NAMES,
-                                            TRUNK_NAME, GroundReaction,
+                                            TRUNK_NAME, ControlledBiped, GroundReaction,
                                             HumanoidStateEstimator,
-                                            HumanoidStateEstimatorCore, IkSolution, QpTick,
-                                            QpWorkspace, RecoveryOverlay,
+                                            HumanoidStateEstimatorCore, IkSolution, QpRows,
+                                            QpTick, QpWorkspace, RecoveryOverlay,
                                             SagittalWholeBodyIk, WholeBodyController,
                                             WholeBodyControllerCore,
                                             WholeBodyControllerParameters, WholeBodyIk)
 
 __all__ = [  # the same as balance_mpc.systems.whole_body.__all__ (a test checks it)
     "FEASIBILITY_TOL", "GR_COP", "GR_FX", "GR_FZ", "GR_LEFT_N", "GR_OTHER", "GR_RIGHT_N",
-    "GroundReaction", "HumanoidStateEstimator", "HumanoidStateEstimatorCore",
-    "IkSolution", "LEG_JOINT_NAMES", "QpTick", "QpWorkspace", "RecoveryOverlay",
-    "SagittalWholeBodyIk", "TRUNK_NAME", "WholeBodyController", "WholeBodyControllerCore",
-    "WholeBodyControllerParameters", "WholeBodyIk",
+    "ControlledBiped", "GroundReaction", "HumanoidStateEstimator",
+    "HumanoidStateEstimatorCore", "IkSolution", "LEG_JOINT_NAMES", "QpRows", "QpTick",
+    "QpWorkspace", "RecoveryOverlay", "SagittalWholeBodyIk", "TRUNK_NAME",
+    "WholeBodyController", "WholeBodyControllerCore", "WholeBodyControllerParameters",
+    "WholeBodyIk",
 ]
