@@ -236,12 +236,13 @@ class WholeBodyControllerCore:
         self._minus_effort = -self._biped.effort
         self._zero3 = np.zeros(3)
         self._xz_rows = np.array([0, 2, 3, 5])  # of two points' stacked [x, y, z] rows
-        # sqrt of each task's weight, for the stacked rows (see _Update).
+        # sqrt of each task's weight, for the stacked rows (see Solve).
         self._root_weights = {name: math.sqrt(getattr(p, name)) for name in (
             "support_weight", "swing_weight", "com_weight", "trunk_weight",
             "posture_weight", "support_joint_braking_weight")}
         self._q_post_nominal = self._biped.q_nominal[self._biped.joint_q]
         self._v_post_nominal = np.zeros(nu)
+
     def Solve(self, time_s: float, state: np.ndarray, com_reference: np.ndarray,
               trunk_reference: np.ndarray, cop_reference: float, feet_state: np.ndarray,
               feet_pose: np.ndarray, desired_state: Optional[np.ndarray],
@@ -266,7 +267,7 @@ class WholeBodyControllerCore:
             and the tick's QpTick.
 
         It runs at every plant step (500 Hz to 1 kHz): the constant parts of the QP's
-        bounds are templates built once (`_build_qp`), each product and index that two
+        bounds are templates built once (QpRows), each product and index that two
         places need is computed once, and a value is only computed in a different way
         when the result is the same floating-point number (rows copied by a slice rather
         than one by one; the matrices that enter a product are still taken by the
