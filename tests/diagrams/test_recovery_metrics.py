@@ -1,11 +1,16 @@
-"""The measures of a whole-body recovery, on hand-made logs whose answers are known."""
+"""The measures of a whole-body recovery (balance_mpc.diagrams.outcome), on hand-made
+logs and states whose answers are known."""
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from balance_mpc.diagrams.outcome import cop_outside_support_m, loaded_slip_m
+from balance_mpc.diagrams.builders import InitialPositions
+from balance_mpc.diagrams.outcome import (cop_outside_support_m, humanoid_plant, loaded_slip_m,
+                                         sole_heights, sole_points)
+from balance_mpc.models.humanoid import HumanoidNames
 from balance_mpc.models.parameters import BodyParameters
 
 DT = 0.005
@@ -57,3 +62,20 @@ def test_cop_outside_support_is_measured_from_the_loaded_soles():
     assert cop_outside_support_m(r, body) == pytest.approx(0.0, abs=1e-12)
     r.foot_normal_forces[2] = 0.0
     assert cop_outside_support_m(r, body) == np.inf
+
+
+def test_sole_heights_are_the_lower_sole_points():
+    """sole_heights is the lower of sole_points' heel and toe heights, per state and
+    foot: in the initial stance both soles lie on the ground (|z| < 1 mm), and a state
+    with the base raised 5 cm lifts both by 5 cm."""
+    body = BodyParameters()
+    plant = humanoid_plant(dataclasses.astuple(body))
+    q0 = InitialPositions(plant, body)
+    raised = q0.copy()
+    raised[plant.GetJointByName(HumanoidNames.BASE).position_start() + 1] += 0.05
+    states = np.array([np.r_[q, np.zeros(plant.num_velocities())] for q in (q0, raised)])
+    heights = sole_heights(plant, states)
+    heel, toe = sole_points(plant, states)
+    np.testing.assert_array_equal(heights, np.minimum(heel[..., 1], toe[..., 1]))
+    assert np.all(np.abs(heights[0]) < 1e-3)
+    np.testing.assert_allclose(heights[1] - heights[0], 0.05, atol=1e-12)
