@@ -29,21 +29,15 @@ knees are a singularity from which no joint acceleration lifts a foot.
 from __future__ import annotations
 
 import math
-from collections import Counter
-from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional
+from dataclasses import dataclass
+from typing import Callable, Dict, Optional
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.geometry import (Cylinder, MeshcatVisualizer, MeshcatVisualizerParams, Rgba,
-                              SceneGraph, Sphere)
-from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.plant import (AddMultibodyPlant, ContactResults,
-                                    ExternallyAppliedSpatialForceMultiplexer,
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, SceneGraph
+from pydrake.multibody.plant import (AddMultibodyPlant, ExternallyAppliedSpatialForceMultiplexer,
                                     MultibodyPlant)
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import (BasicVector, Context, Diagram, DiagramBuilder,
-                                       EventStatus, LeafSystem)
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus
 from pydrake.systems.primitives import (Adder, DiscreteTimeDelay, LogVectorOutput,
                                         VectorLogSink)
 
@@ -51,9 +45,11 @@ from balance_mpc.diagrams.builders import (  # noqa: F401 (re-exported)
     WHOLE_BODY_MIN_STEP_DURATION_S, WHOLE_BODY_PLANNER_HIP_TORQUE_NM,
     WHOLE_BODY_TRUNK_MAX_RAD, AddWholeBodyBalanceController, InitialPositions,
     PlannerBody, WholeBodyMpcParameters)
-from balance_mpc.diagrams.reduced_model import (REST_TRUNK_RATE_RADPS, StepRecord,
-                                               advance_with_progress, judge_outcome)
+from balance_mpc.diagrams.outcome import REST_TRUNK_RATE_RADPS
+from balance_mpc.diagrams.reduced_model import advance_with_progress
 from balance_mpc.diagrams.scenario import Scenario
+from balance_mpc.diagrams.whole_body_result import (  # noqa: F401 (re-exported)
+    WholeBodyResult, WholeBodyResultFromLogs)
 from balance_mpc.models.humanoid import (AddHumanoid, HumanoidNames, HumanoidParameters,
                                          HumanoidPlantConfig)
 from balance_mpc.models.errors import finite_number, require
@@ -61,10 +57,14 @@ from balance_mpc.models.parameters import BodyParameters
 from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
 from balance_mpc.systems.plan_logger import PlanLogger
 from balance_mpc.systems.push_source import PushSource
-from balance_mpc.systems.state_estimator import HumanoidStateEstimator
 from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
-from balance_mpc.systems.whole_body_controller import (WholeBodyController,
-                                                       WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.controller_parameters import (
+    WholeBodyControllerParameters)
+from balance_mpc.systems.whole_body.controller_system import WholeBodyController
+from balance_mpc.systems.whole_body.estimator_system import HumanoidStateEstimator
+from balance_mpc.systems.whole_body.ground_reaction import (  # noqa: F401 (re-exported)
+    GR_COP, GR_FX, GR_FZ, GR_LEFT_N, GR_OTHER, GR_RIGHT_N, GroundReaction)
+from balance_mpc.systems.whole_body.overlay import RecoveryOverlay
 
 LOG_PERIOD_S = 0.005
 WHOLE_BODY_TIME_STEP_S = 2e-3
@@ -77,141 +77,6 @@ speed and in recoveries: benchmarks/README.md (whole-body real-time factor and
 robustness sweep)."""
 FALL_TRUNK_HEIGHT_M = 0.6
 """The body has fallen when the trunk frame (the hips) is lower than this (m)."""
-
-# Entries of the ground reaction meter's output.
-GR_FX, GR_FZ, GR_COP, GR_LEFT_N, GR_RIGHT_N, GR_OTHER = range(6)
-
-
-class _GroundReaction(LeafSystem):
-    """The ground's force on the humanoid, read off the plant's point contacts.
-
-    Output `ground_reaction` (6): [f_x, f_z (N) of all contacts on the humanoid, CoP x
-    (m) = sum x_i f_z,i / sum f_z,i of the contacts on the feet (NaN when they carry
-    less than 1 N), normal force on the left foot, on the right foot (N), number of
-    contacts on bodies other than the feet].
-    """
-
-    def __init__(self, plant: MultibodyPlant):
-        super().__init__()
-        instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
-        self._humanoid = {int(i) for i in plant.GetBodyIndices(instance)}
-        self._feet = [int(plant.GetBodyByName(n, instance).index())
-                      for n in HumanoidNames.FEET]
-        self._others = self._humanoid - set(self._feet)  # its bodies but the feet
-        self._contact_port = self.DeclareAbstractInputPort(
-            "contact_results", AbstractValue.Make(ContactResults()))
-        self._output_port = self.DeclareVectorOutputPort("ground_reaction", 6, self._Calc)
-
-    def get_contact_results_input_port(self):
-        return self._contact_port
-
-    def get_ground_reaction_output_port(self):
-        return self._output_port
-
-    def TouchesOtherBodies(self, results: ContactResults) -> bool:
-        """Whether a contact of `results` is on a body of the humanoid other than the
-        feet (the output's GR_OTHER > 0), read without the forces: the fall monitor
-        asks this every plant step, the loggers want the whole output only every
-        log period."""
-        # _HumanoidBody's choice of body, inlined (this runs at every plant step).
-        humanoid, others = self._humanoid, self._others
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            b = int(info.bodyB_index())
-            if (b if b in humanoid else int(info.bodyA_index())) in others:
-                return True
-        return False
-
-    def _HumanoidBody(self, info):
-        """(the humanoid's body in the contact `info`, the sign that turns
-        contact_force() into the force on it), or (None, 0) when the contact is not
-        the humanoid's: contact_force() acts on body B, body A gets its opposite."""
-        b = int(info.bodyB_index())
-        if b in self._humanoid:
-            return b, 1.0
-        a = int(info.bodyA_index())
-        return (a, -1.0) if a in self._humanoid else (None, 0.0)
-
-    def _Calc(self, context: Context, output: BasicVector) -> None:
-        # Plain floats (the same sums as with numpy vectors, without their overhead).
-        results: ContactResults = self._contact_port.Eval(context)
-        feet = self._feet
-        fx = fz = moment = fz_feet = 0.0
-        normals = [0.0, 0.0]
-        others = 0
-        for i in range(results.num_point_pair_contacts()):
-            info = results.point_pair_contact_info(i)
-            body, sign = self._HumanoidBody(info)
-            if body is None:
-                continue
-            f_i = info.contact_force()
-            fx_i, fz_i = sign * float(f_i[0]), sign * float(f_i[2])
-            fx += fx_i
-            fz += fz_i
-            if body in feet:
-                normals[feet.index(body)] += fz_i
-                moment += float(info.contact_point()[0]) * fz_i
-                fz_feet += fz_i
-            else:
-                others += 1
-        cop = moment / fz_feet if fz_feet > 1.0 else math.nan
-        output.SetFromVector([fx, fz, cop, normals[0], normals[1], float(others)])
-
-
-class _Overlay(LeafSystem):
-    """Draws the CoM, the CoP (a vertical marker standing on the ground beside the
-    feet) and the push (an arrow ending at its application point, while it acts; the
-    first acting one of `pushes`, applied at the trunk points `p_TQs`)."""
-
-    def __init__(self, meshcat, plant: MultibodyPlant, pushes: List[PushSource],
-                 p_TQs: List[np.ndarray], period_s: float):
-        super().__init__()
-        self._meshcat = meshcat
-        self._plant = plant
-        self._plant_context = plant.CreateDefaultContext()
-        self._instance = plant.GetBodyByName(HumanoidNames.TRUNK).model_instance()
-        self._trunk = plant.GetBodyByName(HumanoidNames.TRUNK)
-        self._pushes = list(pushes)
-        self._p_TQs = [np.asarray(p, float) for p in p_TQs]
-        self._state_port = self.DeclareVectorInputPort("state",
-                                                       plant.num_multibody_states())
-        self._ground_port = self.DeclareVectorInputPort("ground_reaction", 6)
-        self.DeclarePeriodicPublishEvent(period_s, 0.0, self._Draw)
-        meshcat.SetObject("overlay/com", Sphere(0.03), Rgba(0.1, 0.1, 0.1, 1.0))
-        meshcat.SetObject("overlay/cop", Cylinder(0.008, 0.12), Rgba(0.1, 0.3, 0.9, 1.0))
-        meshcat.SetObject("overlay/push", Cylinder(0.015, 0.3), Rgba(0.9, 0.1, 0.1, 1.0))
-        meshcat.SetProperty("overlay/push", "visible", False)
-
-    def get_state_input_port(self):
-        return self._state_port
-
-    def get_ground_reaction_input_port(self):
-        return self._ground_port
-
-    def _Draw(self, context: Context) -> EventStatus:
-        m, plant, pc = self._meshcat, self._plant, self._plant_context
-        plant.SetPositionsAndVelocities(pc, self._state_port.Eval(context))
-        c = plant.CalcCenterOfMassPositionInWorld(pc, [self._instance])
-        # Drawn in front of the humanoid's plane (y = 0.15) so that the body hides none.
-        m.SetTransform("overlay/com", RigidTransform([c[0], 0.15, c[2]]))
-        cop = self._ground_port.Eval(context)[GR_COP]
-        if math.isfinite(cop):
-            m.SetTransform("overlay/cop", RigidTransform([cop, 0.15, 0.06]))
-        t = context.get_time()
-        acting = [(f, p_TQ) for f, p_TQ in ((s.force_W(t), p_TQ) for s, p_TQ in
-                                             zip(self._pushes, self._p_TQs))
-                  if np.linalg.norm(f) > 0]
-        active = bool(acting)
-        m.SetProperty("overlay/push", "visible", active)
-        if active:
-            f, p_TQ = acting[0]
-            p_WQ = self._trunk.EvalPoseInWorld(pc) @ p_TQ
-            d = f / np.linalg.norm(f)
-            # Cylinder's axis (z) along the push, its far end at the application point.
-            R = RotationMatrix.MakeFromOneVector(d, 2)
-            m.SetTransform("overlay/push", RigidTransform(R, p_WQ - 0.15 * d))
-        return EventStatus.Succeeded()
-
 
 def WholeBodyScenario(**fields) -> Scenario:
     """A whole-body Scenario: `Scenario(model="whole_body", **fields)` whose planner
@@ -287,7 +152,7 @@ class WholeBodySimulation:
     controller: WholeBodyController
     estimator: HumanoidStateEstimator
     push: PushSource
-    ground_reaction: LeafSystem
+    ground_reaction: GroundReaction
     plan_logger: PlanLogger
     loggers: Dict[str, VectorLogSink]
     scenario: Scenario
@@ -370,7 +235,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
             builder.Connect(source.get_force_output_port(), total.get_input_port(k))
             builder.Connect(source.get_spatial_forces_output_port(), mux.get_input_port(k))
         push_force, push_spatial = total.get_output_port(), mux.get_output_port()
-    ground = builder.AddNamedSystem("ground_reaction", _GroundReaction(plant))
+    ground = builder.AddNamedSystem("ground_reaction", GroundReaction(plant))
 
     # What the estimator and the controller read: the plant's state, or that state
     # sensing_delay_ticks control periods ago.
@@ -412,7 +277,7 @@ def MakePushRecoverySimulation(scenario: Scenario, meshcat=None, *,
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
                                                     MeshcatVisualizerParams())
-        overlay = builder.AddNamedSystem("overlay", _Overlay(meshcat, plant, sources, p_TQs,
+        overlay = builder.AddNamedSystem("overlay", RecoveryOverlay(meshcat, plant, sources, p_TQs,
                                                              1 / 32))
         builder.Connect(plant.get_state_output_port(), overlay.get_state_input_port())
         builder.Connect(ground.get_ground_reaction_output_port(),
@@ -447,98 +312,6 @@ def ApplyPlantPerturbation(sim: WholeBodySimulation, root: Context) -> None:
         delay_context = sim.sensing_delay.GetMyMutableContextFromRoot(root)
         state = delay_context.get_mutable_discrete_state(0)
         state.SetFromVector(np.tile(x, state.size() // len(x)))
-
-
-@dataclass
-class WholeBodyResult:
-    """What a whole-body run produced (the fields of ReducedResult where they apply).
-
-    Logs are sampled every LOG_PERIOD_S; the plan's references are what the planner
-    put out at the same times.
-
-    Attributes:
-        times_s: log times (s).
-        com: (k, 3) measured CoM [x, xdot, xddot] (xddot from the contact forces).
-        com_height: (k,) measured CoM height (m).
-        trunk: (k, 3) measured trunk [theta, thetadot, 0].
-        cop: (k,) CoP x from the contact forces on the feet (m), NaN in the air.
-        hip_torque: (k,) torque of both hips on the trunk about +y (N m).
-        feet: (k, 8) measured feet [x, xdot, 0, in_contact] (contact from forces).
-        ground_force: (k,) horizontal ground force on the humanoid (N).
-        push_force: (k,) horizontal push (N).
-        steps: the steps taken: the measured swings (contact from the feet's normal
-            forces, with hysteresis) during which the plan had that foot in the air.
-        recovered: whether the body came to rest without falling.
-        fall_time_s: when it fell (s), or None.
-        rest_time_s: from when on the CoM speed stayed below the rest speed (s), or None.
-        planner_ticks: per-tick records of the planner.
-        wall_time_s: wall time of the simulation (s).
-        verdict: one line, "recovered ..." or "fell at t = ... s ...".
-        fall_reason: why the body counts as fallen ("" if it did not).
-        com_plan, trunk_plan: (k, 3) the plan's CoM and trunk references.
-        cop_plan: (k,) the plan's CoP (m).
-        hip_torque_plan: (k,) the plan's hip torque j thetaddot (N m).
-        feet_plan: (k, 8) the swing-foot interpolator's feet.
-        ground_normal_force: (k,) vertical ground force on the humanoid (N).
-        foot_normal_forces: (k, 2) vertical ground force on the left, the right foot (N).
-        actuation: (k, nu) joint torques (N m).
-        cop_rms_error_m: RMS of cop - cop_plan where the feet carry the body (m).
-        com_rms_error_m: RMS of the CoM x minus the plan's (m).
-        trunk_rms_error_rad: RMS of the trunk pitch minus the plan's (rad).
-        qp_solve_time_s: mean wall time of the controller's QP solve (s).
-        controller_tick_time_s: mean wall time of a controller tick (s).
-        qp_failures: controller ticks whose QP failed.
-        real_time_factor: simulated time / wall time.
-        state: (k, nq + nv) the plant's state [q; v].
-        sole_heights: (k, 2) height of the lower of the heel and toe of each sole (m).
-        unplanned_lifts: measured swings of a foot the plan had on the ground all the
-            while (a stance foot thrown off the ground), not counted in `steps`.
-        plant_time_step_s: the plant's time step (s).
-        controller_period_s: the controller's period (s).
-        controller_ticks: how many times the controller solved its QP.
-        qp_solvers: how many of those ticks each solver answered ("daqp",
-            "clarabel", "failed").
-    """
-
-    times_s: np.ndarray
-    com: np.ndarray
-    com_height: np.ndarray
-    trunk: np.ndarray
-    cop: np.ndarray
-    hip_torque: np.ndarray
-    feet: np.ndarray
-    ground_force: np.ndarray
-    push_force: np.ndarray
-    steps: List[StepRecord]
-    recovered: bool
-    fall_time_s: Optional[float]
-    rest_time_s: Optional[float]
-    planner_ticks: list
-    wall_time_s: float
-    verdict: str
-    fall_reason: str
-    com_plan: np.ndarray
-    trunk_plan: np.ndarray
-    cop_plan: np.ndarray
-    hip_torque_plan: np.ndarray
-    feet_plan: np.ndarray
-    ground_normal_force: np.ndarray
-    foot_normal_forces: np.ndarray
-    actuation: np.ndarray
-    cop_rms_error_m: float
-    com_rms_error_m: float
-    trunk_rms_error_rad: float
-    qp_solve_time_s: float
-    controller_tick_time_s: float
-    qp_failures: int
-    real_time_factor: float
-    state: np.ndarray
-    sole_heights: np.ndarray
-    unplanned_lifts: List[StepRecord]
-    plant_time_step_s: float = math.nan
-    controller_period_s: float = math.nan
-    controller_ticks: int = 0
-    qp_solvers: Dict[str, int] = field(default_factory=dict)
 
 
 class _FallMonitor:
@@ -636,98 +409,6 @@ def InitialVelocities(plant: MultibodyPlant, positions: np.ndarray,
     return v * (com_velocity_mps / vc)
 
 
-def _contact_with_hysteresis(normal_force: np.ndarray, on_N: float,
-                             off_N: float) -> np.ndarray:
-    """Whether a foot is on the ground, per sample, from its normal force (N): it lands
-    when the force exceeds `on_N` and lifts off when it falls below `off_N` < on_N, so
-    that a loaded foot whose force flickers around one threshold does not chatter. The
-    first sample is on the ground (the initial stance)."""
-    contact = np.zeros(len(normal_force), bool)
-    state = True
-    for k, f in enumerate(normal_force):
-        if k > 0:
-            state = f > off_N if state else f > on_N
-        contact[k] = state
-    return contact
-
-
-def _steps_from_contacts(times: np.ndarray, normal_forces: np.ndarray, feet_x: np.ndarray,
-                         sole_heights: np.ndarray, planned_contact: np.ndarray, *,
-                         on_N: float = 50.0, off_N: float = 5.0, min_air_s: float = 0.03,
-                         min_contact_s: float = 0.02, min_lift_m: float = 0.01):
-    """The steps in a log of measured feet, and the lifts the plan did not ask for.
-
-    A foot is on the ground by its normal force with hysteresis (lands above `on_N`,
-    lifts off below `off_N`, N). A swing is each time a foot left the ground for at
-    least `min_air_s` (s) and its sole rose `min_lift_m` (m) meanwhile; a shorter loss
-    of contact, or one without a lift (a foot on the ground carrying almost no load),
-    is not one; a touch shorter than `min_contact_s` inside a swing (a scuff) does not
-    end it. A swing is a step when the plan (the swing-foot interpolator) has that foot
-    in the air at some time during it; otherwise it is an unplanned lift (a stance foot
-    thrown off the ground), reported apart and not counted as a step.
-
-    Args:
-        times: (k,) sample times (s).
-        normal_forces: (k, 2) normal force on the left, the right foot (N).
-        feet_x: (k, 2) ankle x of the left, the right foot (m).
-        sole_heights: (k, 2) height of the lower sole point of each foot (m).
-        planned_contact: (k, 2) whether the plan has each foot on the ground.
-
-    Returns:
-        (steps, unplanned lifts), each a list of StepRecord sorted by lift-off.
-    """
-    steps: List[StepRecord] = []
-    unplanned: List[StepRecord] = []
-    for foot in (0, 1):
-        contact = _contact_with_hysteresis(normal_forces[:, foot], on_N, off_N)
-        x = feet_x[:, foot]
-        runs, start = [], 0
-        for k in range(1, len(contact) + 1):
-            if k == len(contact) or contact[k] != contact[start]:
-                runs.append([bool(contact[start]), start, k])
-                start = k
-        # Merge a scuff into the swing around it, then drop flickers.
-        merged: List[list] = []
-        for run in runs:
-            if merged and run[0] and times[min(run[2], len(times) - 1)] - times[run[1]] \
-                    < min_contact_s and run[2] < len(contact):
-                run = [False, run[1], run[2]]
-            if merged and merged[-1][0] == run[0]:
-                merged[-1][2] = run[2]
-            else:
-                merged.append(run)
-        for in_contact, a, b in merged:
-            if in_contact or a == 0:
-                continue
-            land = min(b, len(times) - 1)
-            if times[land] - times[a] >= min_air_s and \
-                    np.max(sole_heights[a:b, foot]) >= min_lift_m:
-                record = StepRecord(foot, float(times[a - 1]), float(times[land]),
-                                    float(x[a - 1]), float(x[land]))
-                planned = not np.all(planned_contact[a:b, foot])
-                (steps if planned else unplanned).append(record)
-    order = lambda s: s.liftoff_time_s  # noqa: E731
-    return sorted(steps, key=order), sorted(unplanned, key=order)
-
-
-def _SoleHeights(plant: MultibodyPlant, states: np.ndarray) -> np.ndarray:
-    """(k, 2): per state, the height of the lower of each sole's heel and toe (m)."""
-    context = plant.CreateDefaultContext()
-    points = [[plant.GetFrameByName(n)
-               for n in (HumanoidNames.HEELS[s], HumanoidNames.TOES[s])] for s in (0, 1)]
-    out = np.zeros((len(states), 2))
-    for k, x in enumerate(states):
-        plant.SetPositionsAndVelocities(context, x)
-        for s in (0, 1):
-            out[k, s] = min(p.CalcPoseInWorld(context).translation()[2] for p in points[s])
-    return out
-
-
-def _rms(x: np.ndarray) -> float:
-    x = x[np.isfinite(x)]
-    return float(np.sqrt(np.mean(x**2))) if len(x) else math.nan
-
-
 def simulate_whole_body(scenario: Scenario, *,
                         progress: Optional[Callable[[float, float], None]] = None,
                         meshcat=None, stop_at_rest_s: Optional[float] = None,
@@ -779,60 +460,5 @@ def simulate_whole_body(scenario: Scenario, *,
     if sim.visualizer is not None:
         sim.visualizer.StopRecording()
         sim.visualizer.PublishRecording()
-    return _Result(sim, monitor, simulator.get_context(), wall)
-
-
-def _Result(sim: WholeBodySimulation, monitor: _FallMonitor, root: Context,
-            wall: float) -> WholeBodyResult:
-    scenario, b = sim.scenario, sim.scenario.body
-    logs = {k: v.FindLog(root) for k, v in sim.loggers.items()}
-    times = logs["com"].sample_times()
-    com = logs["com"].data().T
-    trunk = logs["trunk"].data().T
-    feet = logs["feet"].data().T
-    ground = logs["ground_reaction"].data().T
-    u = logs["actuation"].data().T
-    hips = [sim.plant.GetJointActuatorByName(n).index() for n in HumanoidNames.HIPS]
-    # A hip's actuator turns the thigh relative to the trunk: the trunk gets -u.
-    hip_torque = -(u[:, int(hips[0])] + u[:, int(hips[1])])
-    com_plan = logs["com_plan"].data().T
-    trunk_plan = logs["trunk_plan"].data().T
-    cop_plan = logs["cop_plan"].data()[0]
-    cop = ground[:, GR_COP]
-    state = logs["state"].data().T
-    sole_heights = _SoleHeights(sim.plant, state)
-    feet_plan = logs["feet_plan"].data().T
-    steps, unplanned = _steps_from_contacts(
-        times, ground[:, [GR_LEFT_N, GR_RIGHT_N]], feet[:, [0, 4]], sole_heights,
-        feet_plan[:, [3, 7]] > 0.5)
-    recovered, rest_time, verdict = judge_outcome(
-        times, com, trunk, feet, steps, b, scenario.rest_speed_mps, monitor.fall_time_s,
-        monitor.reason)
-    supported = ground[:, GR_FZ] > 0.1 * b.mass_kg * b.gravity_mps2
-    ticks = sim.controller.FindTicks(root)
-    sim_time = float(root.get_time())
-    return WholeBodyResult(
-        times_s=times, com=com, com_height=logs["com_height"].data()[0], trunk=trunk,
-        cop=cop, hip_torque=hip_torque, feet=feet, ground_force=ground[:, GR_FX],
-        push_force=logs["push_force"].data()[0], steps=steps, recovered=recovered,
-        fall_time_s=monitor.fall_time_s, rest_time_s=rest_time,
-        planner_ticks=list(sim.plan_logger.FindRecords(root)), wall_time_s=wall, verdict=verdict,
-        fall_reason=monitor.reason, com_plan=com_plan, trunk_plan=trunk_plan,
-        cop_plan=cop_plan, hip_torque_plan=logs["hip_torque_plan"].data()[0],
-        feet_plan=feet_plan, ground_normal_force=ground[:, GR_FZ],
-        foot_normal_forces=ground[:, [GR_LEFT_N, GR_RIGHT_N]],
-        actuation=u, cop_rms_error_m=_rms(np.where(supported, cop - cop_plan, np.nan)),
-        com_rms_error_m=_rms(com[:, 0] - com_plan[:, 0]),
-        trunk_rms_error_rad=_rms(trunk[:, 0] - trunk_plan[:, 0]),
-        qp_solve_time_s=float(np.mean([k.solve_time_s for k in ticks])) if ticks
-        else math.nan,
-        controller_tick_time_s=float(np.mean([k.total_time_s for k in ticks])) if ticks
-        else math.nan,
-        qp_failures=sum(k.solver == "failed" for k in ticks),
-        real_time_factor=sim_time / wall if wall > 0 else math.inf,
-        state=state, sole_heights=sole_heights, unplanned_lifts=unplanned,
-        plant_time_step_s=float(sim.plant.time_step()),
-        controller_period_s=float(
-            sim.controller.GetUniquePeriodicDiscreteUpdateAttribute().period_sec()),
-        controller_ticks=len(ticks),
-        qp_solvers=dict(sorted(Counter(k.solver for k in ticks).items())))
+    return WholeBodyResultFromLogs(sim, monitor.fall_time_s, monitor.reason,
+                                    simulator.get_context(), wall)
