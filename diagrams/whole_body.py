@@ -96,45 +96,8 @@ def WholeBodyScenario(**fields) -> Scenario:
       knee limit (see WholeBodyControllerParameters);
     - a run stopped at rest waits for the trunk too to be still (judge_outcome asks it).
 
-    Measured on the pushes of 0.05 s at the CoM, forward (f) and backward (b), with
-    `stop_at_rest_s=0.5` (a sweep script, not shipped; one machine, one planner):
-    steps (duration s / length m), trunk peak (rad), support slip (largest range of a
-    loaded ankle's x from 30 ms after its touch-down, cm), CoP RMS error (cm), feet
-    grouped at the end (within 1 cm). Before, Python 3.11 / drake 1.51.1:
-
-        push   result                 steps             trunk slip  CoP grouped
-        1.3f   recovered              .31/.30            0.81 1.94  7.0  no (4.6 cm)
-        1.4f   recovered              .32/.33 .54/.40    0.89 0.69  8.4  no (9.2)
-        1.5f   recovered              .30/.41            1.35 0.80  8.0  no (1.6)
-        1.55f  still moving at 3.15 s 5 steps            1.80 1.72 11.1  no
-        1.6f   trunk still turning    .32/.44 .71/.46    0.91 1.97  8.0  yes
-        1.0b   recovered              .33/-.08 .49/-.07  0.20 0.23  3.0  no (1.2)
-
-    After, 3.11 / drake 1.51.1 (3.12 / drake 1.58 in brackets where it differs;
-    steps and CoP of 3.11):
-
-        push   result     steps                    trunk       slip        CoP grouped
-        1.3f   recovered  .29/.36 .52/.34          0.56        0.76 [0.35] 7.4 yes
-        1.4f   recovered  .29/.40 .54/.39 .31/.03  0.58        0.36 [0.40] 6.8 yes
-        1.5f   recovered  .30/.44 .28/.41          0.66 [0.61] 0.47 [0.47] 8.4 yes
-        1.55f  recovered  .30/.45 .64/.11 .34/.35  0.64 [0.69] 0.78 [1.57] 8.1 yes
-        1.6f   recovered  .30/.50 .28/.46 .28/-.42 0.69        0.50 [0.38] 6.2 no [yes]
-        1.0b   recovered  .32/-.08 .47/-.07        0.20        0.22 [0.21] 2.6 yes
-
-    (1.6f on 3.11 comes to rest in a split stance, 45 cm apart.) Also recovered, on
-    both: 1.35, 1.45, 1.52, 1.65 m g forward, 1.2 m g backward, and on 3.11 0.3 and
-    0.8 m g (no step); but not 1.58 m g forward on 3.11 (still stepping at 3.15 s, a
-    2.2 cm slip; recovered on 3.12). Their slips reach 1.2 cm. The closed loop is
-    sensitive: a 1 % change of the push or of a gain moves a slip by a centimetre, so
-    the slip is asserted below 1 cm for Fig 4 only (0.47 cm on both).
-
-    Tried and not kept: a feed-forward of the swing height's velocity and
-    acceleration (the swing foot still rose 3.1-3.5 cm of the planned 5 cm); a swing
-    foot supporting only below 1.5-3 mm (feet landed late); a higher swing weight, a
-    lower trunk weight, a larger support weight (each lost recoveries or slid more);
-    mu 0.35-0.4 (lost a recovery); theta_max 0.45-0.5 or tau_max 50 N m (lost 1.6f);
-    braking the joints from 0.15 rad off their limits (a standing ankle then leans
-    on a limit it does not touch).
+    Why each of these, and what was tried and not kept: docs/whole_body.md; the
+    sweeps that chose them: benchmarks/README.md.
     """
     fields.setdefault("mpc", WholeBodyMpcParameters())
     return Scenario(model="whole_body", **fields)
