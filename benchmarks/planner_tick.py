@@ -264,7 +264,8 @@ def slowest_ticks(pkg, ticks, per, count=3):
     for i in np.argsort(med)[::-1][:count]:
         st = stats[i]
         print(f"    tick at t = {ticks[i][0]:.3f} s: {med[i] * 1e3:.2f} ms; "
-              f"{st.qp_solves} QPs ({st.clarabel_solves} re-checked by Clarabel), "
+              f"{st.qp_solves} QPs ({st.clarabel_solves} second checks, "
+              f"{getattr(st, 'certificates', 0)} settled by a certificate), "
               f"build {st.build_time_s * 1e3:.2f} ms, solvers {st.qp_time_s * 1e3:.2f} ms")
 
 

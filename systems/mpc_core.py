@@ -14,12 +14,13 @@ each step is a module of `systems/planner/`:
 3. The durations (`planner.durations`): the time left in the first step (D1) and the
    later steps' duration (D2) are optimised (section III) by one search, a coarse
    scan then Brent's method on each in turn, driven as far as the tick's budget of QP
-   solves goes (`MpcParameters.max_qps_per_tick`, 4 by default, a Clarabel solve
+   solves goes (`MpcParameters.max_qps_per_tick`, 4 by default, a second check
    counting `CLARABEL_QP_COST`) and carried from tick to tick in the gait state; with
    no budget (None) every search ends in its tick: the converged search, which
    `systems/step_timing_reference.py` checks against Ipopt.
 4. Each schedule's QP (`planner.candidates`) is the condensed QP (5)-(12), solved by
-   daqp, an infeasibility believed only when Clarabel agrees, within the budget.
+   daqp, an infeasibility believed only when a second check (a Farkas certificate,
+   else Clarabel) agrees, within the budget.
 5. The plan (`planner.plan_assembly`) of the chosen candidate; a tick whose QPs all
    fail keeps the last solved plan ("kept_last_plan"), flags it and logs a line, or is
    "unrecoverable" when a bound that holds for every schedule (`planner.feasibility
@@ -177,7 +178,7 @@ class BalanceMpcCore:
                                               clarabel)
 
     def recheck(self, cand: Candidate) -> Candidate:
-        """A daqp failure checked by Clarabel (`CandidateSolver.recheck`)."""
+        """A daqp failure given its second check (`CandidateSolver.recheck`)."""
         return self.candidates.recheck(cand)
 
     def trunk_bound_unreachable(self, trunk, dt) -> str:

@@ -2,9 +2,10 @@
 
 Contract: `CandidateSolver.solve_schedule(state, schedule)` returns a `Candidate`, the
 schedule with its condensed QP (5)-(12) (`CondensedQpBuilder.build`) and its solution
-(`DenseQpSolver.solve`: daqp, a failure believed only when Clarabel agrees). Inside
-`CandidateSolver.tick()` every QP solve counts against `MpcParameters.max_qps_per_tick`
-(a Clarabel solve counting `CLARABEL_QP_COST`): when the budget is spent a QP is not
+(`DenseQpSolver.solve`: daqp, a failure believed only when a second check, a Farkas
+certificate or Clarabel, agrees). Inside `CandidateSolver.tick()` every QP solve
+counts against `MpcParameters.max_qps_per_tick` (a second check counting
+`CLARABEL_QP_COST`): when the budget is spent a QP is not
 even built and the candidate is a failure ("budget spent"); outside a tick, or with
 the budget None, there is no limit. A schedule whose trunk bounds no motion can keep
 (`trunk_bound_unreachable`) is a failure without a QP. `TickStats` counts a tick's
@@ -71,8 +72,10 @@ class TickStats:
     """What one tick cost: counts of QPs and their time.
 
     Attributes:
-        qp_solves: QPs built and solved (daqp, then Clarabel when needed).
-        clarabel_solves: how many of them went to Clarabel.
+        qp_solves: QPs built and solved (daqp, then a second check when needed).
+        clarabel_solves: how many of them took a second check (a Clarabel solve, or
+            a Farkas certificate sought; `QpSolution.clarabel_solves`).
+        certificates: how many of those a Farkas certificate settled.
         qp_time_s: solvers' wall time (s).
         build_time_s: QP building wall time (s).
         trunk_prechecks: schedules turned away unbuilt by the trunk bounds.
@@ -83,6 +86,7 @@ class TickStats:
     qp_time_s: float = 0.0
     build_time_s: float = 0.0
     trunk_prechecks: int = 0
+    certificates: int = 0
 
     @property
     def budget_used(self) -> int:
@@ -189,18 +193,18 @@ class CandidateSolver:
         Candidate's qp is None).
 
         With a budget (`MpcParameters.max_qps_per_tick`) a QP is not even built when
-        the budget is spent (the candidate is a failure, "budget spent"), and Clarabel
-        re-checks a daqp failure only when the budget has room for it; else that
-        answer is a failure, never a solution. `clarabel=False` leaves that check to
-        a later `recheck`.
+        the budget is spent (the candidate is a failure, "budget spent"), and a daqp
+        failure gets its second check (`DenseQpSolver.solve`) only when the budget
+        has room for it; else that answer is a failure, never a solution.
+        `clarabel=False` leaves that check to a later `recheck`.
 
         Args:
             state: the measured state.
             schedule: the schedule to solve.
             d1: its time left in the first step (s), recorded in the Candidate.
             d2: its later steps' duration (s), recorded in the Candidate.
-            verify_failure: a daqp failure is re-checked by Clarabel (budget allowing).
-            clarabel: Clarabel may be called in this solve at all.
+            verify_failure: a daqp failure gets the second check (budget allowing).
+            clarabel: the second check may be made in this solve at all.
 
         Returns:
             The Candidate.
@@ -220,16 +224,18 @@ class CandidateSolver:
                                 allow_clarabel=clarabel, budget=self.budget_left())
         self.stats.qp_solves += 1
         self.stats.clarabel_solves += sol.clarabel_solves
+        self.stats.certificates += sol.certified_violation > 0.0
         self.stats.qp_time_s += sol.solve_time_s
         return Candidate(d1, d2, qp.schedule, qp, sol)  # build may delay a lift-off
 
     def recheck(self, cand: Candidate) -> Candidate:
-        """The candidate with its daqp failure checked by Clarabel, if the budget
+        """The candidate with its daqp failure given the second check, if the budget
         allows (else unchanged)."""
         if cand.solution.success or cand.qp is None or cand.solution.clarabel_solves \
                 or self.budget_left() < CLARABEL_QP_COST:
             return cand
         sol = self.solver.recheck(cand.qp, cand.schedule.key(), cand.solution)
         self.stats.clarabel_solves += sol.clarabel_solves
+        self.stats.certificates += sol.certified_violation > 0.0
         self.stats.qp_time_s += sol.solve_time_s - cand.solution.solve_time_s
         return dataclasses.replace(cand, solution=sol)

@@ -9,10 +9,15 @@ median of 1 iteration (mean 2.3, at most 42) and 0.038 ms, and a start from the 
 active set of the same gait and row layout saved 0.2 iterations on average and cost
 0.009 ms more (the active set to pass).
 
-An infeasibility is believed only when a second solver agrees: when daqp reports one
-(or fails otherwise), Clarabel (an interior-point method, the `clarabel` package
-called directly on the same dense QP) solves it; a Clarabel solution is taken as the
-answer. Under the planner's budget of QP solves per tick a Clarabel solve counts
+An infeasibility is believed only when a second check agrees: when daqp reports one
+(or fails otherwise), a Farkas certificate is sought (`infeasibility_certificate`: a
+phase-1 QP by daqp, its multipliers cleaned and then checked in a few array
+operations): one that proves every z (|z_i| <= `CERTIFICATE_Z_BOUND`) violates
+some constraint by more than `CERTIFIED_VIOLATION`, ten times the violation an
+accepted answer may have, settles it, for no answer Clarabel could accept exists.
+Else Clarabel (an interior-point method, the `clarabel` package called directly on
+the same dense QP) solves it, and a Clarabel solution is taken as the answer. Under
+the planner's budget of QP solves per tick the second check, either kind, counts
 `CLARABEL_QP_COST` and may be left for later (`recheck`): a daqp failure is then a
 failure, never a solution.
 
@@ -47,6 +52,17 @@ DAQP_SETTINGS = dict(primal_tol=1e-6, dual_tol=1e-12, iter_limit=1000)
 FEASIBILITY_TOL = 1e-5
 """Largest violation (physical units) of an accepted solution, either solver's."""
 
+CERTIFIED_VIOLATION = 10 * FEASIBILITY_TOL
+"""Least violation (physical units) a Farkas certificate must prove of every z before
+an infeasibility is believed without Clarabel."""
+
+CERTIFICATE_Z_BOUND = 1e6
+"""Bound on |z_i| (jerks in m/s^3 and rad/s^3, landings in m) under which a
+certificate's bound holds: the residual |A'y| of its multipliers (about 1e-15 of
+|y|) is charged at this bound; the planner's solutions stay below ~1e3."""
+
+_PHASE1_REGULARISATION = 1e-8  # on |z|^2 in the phase-1 QP, which daqp needs definite
+
 _NOT_RECHECKED = " (not re-checked: no Clarabel in the budget)"
 
 
@@ -64,7 +80,11 @@ class QpSolution:
         solve_time_s: wall time (s).
         violation: the first solver's worst violation at its answer (physical
             units); nan when it had no answer (an infeasibility verdict).
-        clarabel_solves: Clarabel solves it took (0 or 1).
+        clarabel_solves: second checks it took (0 or 1): a Clarabel solve, or a
+            Farkas certificate sought (`infeasibility_certificate`), each counting
+            `CLARABEL_QP_COST` in the tick's budget.
+        certified_violation: the least violation (physical units) of every z that a
+            Farkas certificate proved (0 when none did).
     """
 
     success: bool
@@ -76,11 +96,12 @@ class QpSolution:
     solve_time_s: float
     violation: float = float("nan")
     clarabel_solves: int = 0
+    certified_violation: float = 0.0
 
 
 class DenseQpSolver:
-    """daqp on condensed QPs, Clarabel's check on failures; Clarabel on the sparse QPs
-    of long horizons, OSQP's check on failures."""
+    """daqp on condensed QPs, a Farkas certificate then Clarabel as the check on
+    failures; Clarabel on the sparse QPs of long horizons, OSQP's check on failures."""
 
     @staticmethod
     def solve_daqp(qp: CondensedQp) -> QpSolution:
@@ -109,8 +130,9 @@ class DenseQpSolver:
 
     def solve(self, qp: PlannerQp, key: tuple, *, verify_failure: bool = True,
               allow_clarabel: bool = True, budget: float = math.inf) -> QpSolution:
-        """Solves `qp` with daqp (a sparse QP: Clarabel); a failure goes to the second
-        solver (Clarabel; a sparse QP's: OSQP) when allowed.
+        """Solves `qp` with daqp (a sparse QP: Clarabel); a failure gets the second
+        check when allowed: a Farkas certificate (`infeasibility_certificate`), and
+        when none proves it infeasible Clarabel (a sparse QP's: OSQP).
 
         Args:
             qp: the QP, condensed or sparse.
@@ -119,11 +141,11 @@ class DenseQpSolver:
             verify_failure: re-solve with the second solver when the first reports
                 the QP infeasible, before reporting a failure (the first solver's
                 other failures always go to the second when it is allowed).
-            allow_clarabel: whether the second solver may be called at all; when not,
+            allow_clarabel: whether the second check may be made at all; when not,
                 a failure is returned as a failure, not re-checked.
             budget: what this solve may cost, in QP solves: the first solver counts 1
-                and the second `CLARABEL_QP_COST`; a second solve the budget has no
-                room for is left out.
+                and the second check `CLARABEL_QP_COST`; a second check the budget
+                has no room for is left out.
         """
         sol = self.solve_sparse(qp) if isinstance(qp, Qp) else self.solve_daqp(qp)
         if sol.success:
@@ -154,6 +176,18 @@ class DenseQpSolver:
 
     @staticmethod
     def _second(qp: PlannerQp, sol: QpSolution) -> QpSolution:
+        if not isinstance(qp, Qp):
+            start = time.perf_counter()
+            proven = infeasibility_certificate(qp)
+            if proven > CERTIFIED_VIOLATION:
+                return QpSolution(
+                    False, None, math.inf, f"{sol.solver}+certificate",
+                    f"{sol.solver}: {sol.status}; certificate: every z violates a "
+                    f"constraint by >= {proven:.3g}", sol.iterations,
+                    sol.solve_time_s + time.perf_counter() - start, sol.violation, 1,
+                    proven)
+            sol = replace(sol, solve_time_s=sol.solve_time_s
+                          + time.perf_counter() - start)
         second = solve_osqp(qp) if isinstance(qp, Qp) else solve_clarabel(qp)
         second.solve_time_s += sol.solve_time_s
         second.clarabel_solves = 1
@@ -163,6 +197,71 @@ class DenseQpSolver:
         return QpSolution(False, None, math.inf, f"{sol.solver}+{second.solver}",
                           f"{sol.solver}: {sol.status}; {second.solver}: {second.status}",
                           sol.iterations, second.solve_time_s, sol.violation, 1)
+
+
+def infeasibility_certificate(qp: CondensedQp) -> float:
+    """The least violation of l <= A z <= u (physical units) that a Farkas certificate
+    proves of every z with |z_i| <= `CERTIFICATE_Z_BOUND`; 0 when none is found.
+
+    A certificate is y (one per row) that is >= 0 only on rows with a finite upper
+    bound and <= 0 only on rows with a finite lower bound. For any z violating no
+    row by more than v, y'A z <= u'y+ - l'y- + v |y|_1 (y+, y- its positive and
+    negative parts), and y'A z >= -|A'y|_1 |z|_inf, so
+
+        v >= (l'y- - u'y+ - |A'y|_1 |z|_inf) / |y|_1,
+
+    which is what is returned (with |z|_inf at its bound) when positive. The
+    candidate y comes from the phase-1 QP min 1/2 s^2 + 1/2 eps |z|^2 s.t.
+    A z - s <= u, A z + s >= l, solved by daqp: its multipliers are such a y, up to
+    the regularisation's eps z in A'y, which is removed by projecting y, on the rows
+    it uses, off the range of those rows of A. Whatever the phase-1 QP's accuracy,
+    the bound is then checked on y itself: it is never claimed of a feasible QP.
+    The cost and H play no part.
+
+    Args:
+        qp: the condensed QP.
+
+    Returns:
+        The proven least violation, or 0.0.
+    """
+    A, l, u = qp.A, qp.l, qp.u
+    m, nx = A.shape
+    up = np.flatnonzero(np.isfinite(u))
+    lo = np.flatnonzero(np.isfinite(l))
+    k = up.size + lo.size
+    rows = np.empty((k, nx + 1))
+    rows[:up.size, :nx], rows[:up.size, nx] = A[up], -1.0
+    rows[up.size:, :nx], rows[up.size:, nx] = A[lo], 1.0
+    H = np.zeros((nx + 1, nx + 1))
+    H[np.arange(nx), np.arange(nx)] = _PHASE1_REGULARISATION
+    H[nx, nx] = 1.0
+    x, _, flag, info = daqp.solve(
+        H, np.zeros(nx + 1), rows, np.concatenate([u[up], np.full(lo.size, 1e30)]),
+        np.concatenate([np.full(up.size, -1e30), l[lo]]), np.zeros(k, np.int32),
+        **DAQP_SETTINGS)
+    if flag != 1 or not x[nx] > CERTIFIED_VIOLATION:
+        return 0.0
+    lam = np.asarray(info["lam"], float)
+    y = np.zeros(m)
+    np.add.at(y, up, np.maximum(lam[:up.size], 0.0))
+    np.add.at(y, lo, np.minimum(lam[up.size:], 0.0))
+    used = np.flatnonzero(y)
+    if used.size == 0:
+        return 0.0
+    U, sv, _ = np.linalg.svd(A[used], full_matrices=False)
+    basis = U[:, sv > 1e-10 * sv[0]]
+    y_used = y[used] - basis @ (basis.T @ y[used])
+    y = np.zeros(m)
+    y[used] = y_used
+    pos, neg = y > 0, y < 0
+    if np.any(pos & ~np.isfinite(u)) or np.any(neg & ~np.isfinite(l)):
+        return 0.0
+    norm = float(np.abs(y).sum())
+    if norm == 0.0:
+        return 0.0
+    gap = float(u[pos] @ y[pos] + l[neg] @ y[neg])  # u'y+ - l'y-
+    residual = float(np.abs(A.T @ y).sum())
+    return max(0.0, (-gap - residual * CERTIFICATE_Z_BOUND) / norm)
 
 
 _CLARABEL_SETTINGS = clarabel.DefaultSettings()

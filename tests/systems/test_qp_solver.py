@@ -10,7 +10,9 @@ from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
 from balance_mpc.systems.mpc_problem import MeasuredState
 from balance_mpc.systems.plan import RIGHT
 from balance_mpc.systems.planner import qp_solver
-from balance_mpc.systems.planner.qp_solver import DenseQpSolver, solve_clarabel
+from balance_mpc.systems.planner.qp_solver import (CERTIFIED_VIOLATION, DenseQpSolver,
+                                                   infeasibility_certificate,
+                                                   solve_clarabel)
 
 B = BodyParameters()
 X0 = B.standing_com_from_ankle_m
@@ -95,8 +97,8 @@ def hopeless_qp():
 
 
 def test_infeasibility_is_believed_when_clarabel_agrees():
-    """A daqp infeasibility goes to Clarabel (one Clarabel solve), whose verdict is the
-    answer; without room for Clarabel in the budget it stays a failure that says it
+    """A daqp infeasibility no certificate proves (this QP's) goes to Clarabel (one
+    second check), whose verdict is the answer; without room for Clarabel in the budget it stays a failure that says it
     was not re-checked, and `recheck` later makes the same check and drops the note."""
     qp, key = hopeless_qp()
     s = DenseQpSolver()
@@ -157,3 +159,94 @@ def test_a_sparse_qps_infeasibility_is_believed_when_osqp_agrees():
                          feet=np.zeros((2, 3)))
     sol = s.solve(core.builder.build(fine, sch), sch.key())
     assert sol.success and sol.solver == "clarabel" and sol.clarabel_solves == 0
+
+
+def least_violation(qp) -> float:
+    """The least, over z, of the largest violation of l <= A z <= u (physical units):
+    the LP min s s.t. A z - s <= u, A z + s >= l, by HiGHS (scipy), a solver neither
+    daqp nor the certificate uses."""
+    from scipy.optimize import linprog
+    up, lo = np.isfinite(qp.u), np.isfinite(qp.l)
+    nx = qp.num_variables
+    A_ub = np.vstack([np.hstack([qp.A[up], -np.ones((up.sum(), 1))]),
+                      np.hstack([-qp.A[lo], -np.ones((lo.sum(), 1))])])
+    cost = np.zeros(nx + 1)
+    cost[nx] = 1.0
+    res = linprog(cost, A_ub=A_ub, b_ub=np.concatenate([qp.u[up], -qp.l[lo]]),
+                  bounds=[(None, None)] * nx + [(-1.0, None)], method="highs")
+    assert res.status == 0, res.message
+    return float(res.x[nx])
+
+
+def swinging_qps(core, foot_speeds):
+    """QPs of a swing in progress (the Fig 5 push's third tick, t = 0.25 s: the right
+    foot 0.165 s into a swing, 0.065 s from touch-down) with the swing foot moving at
+    each of `foot_speeds` (m/s, decelerating at 24 m/s^2), stepping on and stopping
+    after this step: the faster, the further the swing-foot acceleration bound (16)
+    is from being met."""
+    gait = GaitState(swing_foot=RIGHT, liftoff_time_s=0.15, touchdown_time_s=0.3153,
+                     target_m=0.2332, keep_stepping=False)
+    t = 0.25
+    out = []
+    for speed in foot_speeds:
+        state = MeasuredState(com=np.array([0.156, 0.65, -1.18]),
+                              trunk=np.array([0.015, 0.42, 7.17]),
+                              feet=np.array([[0.0, 0.0, 0.0], [0.158, speed, -24.3]]),
+                              swing_target_m=0.2332)
+        for keep in (True, False):
+            sch = core.schedule_for(gait, t, 0.0653, 0.15, RIGHT, keep)
+            out.append(core.builder.build(state, sch))
+    return out
+
+
+def test_a_certified_infeasibility_needs_no_clarabel():
+    """At the Fig 5 push's third tick (the swing foot at 2.5 m/s, 0.065 s from
+    touch-down) daqp finds both schedules infeasible; a Farkas certificate settles
+    each without Clarabel, as one second check in the budget (the count a Clarabel
+    solve had), and the violation it proves every z has is a true lower bound: at
+    most the least violation HiGHS finds, and above `CERTIFIED_VIOLATION`. Clarabel,
+    asked anyway, agrees."""
+    core = BalanceMpcCore(B, CostWeights(), MpcParameters())
+    s = DenseQpSolver()
+    for qp in swinging_qps(core, [2.49]):
+        sol = s.solve(qp, qp.schedule.key())
+        assert not sol.success and sol.solver == "daqp+certificate", sol.status
+        assert sol.clarabel_solves == 1
+        assert sol.status.startswith("daqp: infeasible; certificate:")
+        assert CERTIFIED_VIOLATION < sol.certified_violation
+        assert sol.certified_violation <= least_violation(qp) + 1e-9
+        assert solve_clarabel(qp).status == "PrimalInfeasible"
+
+
+def test_the_certificate_never_claims_a_feasible_qp():
+    """On QPs from both sides of feasibility (standing and stepping from feet
+    together at 0.2-3 m/s, and the swing above at foot speeds 0-3 m/s, finely where it turns infeasible): a QP Clarabel
+    solves is never certified infeasible, and every certified bound is at most the
+    least violation HiGHS finds. (The certificate is a sufficient test, not a
+    complete one: what it does not prove goes to Clarabel; here it proves most of the
+    swing's infeasibilities.)"""
+    core = BalanceMpcCore(B, CostWeights(), MpcParameters())
+    qps = swinging_qps(core, np.r_[np.linspace(0.0, 3.0, 13), np.linspace(2.3, 2.5, 9)])
+    swings = len(qps)
+    for v in np.linspace(0.2, 3.0, 8):
+        state = MeasuredState(com=np.array([X0, v, 0.0]), trunk=np.zeros(3),
+                              feet=np.zeros((2, 3)))
+        for args in ((1.0, 1.0, None), (0.3, 0.3, RIGHT), (0.5, 0.7, RIGHT)):
+            qps.append(core.builder.build(state, core.schedule_for(GaitState(), 0.0,
+                                                                   *args)))
+    solved = certified = swing_infeasible = swing_certified = 0
+    for i, qp in enumerate(qps):
+        proven = infeasibility_certificate(qp)
+        ref = solve_clarabel(qp)
+        if ref.success:
+            solved += 1
+            assert proven == 0.0
+        if proven > 0.0:
+            certified += 1
+            assert not ref.success
+            assert proven <= least_violation(qp) + 1e-9
+        if i < swings and not ref.success:
+            swing_infeasible += 1
+            swing_certified += proven > CERTIFIED_VIOLATION
+    assert solved >= 10 and certified >= 4
+    assert swing_certified >= swing_infeasible / 2
