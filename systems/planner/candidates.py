@@ -123,12 +123,20 @@ def trunk_bound_unreachable(body: BodyParameters, mpc: MpcParameters, trunk,
     a = body.hip_torque_max_Nm / body.trunk_inertia_kgm2
     th0, w0, al0 = float(trunk[0]), float(trunk[1]), float(trunk[2])
     dt = np.asarray(dt, float)
-    d0 = dt[0]
-    tau = np.cumsum(dt) - d0  # node k >= 1: time after the first node
+    d0 = float(dt[0])
+    span = float(dt.sum()) - d0  # from node 1 to the last node
     for sign, bound in ((-1.0, body.theta_max_rad), (1.0, body.theta_min_rad)):
         jerk = (sign * a - al0) / d0
         th1 = th0 + w0 * d0 + al0 * d0**2 / 2 + jerk * d0**3 / 6
         w1 = w0 + al0 * d0 + jerk * d0**2 / 2
+        # The extreme motion's theta is a parabola in the time after node 1; its
+        # vertex over the whole span bounds its value at the nodes, so the nodes
+        # need evaluating only when the vertex is past the bound.
+        vertex = min(max(-w1 / (sign * a), 0.0), span)
+        if -sign * (th1 + w1 * vertex + sign * a * vertex**2 / 2 - bound) \
+                <= _TRUNK_PRECHECK_MARGIN_RAD:
+            continue
+        tau = np.cumsum(dt) - d0  # node k >= 1: time after the first node
         extreme = th1 + w1 * tau + sign * a * tau**2 / 2  # at nodes 1..n
         reached = float(extreme.min() if sign > 0 else extreme.max())
         if -sign * (reached - bound) > _TRUNK_PRECHECK_MARGIN_RAD:
