@@ -82,7 +82,7 @@ class BalanceMpcCore:
         # The sparse form of the same QP: the Ipopt reference's and the tests' oracle.
         self.problem = MpcProblem(body, weights, mpc)
         self.builder = CondensedQpBuilder(body, weights, mpc)
-        self.solver = DenseQpSolver()
+        self.solver = DenseQpSolver(sparse_form=self.problem.build)
         self.candidates = CandidateSolver(body, self.builder, self.solver, mpc)
         # The search and the rule solve through this core's methods (ScheduleSolves,
         # DurationSearches), which delegate: one place where a tick's calls pass.

@@ -21,6 +21,13 @@ the planner's budget of QP solves per tick the second check, either kind, counts
 `CLARABEL_QP_COST` and may be left for later (`recheck`): a daqp failure is then a
 failure, never a solution.
 
+Clarabel's factorisation of a condensed QP's dense rows grows as their size cubed
+(0.1 s and more at 100 intervals): a condensed QP of more than
+`SPARSE_CHECK_ABOVE_INTERVALS` intervals is checked by Clarabel on the same QP in its
+sparse form (the `sparse_form` a `DenseQpSolver` is given, `MpcProblem.build` of the
+QP's state and schedule), whose solution is mapped back to the condensed variables
+and checked against the condensed QP's constraints.
+
 A long horizon's QP comes in its sparse form (`CondensedQpBuilder.build` chooses by
 size; `mpc_problem.Qp`, node states as variables): Clarabel solves it on the
 schedule's own entries (`Qp.exact_csc`), whose factorisation grows linearly with the
@@ -33,7 +40,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Optional
+from typing import Callable, Optional
 
 import clarabel
 import daqp
@@ -43,7 +50,9 @@ import scipy.sparse as sp
 
 from balance_mpc.models.parameters import CLARABEL_QP_COST
 from balance_mpc.systems.mpc_problem import Qp
+from balance_mpc.systems.mpc_schedule import Schedule
 from balance_mpc.systems.planner.condensed_qp import EQUALITY, CondensedQp, PlannerQp
+from balance_mpc.systems.planner.supports import MeasuredState
 
 DAQP_SETTINGS = dict(primal_tol=1e-6, dual_tol=1e-12, iter_limit=1000)
 """daqp's tolerances (its defaults): constraints met to 1e-6, multipliers' signs to
@@ -60,6 +69,11 @@ CERTIFICATE_Z_BOUND = 1e6
 """Bound on |z_i| (jerks in m/s^3 and rad/s^3, landings in m) under which a
 certificate's bound holds: the residual |A'y| of its multipliers (about 1e-15 of
 |y|) is charged at this bound; the planner's solutions stay below ~1e3."""
+
+SPARSE_CHECK_ABOVE_INTERVALS = 40
+"""Condensed QPs of more intervals get Clarabel's check on their sparse form (when the
+solver has one): on the Fig 5 run's first QPs, Clarabel on the dense form and on the
+sparse form cross between 25 and 50 intervals (benchmarks/README.md)."""
 
 _PHASE1_REGULARISATION = 1e-8  # on |z|^2 in the phase-1 QP, which daqp needs definite
 
@@ -101,7 +115,18 @@ class QpSolution:
 
 class DenseQpSolver:
     """daqp on condensed QPs, a Farkas certificate then Clarabel as the check on
-    failures; Clarabel on the sparse QPs of long horizons, OSQP's check on failures."""
+    failures; Clarabel on the sparse QPs of long horizons, OSQP's check on failures.
+
+    Args:
+        sparse_form: the sparse form of a condensed QP's state and schedule
+            (`MpcProblem.build`), on which Clarabel checks a condensed QP of more
+            than `SPARSE_CHECK_ABOVE_INTERVALS` intervals; None: always the dense
+            form.
+    """
+
+    def __init__(self, sparse_form: Optional[Callable[[MeasuredState, Schedule], Qp]]
+                 = None):
+        self.sparse_form = sparse_form
 
     @staticmethod
     def solve_daqp(qp: CondensedQp) -> QpSolution:
@@ -174,8 +199,7 @@ class DenseQpSolver:
             sol.violation = float("nan") if sol.status == "PrimalInfeasible" else math.inf
         return sol
 
-    @staticmethod
-    def _second(qp: PlannerQp, sol: QpSolution) -> QpSolution:
+    def _second(self, qp: PlannerQp, sol: QpSolution) -> QpSolution:
         if not isinstance(qp, Qp):
             start = time.perf_counter()
             proven = infeasibility_certificate(qp)
@@ -188,7 +212,12 @@ class DenseQpSolver:
                     proven)
             sol = replace(sol, solve_time_s=sol.solve_time_s
                           + time.perf_counter() - start)
-        second = solve_osqp(qp) if isinstance(qp, Qp) else solve_clarabel(qp)
+        if isinstance(qp, Qp):
+            second = solve_osqp(qp)
+        elif self.sparse_form is not None and qp.layout.n > SPARSE_CHECK_ABOVE_INTERVALS:
+            second = self._clarabel_on_sparse_form(qp)
+        else:
+            second = solve_clarabel(qp)
         second.solve_time_s += sol.solve_time_s
         second.clarabel_solves = 1
         second.violation = sol.violation
@@ -197,6 +226,28 @@ class DenseQpSolver:
         return QpSolution(False, None, math.inf, f"{sol.solver}+{second.solver}",
                           f"{sol.solver}: {sol.status}; {second.solver}: {second.status}",
                           sol.iterations, second.solve_time_s, sol.violation, 1)
+
+
+    def _clarabel_on_sparse_form(self, qp: CondensedQp) -> QpSolution:
+        """Clarabel on `qp` in its sparse form; a solution is taken back to the
+        condensed variables [jc, jt, F] and accepted when it meets the condensed
+        QP's constraints to `FEASIBILITY_TOL` (its cost: the condensed QP's)."""
+        assert self.sparse_form is not None
+        start = time.perf_counter()
+        sparse = self.sparse_form(qp.state, qp.schedule)
+        sol = solve_clarabel(sparse)
+        sol.solve_time_s = time.perf_counter() - start
+        sol.solver = "clarabel (sparse form)"
+        if not sol.success or sol.x is None:
+            return sol
+        jc, jt = sparse.jerks(sol.x)
+        M = qp.layout.M
+        z = np.concatenate([jc, jt, sol.x[sparse.layout.foot(np.arange(M))]])
+        if qp.max_violation(z) > FEASIBILITY_TOL:
+            return replace(sol, success=False, x=None, cost=math.inf,
+                           status=f"{sol.status} (violation {qp.max_violation(z):.1e} "
+                                  "in the condensed form)")
+        return replace(sol, x=z, cost=qp.cost(z))
 
 
 def infeasibility_certificate(qp: CondensedQp) -> float:

@@ -250,3 +250,42 @@ def test_the_certificate_never_claims_a_feasible_qp():
             swing_certified += proven > CERTIFIED_VIOLATION
     assert solved >= 10 and certified >= 4
     assert swing_certified >= swing_infeasible / 2
+
+
+def test_a_long_condensed_qp_is_checked_on_its_sparse_form():
+    """At 60 intervals (above `SPARSE_CHECK_ABOVE_INTERVALS`) the planner's check of a
+    daqp failure is Clarabel on the same QP's sparse form: on a QP daqp cannot finish
+    (an iteration limit of 1) its answer, taken back to the condensed variables, has
+    daqp's optimal cost (to 1e-6 relative) and meets the condensed constraints; on an
+    infeasible one (the standing QP 1 m behind the CoM at 3 m/s) it agrees with
+    Clarabel on the dense form. A solver without a sparse form checks on the dense
+    form."""
+    core = BalanceMpcCore(B, CostWeights(alpha3=300.0), MpcParameters(horizon_intervals=60))
+    assert core.solver.sparse_form is not None
+    state = MeasuredState(com=np.array([X0, 0.9, 0.0]), trunk=np.zeros(3),
+                          feet=np.zeros((2, 3)))
+    sch = core.schedule_for(GaitState(), 0.0, 0.3, 0.4, RIGHT)
+    qp = core.builder.build(state, sch)
+    assert qp.layout.n > qp_solver.SPARSE_CHECK_ABOVE_INTERVALS
+    exact = core.solver.solve_daqp(qp)
+    saved = dict(qp_solver.DAQP_SETTINGS)
+    try:
+        qp_solver.DAQP_SETTINGS["iter_limit"] = 1
+        sol = core.solver.solve(qp, sch.key(), verify_failure=False)
+        dense = DenseQpSolver().solve(qp, sch.key(), verify_failure=False)
+    finally:
+        qp_solver.DAQP_SETTINGS.clear()
+        qp_solver.DAQP_SETTINGS.update(saved)
+    assert exact.success
+    assert sol.success and sol.solver == "clarabel (sparse form)" and sol.clarabel_solves == 1
+    assert sol.x.shape == exact.x.shape and qp.max_violation(sol.x) <= qp_solver.FEASIBILITY_TOL
+    assert sol.cost == pytest.approx(exact.cost, rel=1e-6)
+    assert dense.success and dense.solver == "clarabel"
+    hopeless = MeasuredState(com=np.array([1.0, 3.0, 0.0]), trunk=np.zeros(3),
+                             feet=np.zeros((2, 3)))
+    stand = core.schedule_for(GaitState(), 0.0, 1.0, 1.0, None)
+    bad = core.builder.build(hopeless, stand)
+    checked = core.solver.solve(bad, stand.key())
+    assert not checked.success and checked.clarabel_solves == 1
+    assert "clarabel (sparse form)" in checked.status or "certificate" in checked.status
+    assert not solve_clarabel(bad).success
