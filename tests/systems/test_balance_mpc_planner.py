@@ -234,21 +234,25 @@ RTI_BUDGET = 4
 
 def test_real_time_iteration_respects_its_budget_on_fig5():
     """With `max_qps_per_tick`, every tick of the Fig 5 recovery (reduced model, 1.5 m g
-    for 0.05 s) solves at most that many QPs, a Clarabel solve counting as
-    CLARABEL_QP_COST (counts from TickStats, no timing); the push is recovered."""
+    for 0.05 s) solves at most that many QPs, a second check counting as
+    CLARABEL_QP_COST (counts from TickStats, no timing); the push is recovered. The
+    tick that finds no schedule (the swing foot too fast to land within its bound on
+    acceleration) settles both of its daqp infeasibilities by Farkas certificates,
+    without Clarabel."""
     from balance_mpc.diagrams.reduced_model import MakeReducedModelSimulation
     from balance_mpc.diagrams.scenario import Scenario
     from balance_mpc.models.parameters import CLARABEL_QP_COST
     sc = Scenario(mpc=MpcParameters(max_qps_per_tick=RTI_BUDGET))
     sim = MakeReducedModelSimulation(sc)
     core = sim.planner.core
-    used, plans = [], []
+    used, plans, checks = [], [], []
     plan = core.plan
 
     def counting(*args, **kwargs):
         out = plan(*args, **kwargs)
         used.append(core.stats.qp_solves + CLARABEL_QP_COST * core.stats.clarabel_solves)
         plans.append(out[0])
+        checks.append((core.stats.clarabel_solves, core.stats.certificates))
         return out
 
     core.plan = counting
@@ -258,3 +262,6 @@ def test_real_time_iteration_respects_its_budget_on_fig5():
     assert max(used) <= RTI_BUDGET, used
     assert any(p.steps for p in plans)       # it stepped
     assert plans[-1].status == STATUS_OK and abs(plans[-1].com[0, 1]) < 0.05
+    failed = [c for p, c in zip(plans, checks) if p.status != STATUS_OK]
+    assert failed and all(second >= 2 and certified == second
+                          for second, certified in failed), failed
