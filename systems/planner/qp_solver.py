@@ -1,5 +1,6 @@
-"""Solving the planner's QPs: daqp on the condensed QP with Clarabel as the second
-opinion, and for long horizons Clarabel on the sparse QP with OSQP as the second.
+"""Solving the planner's QPs: daqp on the condensed QP with a Farkas certificate, else
+Clarabel, as the second check, and for long horizons Clarabel on the sparse QP with
+OSQP as the second.
 
 daqp (a dual active-set method for dense QPs) solves each `CondensedQp` exactly on its
 active set: the answer meets every constraint to daqp's primal tolerance (1e-6 here,
@@ -21,12 +22,11 @@ the planner's budget of QP solves per tick the second check, either kind, counts
 `CLARABEL_QP_COST` and may be left for later (`recheck`): a daqp failure is then a
 failure, never a solution.
 
-Clarabel's factorisation of a condensed QP's dense rows grows as their size cubed
-(0.1 s and more at 100 intervals): a condensed QP of more than
-`SPARSE_CHECK_ABOVE_INTERVALS` intervals is checked by Clarabel on the same QP in its
-sparse form (the `sparse_form` a `DenseQpSolver` is given, `MpcProblem.build` of the
-QP's state and schedule), whose solution is mapped back to the condensed variables
-and checked against the condensed QP's constraints.
+Clarabel's factorisation of a condensed QP's dense rows grows as their size cubed:
+a condensed QP of more than `SPARSE_CHECK_ABOVE_INTERVALS` intervals is checked by
+Clarabel on the same QP in its sparse form (the `sparse_form` a `DenseQpSolver` is
+given, `MpcProblem.build` of the QP's state and schedule), whose solution is mapped
+back to the condensed variables and checked against the condensed QP's constraints.
 
 A long horizon's QP comes in its sparse form (`CondensedQpBuilder.build` chooses by
 size; `mpc_problem.Qp`, node states as variables): Clarabel solves it on the

@@ -221,8 +221,9 @@ def test_a_certified_infeasibility_needs_no_clarabel():
 def test_the_certificate_never_claims_a_feasible_qp():
     """On QPs from both sides of feasibility (standing and stepping from feet
     together at 0.2-3 m/s, and the swing above at foot speeds 0-3 m/s, finely where it turns infeasible): a QP Clarabel
-    solves is never certified infeasible, and every certified bound is at most the
-    least violation HiGHS finds. (The certificate is a sufficient test, not a
+    solves is never certified infeasible (and its solution is far inside
+    `CERTIFICATE_Z_BOUND`), and every certified bound is at most the least violation
+    HiGHS finds. (The certificate is a sufficient test, not a
     complete one: what it does not prove goes to Clarabel; here it proves most of the
     swing's infeasibilities.)"""
     core = BalanceMpcCore(B, CostWeights(), MpcParameters())
@@ -241,6 +242,8 @@ def test_the_certificate_never_claims_a_feasible_qp():
         if ref.success:
             solved += 1
             assert proven == 0.0
+            # Far inside the bound under which the certificate's proof holds.
+            assert np.abs(ref.x).max() < 1e-3 * qp_solver.CERTIFICATE_Z_BOUND
         if proven > 0.0:
             certified += 1
             assert not ref.success
