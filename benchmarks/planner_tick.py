@@ -58,12 +58,20 @@ PAPER_S = 10e-3   # the paper's "less than 10 ms" for the nonlinear scheme
 
 def package(name: str) -> SimpleNamespace:
     """What the benchmark uses of one package (`balance_mpc` or a frozen copy)."""
-    get = lambda m: importlib.import_module(f"{name}.{m}")  # noqa: E731
-    core = get("systems.mpc_core")
+    def get(*modules):
+        # The first of the names that exists: a frozen copy has the older layout
+        # (systems.mpc_core, systems.mpc_problem before systems.planner).
+        for m in modules:
+            try:
+                return importlib.import_module(f"{name}.{m}")
+            except ModuleNotFoundError:
+                continue
+        raise ModuleNotFoundError(f"{name}: none of {modules}")
+    core = get("systems.planner.core", "systems.mpc_core")
     return SimpleNamespace(
         name=name, core=core.BalanceMpcCore, GaitState=core.GaitState,
         DOUBLE_SUPPORT=core.DOUBLE_SUPPORT, parameters=get("models.parameters"),
-        MeasuredState=get("systems.mpc_problem").MeasuredState,
+        MeasuredState=get("systems.planner.supports", "systems.mpc_problem").MeasuredState,
         Scenario=get("diagrams.scenario").Scenario,
         simulation=get("diagrams.reduced_model").MakeReducedModelSimulation)
 
@@ -271,7 +279,7 @@ def slowest_ticks(pkg, ticks, per, count=3):
 
 def converged_against_ipopt(this, base, count):
     """Section 3: the converged search's tick, this and baseline, against Ipopt."""
-    from balance_mpc.systems.step_timing_reference import solve_durations_with_ipopt
+    from balance_mpc.systems.planner.step_timing_reference import solve_durations_with_ipopt
     conv_mpc = dataclasses.replace(this.Scenario().mpc, max_qps_per_tick=None)
     conv_ticks = record_ticks(this, conv_mpc)
     stepping = [tk for tk in conv_ticks if tk[4].swing_foot != this.DOUBLE_SUPPORT]

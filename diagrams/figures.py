@@ -25,8 +25,8 @@ from balance_mpc.diagrams.reduced_model import (
 from balance_mpc.diagrams.scenario import Scenario
 from balance_mpc.models.parameters import (BodyParameters, CostWeights, MpcParameters,
                                            PushParameters)
-from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.planner.core import BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.sparse_qp import MeasuredState
 from balance_mpc.systems.plan import RIGHT
 
 PAPER = {

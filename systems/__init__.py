@@ -1,10 +1,22 @@
 """Drake LeafSystems of balance_mpc, and their plain-Python cores.
 
-Sub-packages: `planner` (the MPC planner's core pieces) and `whole_body` (the
-humanoid's estimator, controller and IK, each a core beside its LeafSystem, with the
-ground-reaction meter and the Meshcat overlay). The whole-body names are re-exported
-here: `from balance_mpc.systems import WholeBodyController`.
+Here: the LeafSystems of the planner's loop (`BalanceMpcPlanner`, a thin shell over
+`planner.core.BalanceMpcCore`; `SwingFootInterpolator`, `PushSource`,
+`LipFlywheelPlant`, `PlanLogger`) and the plan they pass (`plan`). Sub-packages:
+`planner` (the MPC planner's plain-Python core: gait, schedule, QPs, solvers, duration
+search, decisions, plan assembly, and the Ipopt reference that checks it) and
+`whole_body` (the humanoid's estimator, controller and IK, each a core beside its
+LeafSystem, with the ground-reaction meter and the Meshcat overlay). The public names
+are re-exported here: `from balance_mpc.systems import BalanceMpcPlanner`.
 """
+
+from balance_mpc.systems.balance_mpc_planner import BalanceMpcPlanner
+from balance_mpc.systems.lip_flywheel_plant import LipFlywheelPlant
+from balance_mpc.systems.plan import LEFT, RIGHT, BalancePlan, PlannedStep
+from balance_mpc.systems.plan_logger import PlanLogger, PlanRecord
+from balance_mpc.systems.planner.core import BalanceMpcCore
+from balance_mpc.systems.push_source import PushSource
+from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
 
 from balance_mpc.systems.whole_body import (FEASIBILITY_TOL, GR_COP, GR_FX, GR_FZ,
                                             GR_LEFT_N, GR_OTHER, GR_RIGHT_N, LEG_JOINT_NAMES,
@@ -16,7 +28,10 @@ from balance_mpc.systems.whole_body import (FEASIBILITY_TOL, GR_COP, GR_FX, GR_F
                                             WholeBodyControllerCore,
                                             WholeBodyControllerParameters, WholeBodyIk)
 
-__all__ = [  # the same as balance_mpc.systems.whole_body.__all__ (a test checks it)
+__all__ = [  # the planner loop's names, then balance_mpc.systems.whole_body.__all__
+    "BalanceMpcCore", "BalanceMpcPlanner", "BalancePlan", "LEFT", "LipFlywheelPlant",
+    "PlanLogger", "PlanRecord", "PlannedStep", "PushSource", "RIGHT",
+    "SwingFootInterpolator",
     "FEASIBILITY_TOL", "GR_COP", "GR_FX", "GR_FZ", "GR_LEFT_N", "GR_OTHER", "GR_RIGHT_N",
     "ControlledBiped", "GroundReaction", "HumanoidStateEstimator",
     "HumanoidStateEstimatorCore", "IkSolution", "LEG_JOINT_NAMES", "QpRows", "QpTick",

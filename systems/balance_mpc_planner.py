@@ -46,7 +46,7 @@ from pydrake.systems.framework import (BasicVector, Context, EventStatus, InputP
 
 from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.core import BalanceMpcCore, GaitState
 from balance_mpc.systems.plan import BalancePlan, node_interval, propagate
 
 _log = logging.getLogger("balance_mpc.planner")

@@ -26,8 +26,8 @@ from typing import Iterator, Optional, Protocol
 import numpy as np
 
 from balance_mpc.models.parameters import CLARABEL_QP_COST, BodyParameters, MpcParameters
-from balance_mpc.systems.duration_search import DurationSearch
-from balance_mpc.systems.mpc_schedule import Schedule
+from balance_mpc.systems.planner.duration_search import DurationSearch
+from balance_mpc.systems.planner.schedule import Schedule
 from balance_mpc.systems.planner.condensed_qp import CondensedQpBuilder, PlannerQp
 from balance_mpc.systems.planner.qp_solver import DenseQpSolver, QpSolution
 from balance_mpc.systems.planner.supports import MeasuredState

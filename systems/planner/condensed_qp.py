@@ -5,7 +5,7 @@ landing x of the M scheduled steps, z = [jc, jt, F]. The node states are elimina
 the prediction matrices of the schedule's time grid (`lip_flywheel.node_maps`): the
 k-th derivative of c at node k' is S[k][k'] c^ + U[k][k'] jc, and likewise for theta.
 
-The cost and the constraints are those of the sparse form (`mpc_problem.MpcProblem`,
+The cost and the constraints are those of the sparse form (`sparse_qp.MpcProblem`,
 the test oracle, whose docstring lists them), term by term: the cost (21) as squared
 residuals |R z + r|^2 weighted by interval length; the CoP (17) in the supports of both
 intervals a node joins; (13), (14) the trunk; (15) the reach, for grounded feet and a
@@ -28,7 +28,7 @@ R'R). Where a node's CoP has the same sole for its rear and front edge, the two 
 
 The condensed QP's rows are dense over all 2 n jerks: its build and its dense solve
 grow as n^2 to n^3. A schedule of more than `SPARSE_ABOVE_INTERVALS` intervals is
-built in the sparse form instead (`mpc_problem.MpcProblem`), which `qp_solver` solves
+built in the sparse form instead (`sparse_qp.MpcProblem`), which `qp_solver` solves
 with Clarabel in a time about linear in n.
 """
 
@@ -44,8 +44,8 @@ import scipy.sparse as sp
 from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients, node_maps
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_problem import MpcProblem, Qp
-from balance_mpc.systems.mpc_schedule import Schedule, with_weight_shift
+from balance_mpc.systems.planner.sparse_qp import MpcProblem, Qp
+from balance_mpc.systems.planner.schedule import Schedule, with_weight_shift
 from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S, MeasuredState,
                                                   first_liftoff_waits, stance_foot_of,
                                                   supports)
@@ -161,7 +161,7 @@ class CondensedQp:
     @property
     def P(self) -> np.ndarray:
         """H, under the name of the QP form min 1/2 x'Px + q'x + const (the sparse
-        `mpc_problem.Qp`'s), so that code written for either reads both."""
+        `sparse_qp.Qp`'s), so that code written for either reads both."""
         return self.H
 
     @property
@@ -257,7 +257,7 @@ class CondensedQpBuilder:
     MAX_PATTERNS = 256
     """Row patterns kept; the oldest goes first beyond this."""
     SPARSE_ABOVE_INTERVALS = 120
-    """Schedules of more intervals are built in the sparse form (`mpc_problem.Qp`):
+    """Schedules of more intervals are built in the sparse form (`sparse_qp.Qp`):
     the condensed QP's build and daqp's solve grow as n^2 to n^3, Clarabel on the
     sparse form about linearly, and they cross near n = 100 to 120 (see
     benchmarks/README.md, "Planner tick")."""

@@ -23,7 +23,7 @@ from typing import Optional
 import numpy as np
 
 from balance_mpc.models.parameters import MpcParameters
-from balance_mpc.systems.duration_search import DurationSearch
+from balance_mpc.systems.planner.duration_search import DurationSearch
 from balance_mpc.systems.planner.candidates import Candidate, ScheduleSolves
 from balance_mpc.systems.planner.durations import (DurationSearches, duration_bounds,
                                                    fixed_time_left)

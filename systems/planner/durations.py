@@ -22,7 +22,7 @@ from typing import Optional, Protocol, Tuple
 import numpy as np
 
 from balance_mpc.models.parameters import MpcParameters
-from balance_mpc.systems.duration_search import DurationSearch, ResumableSearch
+from balance_mpc.systems.planner.duration_search import DurationSearch, ResumableSearch
 from balance_mpc.systems.planner.candidates import Candidate, ScheduleSolves
 from balance_mpc.systems.planner.gait import DOUBLE_SUPPORT, GaitState, schedule_for
 from balance_mpc.systems.planner.supports import LANDING_FREEZE_S, MeasuredState

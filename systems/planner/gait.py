@@ -19,8 +19,8 @@ from typing import Optional, Tuple
 import numpy as np
 
 from balance_mpc.models.parameters import MpcParameters
-from balance_mpc.systems.duration_search import DurationSearch
-from balance_mpc.systems.mpc_schedule import Schedule, build_schedule
+from balance_mpc.systems.planner.duration_search import DurationSearch
+from balance_mpc.systems.planner.schedule import Schedule, build_schedule
 from balance_mpc.systems.plan import LEFT, RIGHT
 from balance_mpc.systems.planner.candidates import Candidate
 from balance_mpc.systems.planner.supports import LANDING_FREEZE_S

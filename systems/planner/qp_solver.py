@@ -29,7 +29,7 @@ given, `MpcProblem.build` of the QP's state and schedule), whose solution is map
 back to the condensed variables and checked against the condensed QP's constraints.
 
 A long horizon's QP comes in its sparse form (`CondensedQpBuilder.build` chooses by
-size; `mpc_problem.Qp`, node states as variables): Clarabel solves it on the
+size; `sparse_qp.Qp`, node states as variables): Clarabel solves it on the
 schedule's own entries (`Qp.exact_csc`), whose factorisation grows linearly with the
 horizon where the condensed QP's grows as its cube, and OSQP is the second opinion on
 its failures, with the same rules and the same budget.
@@ -49,8 +49,8 @@ import osqp
 import scipy.sparse as sp
 
 from balance_mpc.models.parameters import CLARABEL_QP_COST
-from balance_mpc.systems.mpc_problem import Qp
-from balance_mpc.systems.mpc_schedule import Schedule
+from balance_mpc.systems.planner.sparse_qp import Qp
+from balance_mpc.systems.planner.schedule import Schedule
 from balance_mpc.systems.planner.condensed_qp import EQUALITY, CondensedQp, PlannerQp
 from balance_mpc.systems.planner.supports import MeasuredState
 

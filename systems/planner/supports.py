@@ -14,7 +14,7 @@ import numpy as np
 
 from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters
-from balance_mpc.systems.mpc_schedule import Schedule
+from balance_mpc.systems.planner.schedule import Schedule
 
 UNLOADED_TOLERANCE_M = 5e-4
 """A foot lifts off from double support only when the CoP (8) lies in the other sole

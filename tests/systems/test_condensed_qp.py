@@ -5,12 +5,12 @@ import pytest
 
 from balance_mpc.models.lip_flywheel import integrate
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.planner.core import BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.sparse_qp import MeasuredState
 from balance_mpc.systems.plan import LEFT, RIGHT
 from balance_mpc.systems.planner.condensed_qp import CondensedQpBuilder
 from balance_mpc.systems.planner.qp_solver import DenseQpSolver, solve_clarabel
-from balance_mpc.systems.step_timing_reference import exact_qp_solution
+from balance_mpc.systems.planner.step_timing_reference import exact_qp_solution
 
 B = BodyParameters()
 X0 = B.standing_com_from_ankle_m
@@ -337,7 +337,7 @@ def test_long_horizons_are_built_sparse_with_the_same_optimum():
     the sparse form forced) the two forms have the same verdicts and optimal cost (to
     1e-6 relative) on standing, stepping, stopping, grouping, swinging and hopeless
     QPs, and the same landings (1e-4 m)."""
-    from balance_mpc.systems.mpc_problem import Qp
+    from balance_mpc.systems.planner.sparse_qp import Qp
     for N in (20, 60):
         core = BalanceMpcCore(B, CostWeights(alpha3=300.0),
                               MpcParameters(horizon_intervals=N, max_qps_per_tick=None))

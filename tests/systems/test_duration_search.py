@@ -8,8 +8,8 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from balance_mpc.models.parameters import CostWeights, MpcParameters
-from balance_mpc.systems.duration_search import ResumableSearch, bounded_brent, cold_search
-from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore
+from balance_mpc.systems.planner.duration_search import ResumableSearch, bounded_brent, cold_search
+from balance_mpc.systems.planner.core import DOUBLE_SUPPORT, BalanceMpcCore
 from balance_mpc.systems.planner.durations import INFEASIBLE_COST
 from balance_mpc.systems.plan import RIGHT
 

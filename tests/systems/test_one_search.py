@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.core import DOUBLE_SUPPORT, BalanceMpcCore, GaitState
 from balance_mpc.systems.planner.supports import MeasuredState
 from balance_mpc.systems.plan import STATUS_OK
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.planner.core import BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.sparse_qp import MeasuredState
 from balance_mpc.systems.plan import RIGHT
 from balance_mpc.systems.planner import qp_solver
 from balance_mpc.systems.planner.qp_solver import (CERTIFIED_VIOLATION, DenseQpSolver,
@@ -140,7 +140,7 @@ def test_a_sparse_qps_infeasibility_is_believed_when_osqp_agrees():
     infeasibility goes to OSQP, whose verdict is the answer (one second solve), and
     without room for it in the budget it stays a failure that says it was not
     re-checked, until `recheck`."""
-    from balance_mpc.systems.mpc_problem import Qp
+    from balance_mpc.systems.planner.sparse_qp import Qp
     core = BalanceMpcCore(B, CostWeights(), MpcParameters())
     core.builder.SPARSE_ABOVE_INTERVALS = 0
     state = MeasuredState(com=np.array([1.0, 3.0, 0.0]), trunk=np.zeros(3),

@@ -1,5 +1,5 @@
 """Tests of the Ipopt reference of the step-timing problem
-(balance_mpc.systems.step_timing_reference), and of the production path against it.
+(balance_mpc.systems.planner.step_timing_reference), and of the production path against it.
 
 The reference solves (21) with the durations as decisions, jointly with the QP's
 variables, by Ipopt; the production path (BalanceMpcCore.iterate_durations without a
@@ -19,12 +19,12 @@ from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoD
 
 from balance_mpc.models import quintic
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.duration_search import cold_scan
-from balance_mpc.systems.mpc_core import (DOUBLE_SUPPORT, BalanceMpcCore, Candidate,
+from balance_mpc.systems.planner.duration_search import cold_scan
+from balance_mpc.systems.planner.core import (DOUBLE_SUPPORT, BalanceMpcCore, Candidate,
                                           GaitState)
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.planner.sparse_qp import MeasuredState
 from balance_mpc.systems.plan import RIGHT
-from balance_mpc.systems.step_timing_reference import (IpoptReference, _Problem, exact_qp_cost,
+from balance_mpc.systems.planner.step_timing_reference import (IpoptReference, _Problem, exact_qp_cost,
                                                         solve_durations_with_ipopt)
 
 BODY = BodyParameters()

@@ -138,8 +138,12 @@ def test_estimator_shell_gives_the_core_outputs(humanoid):
 
 def test_package_exports_the_whole_body_names():
     """Users import from the package: balance_mpc.systems re-exports the whole-body
-    systems and cores under the names balance_mpc.systems.whole_body gives them."""
+    systems and cores under the names balance_mpc.systems.whole_body gives them, and
+    the planner loop's LeafSystems; every exported name exists."""
     from balance_mpc.systems import whole_body
-    assert sorted(systems.__all__) == sorted(whole_body.__all__)
+    assert set(whole_body.__all__) <= set(systems.__all__)
+    assert {"BalanceMpcPlanner", "SwingFootInterpolator", "PushSource",
+            "LipFlywheelPlant", "PlanLogger", "BalancePlan"} <= set(systems.__all__)
+    assert all(hasattr(systems, name) for name in systems.__all__)
     for name in whole_body.__all__:
         assert getattr(systems, name) is getattr(whole_body, name), name

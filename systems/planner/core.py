@@ -17,7 +17,7 @@ each step is a module of `systems/planner/`:
    solves goes (`MpcParameters.max_qps_per_tick`, 4 by default, a second check
    counting `CLARABEL_QP_COST`) and carried from tick to tick in the gait state; with
    no budget (None) every search ends in its tick: the converged search, which
-   `systems/step_timing_reference.py` checks against Ipopt.
+   `systems/planner/step_timing_reference.py` checks against Ipopt.
 4. Each schedule's QP (`planner.candidates`) is the condensed QP (5)-(12), solved by
    daqp, an infeasibility believed only when a second check (a Farkas certificate,
    else Clarabel) agrees, within the budget.
@@ -37,9 +37,9 @@ import numpy as np
 
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.duration_search import DurationSearch
-from balance_mpc.systems.mpc_problem import MpcProblem
-from balance_mpc.systems.mpc_schedule import Schedule
+from balance_mpc.systems.planner.duration_search import DurationSearch
+from balance_mpc.systems.planner.sparse_qp import MpcProblem
+from balance_mpc.systems.planner.schedule import Schedule
 from balance_mpc.systems.plan import STATUS_NOT_STARTED, BalancePlan
 from balance_mpc.systems.planner import gait as gait_rules
 from balance_mpc.systems.planner.candidates import (Candidate, CandidateSolver, TickStats,

@@ -53,8 +53,8 @@ from pydrake.solvers import ClarabelSolver, IpoptSolver, MathematicalProgram, \
 from scipy.optimize import linprog
 
 from balance_mpc.models.errors import SolverError
-from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.planner.core import BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.sparse_qp import MeasuredState
 
 _log = logging.getLogger("balance_mpc.step_timing_reference")
 

@@ -36,7 +36,7 @@ Constraints, at every node of the horizon:
 The CoP is continuous (c'' is: the jerk is piecewise constant), and the measured state
 fixes it at the plan's start. A step from double support whose foot still carries it
 there (`first_liftoff_waits`) lifts off one interval later: the schedule gets a weight
-shift (`mpc_schedule.with_weight_shift`), the QP carries that schedule, and so does
+shift (`schedule.with_weight_shift`), the QP carries that schedule, and so does
 the plan made from it.
 """
 
@@ -52,7 +52,7 @@ import scipy.sparse as sp
 from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_schedule import Schedule, with_weight_shift
+from balance_mpc.systems.planner.schedule import Schedule, with_weight_shift
 from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S,  # noqa: F401
                                                   UNLOADED_TOLERANCE_M, MeasuredState,
                                                   first_liftoff_waits, stance_foot_of,

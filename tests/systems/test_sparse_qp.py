@@ -8,9 +8,9 @@ import pytest
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.lip_flywheel import cop
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_core import DOUBLE_SUPPORT, BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState, MpcProblem
-from balance_mpc.systems.mpc_schedule import build_schedule
+from balance_mpc.systems.planner.core import DOUBLE_SUPPORT, BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.sparse_qp import MeasuredState, MpcProblem
+from balance_mpc.systems.planner.schedule import build_schedule
 from balance_mpc.systems.planner.qp_solver import solve_clarabel
 from balance_mpc.systems.plan import (LEFT, RIGHT, STATUS_KEPT_LAST_PLAN, STATUS_OK,
                                       STATUS_UNRECOVERABLE)
@@ -561,7 +561,7 @@ def test_contact_flags_that_agree_with_the_gait_change_nothing():
     up (within LANDING_FREEZE_S of its touch-down), and when both are flagged up
     (not used); a foot the gait has down but flagged up becomes the swing in
     progress, lifted off now, starting where it is measured."""
-    from balance_mpc.systems.mpc_problem import LANDING_FREEZE_S
+    from balance_mpc.systems.planner.sparse_qp import LANDING_FREEZE_S
     c = core()
 
     def flags(left, right, x=(0.0, 0.0)):
