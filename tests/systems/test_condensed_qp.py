@@ -5,12 +5,12 @@ import pytest
 
 from balance_mpc.models.lip_flywheel import integrate
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.planner.core import BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.sparse_qp import MeasuredState
 from balance_mpc.systems.plan import LEFT, RIGHT
 from balance_mpc.systems.planner.condensed_qp import CondensedQpBuilder
 from balance_mpc.systems.planner.qp_solver import DenseQpSolver, solve_clarabel
-from balance_mpc.systems.step_timing_reference import exact_qp_solution
+from balance_mpc.systems.planner.step_timing_reference import exact_qp_solution
 
 B = BodyParameters()
 X0 = B.standing_com_from_ankle_m
@@ -346,7 +346,7 @@ def test_long_horizons_are_built_sparse_with_the_same_optimum():
     m/s the later landings enter the cost through the 1e-4 step-length
     regularisation only, and a 1e-8 relative cost tolerance leaves them 1e-4 m
     loose)."""
-    from balance_mpc.systems.mpc_problem import Qp
+    from balance_mpc.systems.planner.sparse_qp import Qp
     for N in (20, 60):
         core = BalanceMpcCore(B, CostWeights(alpha3=300.0),
                               MpcParameters(horizon_intervals=N, max_qps_per_tick=None))

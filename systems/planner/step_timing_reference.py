@@ -55,8 +55,8 @@ from pydrake.solvers import ClarabelSolver, IpoptSolver, MathematicalProgram, \
 from scipy.optimize import linprog
 
 from balance_mpc.models.errors import SolverError
-from balance_mpc.systems.mpc_core import BalanceMpcCore, GaitState
-from balance_mpc.systems.mpc_problem import MeasuredState
+from balance_mpc.systems.planner.core import BalanceMpcCore, GaitState
+from balance_mpc.systems.planner.sparse_qp import MeasuredState
 
 _log = logging.getLogger("balance_mpc.step_timing_reference")
 
@@ -371,7 +371,7 @@ def _split(z):
 def _touchdown_coefficients(num_steps: int, double_support_s: float
                             ) -> Tuple[np.ndarray, np.ndarray]:
     """(C, b) with t_j = C_j . d + b_j, the touch-down times of the gait model (19)
-    (`mpc_schedule`): t_0 = d1, t_j = d1 + j (d2 + double_support_s), d2 being the
+    (`schedule`): t_0 = d1, t_j = d1 + j (d2 + double_support_s), d2 being the
     swing of a later step and each lifting off double_support_s after the touch-down
     before it."""
     j = np.arange(num_steps, dtype=float)

@@ -7,7 +7,7 @@ import pytest
 
 from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.parameters import MpcParameters
-from balance_mpc.systems.mpc_schedule import build_schedule
+from balance_mpc.systems.planner.schedule import build_schedule
 from balance_mpc.systems.plan import LEFT, RIGHT
 from balance_mpc.systems.planner.gait import GaitState, advance_gait
 from balance_mpc.systems.planner.supports import (MeasuredState, support_direction,
