@@ -223,6 +223,31 @@ def bracketed_sweeps(starts: List[Point], b1: Tuple[float, float],
     return d1, d2
 
 
+def warm_search(origin: Point, b1: Tuple[float, float], b2: Tuple[float, float],
+                tol: float, keep_stepping: bool) -> Generator[Point, float, Point]:
+    """The duration search around a known point, as a generator (see `cold_search`).
+
+    From the origin, Brent's method on D1 then D2 in a bracket of +-WARM_BRACKET_S,
+    each widened to the whole range when its optimum lands on the bracket's edge. When
+    stepping goes on, the same from a second start, the point of the cold scan's other
+    line through the origin's D1 (equal durations, D2 = D1, or every later step as
+    long as allowed, D2 at its upper bound: whichever is farther from the origin's
+    D2), and the better end wins. The cost has a basin in D2 along each line, and D1's
+    optimum differs between them (the double support after each touch-down shifts
+    the later touch-downs against the time grid): a search from one start alone stays
+    in the basin it starts in.
+    """
+    starts = [origin]
+    if keep_stepping:
+        (lo2, hi2) = b2
+        lines = (float(np.clip(origin[0], lo2, hi2)), float(hi2))
+        other = max(lines, key=lambda d2: abs(d2 - origin[1]))
+        if abs(other - origin[1]) > tol:
+            starts.append((origin[0], other))
+    return (yield from bracketed_sweeps(starts, b1, b2, tol, WARM_BRACKET_S,
+                                        (0, 1) if keep_stepping else (0,)))
+
+
 class ResumableSearch:
     """A search generator driven a few points at a time (a real-time iteration).
 
@@ -294,7 +319,8 @@ class DurationSearch:
 
     The search is one of this module's generators: a cold search (`cold`: the coarse
     scan and the bracketed Brent sweeps, `cold_search`) or a warm one (bracketed Brent
-    sweeps around `origin_s`, `bracketed_sweeps`), made in terms of the first step's
+    sweeps from the best of `origin_s` and the cold scan's lines through it,
+    `warm_search`), made in terms of the first step's
     total duration from its lift-off, so that its points stay put while the step runs.
     What it has been sent so far (`values`) remakes it on any tick (`remake`); a
     planner keeps the live generator as a cache only.
@@ -330,6 +356,5 @@ class DurationSearch:
         if self.cold:
             gen = cold_search(b1, b2, tol, self.keep_stepping)
         else:
-            gen = bracketed_sweeps([self.origin_s], b1, b2, tol, WARM_BRACKET_S,
-                                   (0, 1) if self.keep_stepping else (0,))
+            gen = warm_search(self.origin_s, b1, b2, tol, self.keep_stepping)
         return ResumableSearch.replay(gen, self.values)
