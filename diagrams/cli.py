@@ -256,12 +256,23 @@ def run_map_command(args) -> int:
     return 0
 
 
+def _installed_version() -> str:
+    """The installed distribution's version (pyproject.toml's `version`)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("balance-mpc")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point; returns the exit status (0: recovered / done, 1: fell, 2: error)."""
     parser = argparse.ArgumentParser(
         prog="balance-mpc",
         description="Push recovery with ankle, hip and stepping strategies from one MPC "
                     "scheme (Aftab, Robert, Wieber 2012), on Drake.")
+    parser.add_argument("--version", action="version",
+                        version=f"%(prog)s {_installed_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     default = Scenario()
     push = default.push

@@ -220,3 +220,18 @@ def test_help_shows_every_default(capsys):
     assert "300" in alpha3 and "Fig 1" in alpha3
     flat = " ".join(text.split())
     assert "default 1.5" in flat and "default 0.05" in flat
+
+
+def test_version_is_the_installed_distributions(capsys):
+    """`balance-mpc --version` prints the version pyproject.toml declares (the
+    installed metadata), so a user can say which API they have."""
+    import tomllib
+    from pathlib import Path
+    declared = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())[
+        "project"]["version"]
+    try:
+        main(["--version"])
+    except SystemExit as e:
+        assert e.code == 0
+    assert capsys.readouterr().out.split() == ["balance-mpc", declared]
+
