@@ -16,7 +16,7 @@ from balance_mpc.systems.plan import LEFT, RIGHT, BalancePlan, PlannedStep
 from balance_mpc.systems.plan_logger import PlanLogger, PlanRecord
 from balance_mpc.systems.planner.core import BalanceMpcCore
 from balance_mpc.systems.push_source import PushSource
-from balance_mpc.systems.swing_foot_interpolator import SwingFootInterpolator
+from balance_mpc.systems.swing_foot_interpolator import SwingFeetCore, SwingFootInterpolator
 
 from balance_mpc.systems.whole_body import (FEASIBILITY_TOL, GR_COP, GR_FX, GR_FZ,
                                             GR_LEFT_N, GR_OTHER, GR_RIGHT_N, LEG_JOINT_NAMES,
@@ -31,7 +31,7 @@ from balance_mpc.systems.whole_body import (FEASIBILITY_TOL, GR_COP, GR_FX, GR_F
 __all__ = [  # the planner loop's names, then balance_mpc.systems.whole_body.__all__
     "BalanceMpcCore", "BalanceMpcPlanner", "BalancePlan", "LEFT", "LipFlywheelPlant",
     "PlanLogger", "PlanRecord", "PlannedStep", "PushSource", "RIGHT",
-    "SwingFootInterpolator",
+    "SwingFeetCore", "SwingFootInterpolator",
     "FEASIBILITY_TOL", "GR_COP", "GR_FX", "GR_FZ", "GR_LEFT_N", "GR_OTHER", "GR_RIGHT_N",
     "ControlledBiped", "GroundReaction", "HumanoidStateEstimator",
     "HumanoidStateEstimatorCore", "IkSolution", "LEG_JOINT_NAMES", "QpRows", "QpTick",

@@ -35,19 +35,19 @@ def _is_finite_number(x) -> bool:
 
 
 @dataclass(frozen=True)
-class _OnGround:
+class FootOnGround:
     """A foot standing still, its ankle at x = `position_m` in W (m)."""
 
     position_m: float
 
-    def __deepcopy__(self, memo) -> "_OnGround":
+    def __deepcopy__(self, memo) -> "FootOnGround":
         # Immutable: the copies Drake makes of abstract state (every unrestricted
         # update clones it) may share it.
         return self
 
 
 @dataclass(frozen=True)
-class _Swing:
+class FootSwing:
     """A foot in the air, following one quintic from `start_time_s` to its landing.
 
     Attributes:
@@ -64,8 +64,8 @@ class _Swing:
     touchdown_time_s: float
     phase_at_start: float
 
-    def __deepcopy__(self, memo) -> "_Swing":
-        return self  # immutable (floats and a tuple of floats), as _OnGround
+    def __deepcopy__(self, memo) -> "FootSwing":
+        return self  # immutable (floats and a tuple of floats), as FootOnGround
 
     def is_airborne(self, t: float) -> bool:
         return t < self.touchdown_time_s
@@ -91,7 +91,7 @@ class _Swing:
         return min(max(s, 0.0), 1.0)
 
 
-_FootMotion = Union[_OnGround, _Swing]
+FootMotion = Union[FootOnGround, FootSwing]
 
 
 def height_bump(s: float) -> float:
@@ -118,6 +118,115 @@ def _empty_plan() -> BalancePlan:
                        com_jerk=np.zeros(1), trunk_jerk=np.zeros(1), cop=np.zeros(2),
                        support_min=np.zeros(2), support_max=np.zeros(2), steps=[],
                        status=STATUS_NOT_STARTED)
+
+
+class SwingFeetCore:
+    """The swing feet's rules, without Drake: what `SwingFootInterpolator` does at each
+    update and output, on plain values (a foot's motion is `FootOnGround` or `FootSwing`).
+
+    Args:
+        step_height_m: top of the swing above the standing ankle height (m), >= 0.
+        ankle_height_m: ankle height above the sole when standing (m), >= 0.
+        min_swing_time_s: a re-target with less time than this left lands the foot at
+            once (s), > 0.
+        anchor_speed_mps: a foot on the ground moves to the measured one only when that
+            is slower than this (m/s), > 0.
+        anchor_tolerance_m: ... and farther than this (m), >= 0.
+        owner: the name errors give the fields (e.g. "SwingFootInterpolator").
+
+    Raises:
+        ParameterError: an argument is outside what is allowed.
+    """
+
+    def __init__(self, *, step_height_m: float = 0.05,
+                 ankle_height_m: float = 0.039 * BodyParameters().height_m,
+                 min_swing_time_s: float = 0.001, anchor_speed_mps: float = 0.05,
+                 anchor_tolerance_m: float = 0.001, owner: str = "SwingFeetCore"):
+        require(_is_finite_number(step_height_m) and step_height_m >= 0,
+                f"{owner}.step_height_m", step_height_m, "a finite number >= 0")
+        require(_is_finite_number(ankle_height_m) and ankle_height_m >= 0,
+                f"{owner}.ankle_height_m", ankle_height_m, "a finite number >= 0")
+        require(_is_finite_number(min_swing_time_s) and min_swing_time_s > 0,
+                f"{owner}.min_swing_time_s", min_swing_time_s, "a finite number > 0")
+        require(_is_finite_number(anchor_speed_mps) and anchor_speed_mps > 0,
+                f"{owner}.anchor_speed_mps", anchor_speed_mps, "a finite number > 0")
+        require(_is_finite_number(anchor_tolerance_m) and anchor_tolerance_m >= 0,
+                f"{owner}.anchor_tolerance_m", anchor_tolerance_m, "a finite number >= 0")
+        self.step_height_m = float(step_height_m)
+        self.ankle_height_m = float(ankle_height_m)
+        self.min_swing_time_s = float(min_swing_time_s)
+        self.anchor_speed_mps = float(anchor_speed_mps)
+        self.anchor_tolerance_m = float(anchor_tolerance_m)
+
+    def update(self, motion: FootMotion, plan: BalancePlan, foot: int, t: float,
+               measured: Optional[Sequence[float]] = None) -> FootMotion:
+        """One foot's motion after the update at time t (s): re-targeted to the plan's
+        step in progress, landed, or moved to the measured foot ([x, xdot, xddot,
+        in_contact] of all feet, 8 values; None: not measured). Returns `motion`
+        itself when nothing changes."""
+        new_motion = self._next_motion(motion, plan, foot, t)
+        if measured is not None and isinstance(new_motion, FootOnGround):
+            x, xdot, _, in_contact = measured[4 * foot:4 * foot + 4]
+            if in_contact > 0.5 and abs(xdot) < self.anchor_speed_mps and \
+                    abs(x - new_motion.position_m) > self.anchor_tolerance_m:
+                new_motion = FootOnGround(float(x))
+        return new_motion
+
+    def _next_motion(self, motion: FootMotion, plan: BalancePlan, foot: int,
+                     t: float) -> FootMotion:
+        step = self._step_in_progress(plan, foot, t)
+        if step is not None and not (
+                isinstance(motion, FootSwing) and motion.target_m == step.position_m
+                and motion.touchdown_time_s == step.touchdown_time_s):
+            return self._retarget(motion, step, t)
+        if isinstance(motion, FootSwing) and not motion.is_airborne(t):
+            return FootOnGround(motion.target_m)
+        return motion
+
+    @staticmethod
+    def _step_in_progress(plan: BalancePlan, foot: int, t: float) -> Optional[PlannedStep]:
+        """The plan's first step of `foot` whose swing contains t (or starts now)."""
+        for i, step in enumerate(plan.steps):
+            if step.foot != foot:
+                continue
+            if step.liftoff_time_s <= t + _SAME_TIME_S and t < step.touchdown_time_s:
+                for field in ("position_m", "touchdown_time_s"):
+                    value = getattr(step, field)
+                    require(_is_finite_number(value), f"plan.steps[{i}].{field}", value,
+                            "a finite number")
+                return step
+        return None
+
+    def _retarget(self, motion: FootMotion, step: PlannedStep, t: float) -> FootMotion:
+        """A new quintic from the foot's state at t to the step's landing, at rest."""
+        remaining_s = step.touchdown_time_s - t
+        if remaining_s < self.min_swing_time_s:
+            return FootOnGround(float(step.position_m))
+        if isinstance(motion, FootSwing) and motion.is_airborne(t):
+            p0, v0, a0 = motion.horizontal(t)
+            phase = motion.phase(t)
+        else:
+            # On the ground, or a swing that has just landed: lift off from rest.
+            p0 = motion.position_m if isinstance(motion, FootOnGround) else motion.target_m
+            v0 = a0 = phase = 0.0
+        coefficients = quintic_coefficients(p0, v0, a0, float(step.position_m), remaining_s)
+        return FootSwing(start_time_s=t, coefficients=tuple(float(c) for c in coefficients),
+                      target_m=float(step.position_m),
+                      touchdown_time_s=float(step.touchdown_time_s), phase_at_start=phase)
+
+    @staticmethod
+    def foot_state(motion: FootMotion, t: float) -> Tuple[float, float, float, float]:
+        """[x, xdot, xddot, in_contact] of one foot at time t (m, m/s, m/s^2, 1 or 0)."""
+        if isinstance(motion, FootOnGround):
+            return motion.position_m, 0.0, 0.0, 1.0
+        x, xdot, xddot = motion.horizontal(t)
+        return x, xdot, xddot, 0.0 if motion.is_airborne(t) else 1.0
+
+    def ankle_height(self, motion: FootMotion, t: float) -> float:
+        """The ankle's height above the ground at time t (m)."""
+        if isinstance(motion, FootOnGround):
+            return self.ankle_height_m
+        return self.ankle_height_m + self.step_height_m * height_bump(motion.phase(t))
 
 
 class SwingFootInterpolator(LeafSystem):
@@ -207,28 +316,18 @@ class SwingFootInterpolator(LeafSystem):
         self._check_positions(initial_foot_positions_m, f"{name}.initial_foot_positions_m")
         require(_is_finite_number(update_period_s) and update_period_s > 0,
                 f"{name}.update_period_s", update_period_s, "a finite number > 0")
-        require(_is_finite_number(step_height_m) and step_height_m >= 0,
-                f"{name}.step_height_m", step_height_m, "a finite number >= 0")
-        require(_is_finite_number(ankle_height_m) and ankle_height_m >= 0,
-                f"{name}.ankle_height_m", ankle_height_m, "a finite number >= 0")
-        require(_is_finite_number(min_swing_time_s) and min_swing_time_s > 0,
-                f"{name}.min_swing_time_s", min_swing_time_s, "a finite number > 0")
-        require(_is_finite_number(anchor_speed_mps) and anchor_speed_mps > 0,
-                f"{name}.anchor_speed_mps", anchor_speed_mps, "a finite number > 0")
-        require(_is_finite_number(anchor_tolerance_m) and anchor_tolerance_m >= 0,
-                f"{name}.anchor_tolerance_m", anchor_tolerance_m, "a finite number >= 0")
-        self._anchor_speed_mps = float(anchor_speed_mps)
-        self._anchor_tolerance_m = float(anchor_tolerance_m)
+        self.core = SwingFeetCore(step_height_m=step_height_m,
+                                  ankle_height_m=ankle_height_m,
+                                  min_swing_time_s=min_swing_time_s,
+                                  anchor_speed_mps=anchor_speed_mps,
+                                  anchor_tolerance_m=anchor_tolerance_m, owner=name)
         self._update_period_s = float(update_period_s)
-        self._step_height_m = float(step_height_m)
-        self._ankle_height_m = float(ankle_height_m)
-        self._min_swing_time_s = float(min_swing_time_s)
 
         self._plan_port = self.DeclareAbstractInputPort(
             "plan", AbstractValue.Make(_empty_plan()))
         self._measured_port = self.DeclareVectorInputPort("measured_feet_state", 8)
         self._motion_indices = tuple(
-            self.DeclareAbstractState(AbstractValue.Make(_OnGround(float(x))))
+            self.DeclareAbstractState(AbstractValue.Make(FootOnGround(float(x))))
             for x in initial_foot_positions_m)
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             self._update_period_s, 0.0, self._update_motions)
@@ -269,7 +368,7 @@ class SwingFootInterpolator(LeafSystem):
         """
         self._check_positions(foot_positions_m, "foot_positions_m")
         for index, x in zip(self._motion_indices, foot_positions_m):
-            context.SetAbstractState(index, _OnGround(float(x)))
+            context.SetAbstractState(index, FootOnGround(float(x)))
 
     @staticmethod
     def _check_positions(positions, field: str) -> None:
@@ -277,7 +376,7 @@ class SwingFootInterpolator(LeafSystem):
                 and all(_is_finite_number(x) for x in positions), field, positions,
                 "two finite numbers [left, right] (m)")
 
-    def _motion(self, context: Context, foot: int) -> _FootMotion:
+    def _motion(self, context: Context, foot: int) -> FootMotion:
         return context.get_abstract_state(self._motion_indices[foot]).get_value()
 
     def _update_motions(self, context: Context, state: State) -> None:
@@ -287,73 +386,14 @@ class SwingFootInterpolator(LeafSystem):
                     if self._measured_port.HasValue(context) else None)
         for foot in (LEFT, RIGHT):
             motion = self._motion(context, foot)
-            new_motion = self._next_motion(motion, plan, foot, t)
-            if measured is not None and isinstance(new_motion, _OnGround):
-                x, xdot, _, in_contact = measured[4 * foot:4 * foot + 4]
-                if in_contact > 0.5 and abs(xdot) < self._anchor_speed_mps and \
-                        abs(x - new_motion.position_m) > self._anchor_tolerance_m:
-                    new_motion = _OnGround(float(x))
+            new_motion = self.core.update(motion, plan, foot, t, measured)
             if new_motion is not motion:
                 state.get_mutable_abstract_state(self._motion_indices[foot]).set_value(
                     new_motion)
 
-    def _next_motion(self, motion: _FootMotion, plan: BalancePlan, foot: int,
-                     t: float) -> _FootMotion:
-        step = self._step_in_progress(plan, foot, t)
-        if step is not None and not (
-                isinstance(motion, _Swing) and motion.target_m == step.position_m
-                and motion.touchdown_time_s == step.touchdown_time_s):
-            return self._retarget(motion, step, t)
-        if isinstance(motion, _Swing) and not motion.is_airborne(t):
-            return _OnGround(motion.target_m)
-        return motion
-
-    @staticmethod
-    def _step_in_progress(plan: BalancePlan, foot: int, t: float) -> Optional[PlannedStep]:
-        """The plan's first step of `foot` whose swing contains t (or starts now)."""
-        for i, step in enumerate(plan.steps):
-            if step.foot != foot:
-                continue
-            if step.liftoff_time_s <= t + _SAME_TIME_S and t < step.touchdown_time_s:
-                for field in ("position_m", "touchdown_time_s"):
-                    value = getattr(step, field)
-                    require(_is_finite_number(value), f"plan.steps[{i}].{field}", value,
-                            "a finite number")
-                return step
-        return None
-
-    def _retarget(self, motion: _FootMotion, step: PlannedStep, t: float) -> _FootMotion:
-        """A new quintic from the foot's state at t to the step's landing, at rest."""
-        remaining_s = step.touchdown_time_s - t
-        if remaining_s < self._min_swing_time_s:
-            return _OnGround(float(step.position_m))
-        if isinstance(motion, _Swing) and motion.is_airborne(t):
-            p0, v0, a0 = motion.horizontal(t)
-            phase = motion.phase(t)
-        else:
-            # On the ground, or a swing that has just landed: lift off from rest.
-            p0 = motion.position_m if isinstance(motion, _OnGround) else motion.target_m
-            v0 = a0 = phase = 0.0
-        coefficients = quintic_coefficients(p0, v0, a0, float(step.position_m), remaining_s)
-        return _Swing(start_time_s=t, coefficients=tuple(float(c) for c in coefficients),
-                      target_m=float(step.position_m),
-                      touchdown_time_s=float(step.touchdown_time_s), phase_at_start=phase)
-
     def _foot_state(self, context: Context, foot: int) -> Tuple[float, float, float, float]:
         """[x, xdot, xddot, in_contact] of one foot at the context's time."""
-        motion = self._motion(context, foot)
-        t = context.get_time()
-        if isinstance(motion, _OnGround):
-            return motion.position_m, 0.0, 0.0, 1.0
-        x, xdot, xddot = motion.horizontal(t)
-        return x, xdot, xddot, 0.0 if motion.is_airborne(t) else 1.0
-
-    def _ankle_height(self, context: Context, foot: int) -> float:
-        motion = self._motion(context, foot)
-        if isinstance(motion, _OnGround):
-            return self._ankle_height_m
-        s = motion.phase(context.get_time())
-        return self._ankle_height_m + self._step_height_m * height_bump(s)
+        return self.core.foot_state(self._motion(context, foot), context.get_time())
 
     def _calc_feet_state(self, context: Context, output: BasicVector) -> None:
         # Tuples of floats, no numpy: this runs at every controller tick.
@@ -364,5 +404,7 @@ class SwingFootInterpolator(LeafSystem):
         feet_state = self._feet_state_port.Eval(context)  # cached: the same motions
         pose = []
         for foot in (LEFT, RIGHT):
-            pose += [float(feet_state[4 * foot]), self._ankle_height(context, foot), 0.0]
+            pose += [float(feet_state[4 * foot]),
+                     self.core.ankle_height(self._motion(context, foot),
+                                            context.get_time()), 0.0]
         output.SetFromVector(pose)

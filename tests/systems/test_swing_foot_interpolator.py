@@ -328,8 +328,8 @@ def test_foot_motions_are_shared_not_copied_by_context_clones():
     rig.simulator.AdvanceTo(LIFTOFF_S + DURATION_S / 2)
     system, context = rig.system, rig.context
     motions = [system._motion(context, f) for f in (LEFT, RIGHT)]
-    assert type(motions[LEFT]).__name__ == "_Swing"
-    assert type(motions[RIGHT]).__name__ == "_OnGround"
+    assert type(motions[LEFT]).__name__ == "FootSwing"
+    assert type(motions[RIGHT]).__name__ == "FootOnGround"
     for motion in motions:
         assert copy.deepcopy(motion) is motion
     clone = context.Clone()
@@ -366,3 +366,41 @@ def test_bad_foot_positions_raise_parameter_error():
     context = system.CreateDefaultContext()
     with pytest.raises(ParameterError, match="foot_positions_m"):
         system.SetFootPositions(context, [0.0, math.inf])
+
+
+def test_the_core_alone_gives_the_systems_feet():
+    """SwingFeetCore, without Drake, steps a foot through a plan's swing as the
+    LeafSystem does: lifted at the lift-off, on the quintic (C2 at the re-target),
+    landed at the step's x at the touchdown, and moved to a measured foot standing
+    still elsewhere; the shell's outputs are the core's, bit for bit."""
+    from balance_mpc.systems.swing_foot_interpolator import (FootOnGround, FootSwing,
+                                                             SwingFeetCore)
+    core = SwingFeetCore()
+    plan = make_plan([PlannedStep(foot=RIGHT, liftoff_time_s=0.0,
+                                      touchdown_time_s=0.4, position_m=0.3)])
+    motion = core.update(FootOnGround(0.0), plan, RIGHT, 0.0)
+    assert isinstance(motion, FootSwing) and motion.target_m == 0.3
+    x, v, a, contact = core.foot_state(motion, 0.2)
+    assert 0.0 < x < 0.3 and v > 0 and contact == 0.0
+    assert core.ankle_height(motion, 0.2) == pytest.approx(
+        core.ankle_height_m + core.step_height_m)        # the bump's top at half-swing
+    moved = make_plan([PlannedStep(foot=RIGHT, liftoff_time_s=0.0,
+                                       touchdown_time_s=0.5, position_m=0.35)])
+    retargeted = core.update(motion, moved, RIGHT, 0.2)
+    np.testing.assert_allclose(core.foot_state(retargeted, 0.2)[:3],
+                               core.foot_state(motion, 0.2)[:3], atol=1e-12)
+    landed = core.update(retargeted, moved, RIGHT, 0.5)
+    assert landed == FootOnGround(0.35)
+    measured = [0.0, 0.0, 0.0, 1.0, 0.36, 0.0, 0.0, 1.0]
+    assert core.update(landed, moved, RIGHT, 0.6, measured) == FootOnGround(0.36)
+    with pytest.raises(ParameterError, match="SwingFeetCore.step_height_m"):
+        SwingFeetCore(step_height_m=-1.0)
+
+    system = SwingFootInterpolator()
+    context = system.CreateDefaultContext()
+    system.get_plan_input_port().FixValue(context, plan)
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(0.2)
+    state = system.get_feet_state_output_port().Eval(context)
+    motion_now = context.get_abstract_state(1).get_value()
+    assert tuple(state[4:]) == core.foot_state(motion_now, 0.2)
