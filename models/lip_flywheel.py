@@ -13,6 +13,17 @@ length d and jerk u gives
 
 Stacking these gives, at the nodes 1..n, P = S_p x0 + U_p u, V = S_v x0 + U_v u,
 Acc = S_a x0 + U_a u: the matrices of (5)-(7). U_* are lower triangular.
+
+In x and y (docs/planner_3d.md), each horizontal axis is (1) with its own flywheel:
+the trunk's pitch theta on x (inertia j about the hips' pitch axis) and its lean psi
+on y (inertia j_r about the axis along x through the hips' mid-point; psi > 0 moves the
+trunk's top to +y, a rotation of -psi about +x):
+
+    j   theta'' = m g (c_x - z_x) - m h c_x'',    j_r psi'' = m g (c_y - z_y) - m h c_y''.
+
+Both axes share the time grid, so one `PredictionMatrices` serves both, and the
+per-axis code (`cop_coefficients`, `cop`, `cop_matrices`) takes the axis's flywheel
+(`FlywheelAxis`); `cop_matrices_xy` stacks the two axes' blocks.
 """
 
 from __future__ import annotations
@@ -22,6 +33,7 @@ from typing import Optional
 
 import numpy as np
 
+from balance_mpc.models.errors import ParameterError
 from balance_mpc.models.parameters import BodyParameters
 
 
@@ -105,26 +117,84 @@ def node_maps(node_times_s: np.ndarray, dt: Optional[np.ndarray] = None):
     return S, U
 
 
-def cop_coefficients(body: BodyParameters):
-    """(h / g, j / (m g)): z = c - (h/g) c'' - (j/(m g)) theta''  (8)."""
+AXES = ("x", "y")
+"""The horizontal axes: x (sagittal, the trunk's pitch) and y (lateral, its lean)."""
+
+
+@dataclass(frozen=True)
+class FlywheelAxis:
+    """The flywheel of one horizontal axis: its inertia and the bounds (13)-(14).
+
+    Attributes:
+        axis: "x" (the trunk's pitch theta) or "y" (its lean psi).
+        inertia_kgm2: the flywheel's inertia (kg m^2): j about the hips' pitch axis, or
+            j_r about the lean axis (along x through the hips' mid-point).
+        angle_min_rad, angle_max_rad: the angle's bounds (13) (rad).
+        torque_max_Nm: the bound (14) on |inertia x angle''| (N m).
+    """
+
+    axis: str
+    inertia_kgm2: float
+    angle_min_rad: float
+    angle_max_rad: float
+    torque_max_Nm: float
+
+    @staticmethod
+    def of(body: BodyParameters, axis: str = "x") -> "FlywheelAxis":
+        """The flywheel of `body` on `axis` ("x": Table I's pitch; "y": the lean)."""
+        if axis == "x":
+            return FlywheelAxis("x", body.trunk_inertia_kgm2, body.theta_min_rad,
+                                body.theta_max_rad, body.hip_torque_max_Nm)
+        if axis == "y":
+            return FlywheelAxis("y", body.trunk_roll_inertia_kgm2,
+                                -body.trunk_roll_max_rad, body.trunk_roll_max_rad,
+                                body.hip_roll_torque_max_Nm)
+        raise ParameterError(f"axis = {axis!r} is not allowed: axis must be one of {AXES}.")
+
+
+def cop_coefficients(body: BodyParameters, axis: str = "x"):
+    """(h / g, j / (m g)) of `axis`: z = c - (h/g) c'' - (j/(m g)) theta''  (8), with
+    j the axis's flywheel inertia (`FlywheelAxis.of`)."""
+    j = FlywheelAxis.of(body, axis).inertia_kgm2
     return (body.com_height_m / body.gravity_mps2,
-            body.trunk_inertia_kgm2 / (body.mass_kg * body.gravity_mps2))
+            j / (body.mass_kg * body.gravity_mps2))
 
 
-def cop(com: np.ndarray, trunk: np.ndarray, body: BodyParameters):
-    """The CoP (8) of CoM state(s) [c, c', c''] and trunk state(s) [th, th', th''] (m)."""
-    kc, kt = cop_coefficients(body)
+def cop(com: np.ndarray, trunk: np.ndarray, body: BodyParameters, axis: str = "x"):
+    """The CoP (8) on `axis` of CoM state(s) [c, c', c''] and flywheel state(s)
+    [th, th', th''] of that axis (m)."""
+    kc, kt = cop_coefficients(body, axis)
     com = np.asarray(com, float)
     trunk = np.asarray(trunk, float)
     return com[..., 0] - kc * com[..., 2] - kt * trunk[..., 2]
 
 
-def cop_matrices(pm: PredictionMatrices, body: BodyParameters):
-    """S_z (n x 6) and U_z (n x 2n) of (10)-(12): Z = S_z [c^; th^] + U_z [jc; jth]."""
-    kc, kt = cop_coefficients(body)
+def cop_matrices(pm: PredictionMatrices, body: BodyParameters, axis: str = "x"):
+    """S_z (n x 6) and U_z (n x 2n) of (10)-(12) on `axis`: Z = S_z [c^; th^] +
+    U_z [jc; jth], with c and th that axis's CoM and flywheel."""
+    kc, kt = cop_coefficients(body, axis)
     Sz = np.hstack([pm.Sp - kc * pm.Sa, -kt * pm.Sa])
     Uz = np.hstack([pm.Up - kc * pm.Ua, -kt * pm.Ua])
     return Sz, Uz
+
+
+def cop_matrices_xy(pm: PredictionMatrices, body: BodyParameters):
+    """S_z (2n x 12) and U_z (2n x 4n) of both axes: [Z_x; Z_y] = S_z x0 + U_z u with
+    x0 = [c_x^; th^; c_y^; psi^] (each [p, p', p'']) and u = [jc_x; jth; jc_y; jpsi]
+    (each n jerks). Block diagonal: the axes are coupled only through the supports and
+    the shared durations, never through (1)."""
+    blocks = [cop_matrices(pm, body, a) for a in AXES]
+    n = pm.n
+    Sz, Uz = np.zeros((2 * n, 12)), np.zeros((2 * n, 4 * n))
+    for k, (S, U) in enumerate(blocks):
+        Sz[k * n:(k + 1) * n, 6 * k:6 * (k + 1)] = S
+        Uz[k * n:(k + 1) * n, 2 * n * k:2 * n * (k + 1)] = U
+    return Sz, Uz
+
+
+def flywheel_torque(trunk: np.ndarray, body: BodyParameters, axis: str = "x"):
+    """The hip torque j theta'' (x) or j_r psi'' (y) of flywheel state(s) (N m)."""
+    return FlywheelAxis.of(body, axis).inertia_kgm2 * np.asarray(trunk, float)[..., 2]
 
 
 def integrate(x0: np.ndarray, jerk: np.ndarray, dt: np.ndarray) -> np.ndarray:

@@ -51,6 +51,31 @@ class BodyParameters:
       swing foot of a fast human step peaks at several g. See notebooks/fig1 for how
       the optimal step duration depends on it.
 
+    The lateral axis (y, the planner in 3D: docs/planner_3d.md) adds the following; the
+    sagittal model reads none of them, so its results do not depend on them:
+
+    - `foot_width_m`: 0.055 H = 0.0968 m, Winter's foot width (Fig 4.1 of "Biomechanics
+      and Motor Control of Human Movement", the table the foot length's 0.152 H and the
+      hip height's 0.53 H come from). The sole is centred on the ankle in y.
+    - `hip_width_m`: the lateral distance between the two hip joint centres, 0.168 m:
+      half of Winter's hip width 0.191 H (the pelvis's outer width), i.e. each hip a
+      quarter of it from the mid-point, as in the URDF.
+    - `trunk_roll_inertia_kgm2`: the inertia j_r of the trunk (HAT: head, arms, trunk,
+      pelvis) turning in roll about the axis along x through the mid-point of the two
+      hip joints, 8.0 kg m^2. Winter's Table 4.1 (Dempster's data) gives the HAT one
+      radius of gyration about its CoM for both transverse axes, so its roll inertia
+      about the CoM equals its pitch one, 2.811969 kg m^2 (the value that puts Table
+      I's j = 8 kg m^2 about the hip's pitch axis); with the HAT's 0.678 m = 51.528 kg
+      at 0.626 L = 0.317307 m above the hips, j_r = 2.811969 + 51.528 x 0.317307^2 =
+      8.0 kg m^2 = j. (Dempster's unscaled rho = 0.496 L would give 8.445 kg m^2 for
+      both axes.)
+    - `trunk_roll_max_rad`: the lean limit |psi| <= psi_max, pi/6 (30 deg) either
+      side: the common clinical range of lateral flexion of the thoracolumbar spine
+      (about 25-35 deg), with the pelvis kept level. Symmetric, as the body is.
+    - `hip_roll_torque_max_Nm`: the bound on the lean torque tau_r = j_r psi'', 150 N m:
+      about 2 N m per kg of body mass, the order of the peak isometric hip abduction
+      torque of adult men measured by dynamometry. A choice, to be varied on the maps.
+
     Attributes:
         height_m: body height H (m).
         mass_kg: body mass m (kg).
@@ -65,6 +90,12 @@ class BodyParameters:
         leg_reach_max_m: l_max of (15) (m).
         swing_acceleration_max_mps2: bound of (16) on the swing foot (m/s^2).
         gravity_mps2: g (m/s^2).
+        foot_width_m: sole width (m), 0.055 H.
+        hip_width_m: lateral distance between the hip joint centres (m).
+        trunk_roll_inertia_kgm2: trunk inertia j_r about the lean axis (along x through
+            the hips' mid-point) (kg m^2).
+        trunk_roll_max_rad: lean limit psi_max, |psi| <= psi_max (rad).
+        hip_roll_torque_max_Nm: lean torque limit tau_r,max (N m).
     """
 
     height_m: float = 1.76
@@ -80,11 +111,18 @@ class BodyParameters:
     leg_reach_max_m: float = 0.5
     swing_acceleration_max_mps2: float = 50.0
     gravity_mps2: float = GRAVITY
+    foot_width_m: float = 0.0968
+    hip_width_m: float = 0.168
+    trunk_roll_inertia_kgm2: float = 8.0
+    trunk_roll_max_rad: float = math.pi / 6
+    hip_roll_torque_max_Nm: float = 150.0
 
     def __post_init__(self):
         for f in ("height_m", "mass_kg", "com_height_m", "foot_length_m",
                   "trunk_inertia_kgm2", "hip_torque_max_Nm", "leg_reach_max_m",
-                  "swing_acceleration_max_mps2", "gravity_mps2"):
+                  "swing_acceleration_max_mps2", "gravity_mps2", "foot_width_m",
+                  "trunk_roll_inertia_kgm2", "trunk_roll_max_rad",
+                  "hip_roll_torque_max_Nm"):
             v = getattr(self, f)
             require(_finite(v) and v > 0, f"BodyParameters.{f}", v, "a finite number > 0")
         for f in ("ankle_from_heel_m", "com_from_heel_m"):
@@ -97,6 +135,8 @@ class BodyParameters:
                 "BodyParameters.theta_min_rad", self.theta_min_rad, "a finite number < 0")
         require(self.theta_min_rad < self.theta_max_rad, "BodyParameters.theta_min_rad",
                 self.theta_min_rad, f"< theta_max_rad = {self.theta_max_rad}")
+        require(_finite(self.hip_width_m) and self.hip_width_m >= 0,
+                "BodyParameters.hip_width_m", self.hip_width_m, "a finite number >= 0")
 
     @property
     def omega(self) -> float:
