@@ -176,3 +176,17 @@ def test_unknown_axis_is_refused():
         FlywheelAxis.of(B, "z")
     with pytest.raises(ParameterError, match="axis"):
         cop_matrices(PredictionMatrices.build([0.05]), B, "z")
+
+
+def test_lean_convention():
+    """psi > 0 is a rotation of -psi about +x: it moves the trunk's top (0, 0, 1) to +y,
+    and its angular velocity (from R' R^T, a finite difference) is -psi' e_x, so the
+    lean's angular momentum is L_x = -j_r psi', the sign `cop_matrices_xy`'s momentum
+    balance uses."""
+    def R(psi):
+        c, s = np.cos(-psi), np.sin(-psi)
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    psi, rate, h = 0.3, 0.7, 1e-6
+    assert (R(psi) @ [0, 0, 1])[1] > 0
+    W = (R(psi + rate * h) - R(psi - rate * h)) / (2 * h) @ R(psi).T
+    np.testing.assert_allclose([W[2, 1], W[0, 2], W[1, 0]], [-rate, 0, 0], atol=1e-8)
