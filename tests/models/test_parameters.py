@@ -88,8 +88,10 @@ def test_lateral_defaults_from_winter():
     b = BodyParameters()
     assert b.foot_width_m == pytest.approx(0.055 * b.height_m, abs=1e-4)
     assert b.hip_width_m == pytest.approx(0.191 * b.height_m / 2, abs=1e-3)
-    i_com = b.trunk_inertia_kgm2 - 51.528 * 0.317307**2
-    assert b.trunk_roll_inertia_kgm2 == pytest.approx(i_com + 51.528 * 0.317307**2)
+    hat_kg, hat_com_m = 0.678 * b.mass_kg, 0.626 * 0.288 * b.height_m
+    assert (hat_kg, hat_com_m) == (pytest.approx(51.528), pytest.approx(0.317307, abs=1e-6))
+    assert b.trunk_roll_inertia_kgm2 == pytest.approx(2.811969 + hat_kg * hat_com_m**2,
+                                                      abs=1e-4)
     assert (b.trunk_roll_max_rad, b.hip_roll_torque_max_Nm) == (math.pi / 6, 150.0)
 
 
