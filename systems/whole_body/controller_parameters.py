@@ -41,7 +41,12 @@ class WholeBodyControllerParameters:
         com_weight: CoM acceleration task.
         cop_weight: CoP task.
         trunk_weight: trunk angular acceleration task.
-        swing_weight: swing foot acceleration task.
+        swing_weight: swing foot acceleration task. 50 (five times the CoM's) is
+            measured, not derived: with 10 the CoM task wins over the swing foot's
+            height while the stance hip saturates and long steps drag the sole
+            (0.4-2.0 cm of the interpolator's 5 cm); judged on the whole-body grid
+            map (benchmarks/README.md), where 100 slid the Fig 4 run's loaded feet
+            more (1.0-1.5 cm).
         posture_weight: joint acceleration towards the posture.
         trunk_limit_weight: slack of the trunk pitch barrier (rad/s^2).
         force_weight: ground forces.
@@ -101,7 +106,7 @@ class WholeBodyControllerParameters:
     com_weight: float = 10.0
     cop_weight: float = 1000.0
     trunk_weight: float = 1.0
-    swing_weight: float = 10.0
+    swing_weight: float = 50.0
     posture_weight: float = 1e-3
     trunk_limit_weight: float = 100.0
     force_weight: float = 1e-3

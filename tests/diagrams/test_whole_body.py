@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from pydrake.geometry import Meshcat
 
+from balance_mpc.diagrams.map_outcome import run_outcome
+from balance_mpc.diagrams.map_spec import Criteria
 from balance_mpc.diagrams.outcome import (cop_outside_support_m, loaded_slip_m,
                                          steps_from_contacts)
 from balance_mpc.diagrams.scenario import Scenario
@@ -352,3 +354,21 @@ def test_huge_push_ends_in_a_reported_fall():
     assert not r.recovered
     assert r.verdict.startswith("fell at t =")
     assert r.times_s[-1] <= r.fall_time_s + 0.01
+
+
+def test_steps_lift_their_soles_at_a_push_inside_the_threshold():
+    """Closed loop, a forward push of Delta-v = 0.475 m/s (0.968 m g for 0.05 s; the
+    grid map's forward threshold is 0.600 m/s): the humanoid recovers by every
+    criterion of the recovery maps (diagrams/map_outcome.py), and every step longer
+    than 5 cm lifts its sole at least 2 cm (the map's lift criterion; 2.4-2.8 cm over
+    0.45-0.5 m/s on the Python 3.11 grid map, 1.3-2.0 cm with swing_weight = 10, when
+    the swing foot's height task lost to the CoM's and the foot was dragged)."""
+    body = WholeBodyScenario().body
+    push = PushParameters(magnitude_body_weights=0.475 / (body.gravity_mps2 * 0.05))
+    scenario = WholeBodyScenario(push=push, duration_s=3.15)
+    r = simulate_whole_body(scenario)
+    criteria = Criteria()
+    out = run_outcome(r, scenario, criteria, scenario.last_push_end_s())
+    assert out["steps"] >= 1
+    assert out["min_lift_m"] is not None and out["min_lift_m"] >= criteria.lift_min_m, out
+    assert out["recovered"], out["failed"]
