@@ -44,7 +44,8 @@ import scipy.sparse as sp
 from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients, node_maps
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.planner.sparse_qp import MpcProblem, Qp
+from balance_mpc.systems.planner.sparse_qp import (MpcProblem, Qp,
+                                                  implied_midpoint_max_dt)
 from balance_mpc.systems.planner.schedule import Schedule, with_weight_shift
 from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S, MeasuredState,
                                                   first_liftoff_waits, stance_foot_of,
@@ -282,6 +283,7 @@ class CondensedQpBuilder:
         self.body, self.weights, self.mpc = body, weights, mpc
         self.kc, self.kt = cop_coefficients(body)
         # The swing maps' value at D = 1 s (their columns scale as _POWERS say).
+        self.midpoint_max_dt = implied_midpoint_max_dt(body, mpc)
         self._peak_map_1s = quintic.acceleration_map(quintic.PEAK_FRACTIONS, 1.0)
         self._energy_map_1s = quintic.acceleration_energy_map(1.0)
         self._grids: dict = {}
@@ -324,23 +326,26 @@ class CondensedQpBuilder:
             return self._sparse.build(state, schedule)
         if first_liftoff_waits(self.body, state, schedule):
             schedule = with_weight_shift(schedule)
-        key = self._pattern_key(state, schedule)
+        times = schedule.node_times_s
+        dt = np.diff(times)
+        short = dt <= self.midpoint_max_dt
+        key = self._pattern_key(state, schedule, short)
         pattern = self._patterns.get(key)
         if pattern is None:
-            pattern = _Pattern(self, state, schedule, *key[-2:])
+            pattern = _Pattern(self, state, schedule, short, *key[-2:])
             if len(self._patterns) >= self.MAX_PATTERNS:
                 del self._patterns[next(iter(self._patterns))]
             self._patterns[key] = pattern
-        times = schedule.node_times_s
-        dt = np.diff(times)
         return pattern.evaluate(self.grid_maps(times, dt), dt, state, schedule)
 
     @staticmethod
-    def _pattern_key(state: MeasuredState, schedule: Schedule) -> tuple:
+    def _pattern_key(state: MeasuredState, schedule: Schedule, short: np.ndarray
+                     ) -> tuple:
         """What fixes a schedule's row pattern: the grid's size, the steps' feet, links
         and kinds, where each step has landed (the interval from which `supports`
-        counts it), the swings, the touch-down nodes, the direction, and the order
-        of the measured feet (which `supports` and the support changes compare)."""
+        counts it), the swings, the touch-down nodes, the direction, the intervals
+        `short` enough for their midpoint rows to be implied, and the order of the
+        measured feet (which `supports` and the support changes compare)."""
         steps = schedule.steps
         landed = ()
         if steps:
@@ -354,7 +359,7 @@ class CondensedQpBuilder:
                 tuple(schedule.touchdown_node), support_direction(schedule, state),
                 tuple((s.foot, s.in_progress, s.previous_step,
                        s.fixed_landing_m is not None, _landing_frozen(s)) for s in steps),
-                x_left <= x_right, x_left == x_right)
+                short.tobytes(), x_left <= x_right, x_left == x_right)
 
 
 def _landing_frozen(step) -> bool:
@@ -377,12 +382,15 @@ class _Pattern:
         builder: the builder (body, weights, mpc, swing maps).
         state: a state of the pattern (only its discrete features are read).
         schedule: a schedule of the pattern.
+        short: (n,) whether each interval is short enough for the node rows to imply
+            its midpoint rows (`implied_midpoint_max_dt`).
         left_behind: whether the measured LEFT ankle's x <= the RIGHT one's.
         feet_level: whether the two measured ankles have the same x.
     """
 
     def __init__(self, builder: CondensedQpBuilder, state: MeasuredState,
-                 schedule: Schedule, left_behind: bool, feet_level: bool):
+                 schedule: Schedule, short: np.ndarray, left_behind: bool,
+                 feet_level: bool):
         b, w, mpc = builder.body, builder.weights, builder.mpc
         steps = schedule.steps
         n, M = schedule.n, len(steps)
@@ -490,15 +498,17 @@ class _Pattern:
 
         # (17) the CoP at the intervals' ends and midpoints, in the interval's support
         # (the midpoints bound the cubic's sag between nodes) ...
+        # (not where the end rows imply them: `implied_midpoint_max_dt`) ...
+        transfer = np.zeros(n, bool)
+        transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
+                                                   | ~same_x(cref[1:, 0], cref[:-1, 0]))
         cop_rows("cop", ii, nodes, end)
-        cop_rows("cop_mid", ii, ii, (rear_col, rear_ref, front_col, front_ref),
+        mid = ii[~(short & ~transfer & (ii > 0))]
+        cop_rows("cop_mid", mid, mid, (rear_col, rear_ref, front_col, front_ref),
                  kind="Zm")
         # ... and at their starts where the support changes (see MpcProblem.build):
         # not at the plan's start (the measured CoP), not at a foot-to-foot transfer,
         # not where the edge is the previous interval's at its end.
-        transfer = np.zeros(n, bool)
-        transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
-                                                   | ~same_x(cref[1:, 0], cref[:-1, 0]))
         starts = []
         for edge, ref, e_edge, e_ref in ((rear_col, rear_ref, end_rear_col, end_rear_ref),
                                          (front_col, front_ref, end_front_col,

@@ -404,3 +404,81 @@ def test_a_long_horizon_plans_a_push():
         assert plan.steps and plan.steps[0].position_m > 0.05
         t += core.mpc.period_s
         com = plan.com_at(t)
+
+
+# The cases of tests/diagrams/test_cop_in_support.py: (push in body weights, + forwards,
+# 0: none; initial CoM velocity m/s).
+_COP_CASES = [(0.0, -0.4), (0.0, -0.5), (-1.0, 0.0), (1.5, 0.0), (2.0, 0.0), (-2.0, 0.0),
+              (2.5, 0.0), (-2.5, 0.0)]
+
+
+def _planned_cop(builder, qp, x, i, tau):
+    """The CoP (8) of solution `x` of `qp` at times `tau` (s) into interval i (m)."""
+    g = builder.grid_maps(qp.schedule.node_times_s)
+    jc, jt = qp.jerks(x)
+    c = [g.S[k][i] @ qp.state.com + g.U[k][i] @ jc for k in range(3)]
+    th2 = g.S[2][i] @ qp.state.trunk + g.U[2][i] @ jt
+    com = c[0] + tau * c[1] + tau ** 2 / 2 * c[2] + tau ** 3 / 6 * jc[i]
+    return com - builder.kc * (c[2] + tau * jc[i]) - builder.kt * (th2 + tau * jt[i])
+
+
+def test_short_intervals_keep_the_cop_in_the_support_without_midpoint_rows(monkeypatch):
+    """On every QP daqp solves in the closed-loop runs of tests/diagrams/
+    test_cop_in_support.py, on every interval that gets no midpoint rows (after the
+    first, at most `implied_midpoint_max_dt` long: the one before a touch-down): the
+    planned CoP at both its nodes is in its support (the proof's premise, to daqp's
+    1e-6), and sampled every 0.1 ms (denser than the cases' 1 ms) it stays within
+    `MIDPOINT_SAG_M` (0.1 mm) of the support, as `implied_midpoint_max_dt` proves;
+    such intervals occur (on at least 20 QPs), and they have no midpoint rows."""
+    from balance_mpc.diagrams.reduced_model import simulate_reduced
+    from balance_mpc.diagrams.scenario import Scenario
+    from balance_mpc.models.parameters import PushParameters
+    from balance_mpc.systems.planner import qp_solver
+    from balance_mpc.systems.planner.sparse_qp import MIDPOINT_SAG_M
+    solved = []
+    solve = qp_solver.DenseQpSolver.solve
+
+    def recording(self, qp, key, **kwargs):
+        sol = solve(self, qp, key, **kwargs)
+        if sol.success and sol.solver == "daqp":
+            solved.append((qp, sol.x))
+        return sol
+
+    monkeypatch.setattr(qp_solver.DenseQpSolver, "solve", recording)
+    for push_bw, v in _COP_CASES:
+        push = PushParameters(magnitude_body_weights=abs(push_bw) if push_bw else 1.0,
+                              direction_W=[1.0 if push_bw >= 0 else -1.0, 0.0, 0.0],
+                              start_time_s=0.1 if push_bw else 10.0)
+        assert simulate_reduced(Scenario(push=push, initial_com_velocity_mps=v,
+                                         duration_s=2.0)).recovered
+    builder = CondensedQpBuilder(B, CostWeights(), MpcParameters())
+    max_dt = builder.midpoint_max_dt
+    assert 0.005 < max_dt < 0.05
+    with_short = 0
+    worst = -np.inf
+    for qp, x in solved:
+        dt = np.diff(qp.schedule.node_times_s)
+        short = np.flatnonzero(dt <= max_dt)
+        short = short[short > 0]
+        if not short.size:
+            continue
+        with_short += 1
+        rear, front = qp.support_bounds(x)
+        for i in short:
+            ends = _planned_cop(builder, qp, x, i, np.array([0.0, dt[i]]))
+            assert np.all(ends >= rear[i] - 1e-6) and np.all(ends <= front[i] + 1e-6)
+            z = _planned_cop(builder, qp, x, i, np.linspace(0.0, dt[i],
+                                                            int(dt[i] / 1e-4) + 2))
+            worst = max(worst, float(np.max(np.maximum(rear[i] - z, z - front[i]))))
+    assert with_short >= 20
+    assert worst <= MIDPOINT_SAG_M, worst
+    # Those QPs' midpoint rows are fewer than with a midpoint row on every interval.
+    every = CondensedQpBuilder(B, CostWeights(), MpcParameters())
+    every.midpoint_max_dt = 0.0
+    qp = next(qp for qp, _ in solved if np.any(np.diff(qp.schedule.node_times_s)[1:]
+                                                 <= max_dt))
+
+    def midpoint_rows(q):
+        return sum(e - a for name, a, e in q.row_names if name.startswith("cop_mid"))
+
+    assert midpoint_rows(qp) < midpoint_rows(every.build(qp.state, qp.schedule))

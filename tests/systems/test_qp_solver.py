@@ -10,6 +10,7 @@ from balance_mpc.systems.planner.core import BalanceMpcCore, GaitState
 from balance_mpc.systems.planner.sparse_qp import MeasuredState
 from balance_mpc.systems.plan import RIGHT
 from balance_mpc.systems.planner import qp_solver
+from balance_mpc.systems.planner.condensed_qp import EQUALITY
 from balance_mpc.systems.planner.qp_solver import (CERTIFIED_VIOLATION, DenseQpSolver,
                                                    infeasibility_certificate,
                                                    solve_clarabel)
@@ -51,9 +52,13 @@ def test_daqp_solutions_are_clarabels(solved):
     """Every QP of a cold and two warm duration searches: daqp's verdict is Clarabel's,
     and a daqp solution has Clarabel's optimal cost to 1e-7 (relative, with Clarabel
     at its default 1e-8 tolerances), meets every constraint to 1e-6 in physical units
-    and is at the landings of Clarabel at 1e-10 tolerances to 1e-6 m. (At its default
-    tolerances Clarabel's landings far in the horizon, where the cost is flat, stray
-    up to 1e-4 m.)"""
+    and is the QP's optimum to 1e-9 in every variable and its cost to 1e-12: the KKT
+    point of the active set read off Clarabel's answer at 1e-10 tolerances
+    (`kkt_point`), which is the unique optimum (H is positive definite). Clarabel's
+    own landings are not that reference: an interior point stays ~sqrt(its gap) off a
+    row that is active with a zero multiplier (the feet kept in order when the last
+    steps land together), and its landings there stray 1e-6 m at 1e-10 tolerances and
+    up to 1e-4 m at its default ones, where the cost is flat."""
     assert len(solved) >= 20
     daqp_solved = 0
     for qp, _, sol in solved:
@@ -64,11 +69,43 @@ def test_daqp_solutions_are_clarabels(solved):
             assert sol.cost == pytest.approx(ref.cost, rel=1e-7, abs=1e-9)
             assert qp.cost(sol.x) == pytest.approx(sol.cost, rel=1e-12)
             assert qp.max_violation(sol.x) <= 1e-6
-            feet = qp.layout.foot(np.arange(qp.layout.M))
-            np.testing.assert_allclose(sol.x[feet], tight_clarabel(qp).x[feet], atol=1e-6)
+            assert np.linalg.eigvalsh(qp.H)[0] > 0.0
+            exact = kkt_point(qp, tight_clarabel(qp).x)
+            np.testing.assert_allclose(sol.x, exact, rtol=0, atol=1e-9)
+            assert sol.cost == pytest.approx(qp.cost(exact), rel=1e-12)
         else:
             assert sol.success == ref.success
     assert daqp_solved >= 20
+
+
+def kkt_point(qp, x):
+    """The optimum of `qp` found from a near-optimal `x`: for the first of the slack
+    tolerances 1e-7 ... 1e-4 (physical units) whose rows, taken as equalities, give a
+    KKT point (the equality-constrained QP solved exactly; it meets every row to 1e-9
+    and each multiplier has its bound's sign, to 1e-9 of the largest), that point."""
+    import scipy.linalg
+    az = qp.A @ x
+    nx = qp.num_variables
+    for tol in (1e-7, 1e-6, 1e-5, 1e-4):
+        lo = np.isfinite(qp.l) & (az - qp.l < tol)
+        hi = np.isfinite(qp.u) & (qp.u - az < tol)
+        act = np.flatnonzero(lo | hi)
+        if act.size:
+            # The independent rows of the active set (QR with column pivoting).
+            _, R, piv = scipy.linalg.qr(qp.A[act].T, pivoting=True, mode="economic")
+            act = np.sort(act[piv[:int(np.sum(np.abs(np.diag(R)) > 1e-9 * abs(R[0, 0])))]])
+        Aa = qp.A[act]
+        K = np.block([[qp.H, Aa.T], [Aa, np.zeros((act.size, act.size))]])
+        rhs = np.concatenate([-qp.f, np.where(hi[act], qp.u[act], qp.l[act])])
+        sol = np.linalg.solve(K, rhs)
+        z, y = sol[:nx], sol[nx:]
+        scale = max(1.0, float(np.abs(y).max(initial=0.0)))
+        upper_only = hi[act] & ~lo[act] & (qp.sense[act] != EQUALITY)
+        lower_only = lo[act] & ~hi[act] & (qp.sense[act] != EQUALITY)
+        if qp.max_violation(z) <= 1e-9 and np.all(y[upper_only] >= -1e-9 * scale) \
+                and np.all(y[lower_only] <= 1e-9 * scale):
+            return z
+    raise AssertionError("no slack tolerance gives a KKT point")
 
 
 def tight_clarabel(qp):
