@@ -24,7 +24,10 @@ A QP is then its pattern filled with the numbers in a fixed count of array opera
 (`_Pattern.evaluate`: one gather of the grid's rows, one product for the constants,
 R'R). Where a node's CoP has the same sole for its rear and front edge, the two bounds
 (17) are one two-sided row; so is the reach of two measured soles; a swing-foot bound
-(16) that reads 0 whatever the landings is not built.
+(16) that reads 0 whatever the landings is not built; nor is the midpoint row (17) of
+a short interval, which its node rows imply to `MIDPOINT_SAG_M`
+(`implied_midpoint_max_dt`; the sparse form keeps every midpoint row, so that its
+rows do not change with the durations within a grid's cell).
 
 The condensed QP's rows are dense over all 2 n jerks: its build and its dense solve
 grow as n^2 to n^3. A schedule of more than `SPARSE_ABOVE_INTERVALS` intervals is
@@ -44,8 +47,7 @@ import scipy.sparse as sp
 from balance_mpc.models import quintic
 from balance_mpc.models.lip_flywheel import cop_coefficients, node_maps
 from balance_mpc.models.parameters import BodyParameters, CostWeights, MpcParameters
-from balance_mpc.systems.planner.sparse_qp import (MpcProblem, Qp,
-                                                  implied_midpoint_max_dt)
+from balance_mpc.systems.planner.sparse_qp import MpcProblem, Qp
 from balance_mpc.systems.planner.schedule import Schedule, with_weight_shift
 from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S, MeasuredState,
                                                   first_liftoff_waits, stance_foot_of,
@@ -56,6 +58,53 @@ FOOT_REGULARISATION = 1e-4
 
 EQUALITY = 5
 """daqp's sense of an equality row."""
+
+
+MIDPOINT_SAG_M = 1e-4
+"""The farthest (m) the CoP may lie outside its support on an interval whose midpoint
+rows (17) are left out as implied by its end rows (`implied_midpoint_max_dt`)."""
+
+
+def implied_midpoint_max_dt(body: BodyParameters, mpc: MpcParameters) -> float:
+    """The longest interval (s) whose midpoint CoP rows (17) its node rows imply, to
+    `MIDPOINT_SAG_M`; 0 without the trunk's rows (14) (`mpc.hip_strategy` False).
+
+    An interval i of length dt_i <= this, with the CoP at both its nodes bounded in
+    its support (not the plan's first interval, whose start is the measured CoP, nor
+    one starting with a foot-to-foot transfer; its end always is), gets no midpoint
+    rows: dt_i^2 / 8 * a_max <= MIDPOINT_SAG_M, with a_max the bound on |c''| below.
+
+    Proof. Under the constant jerks of the interval the CoP (8), z = c - kc c'' - kt
+    theta'', is a cubic with z'' = c'' (c = theta = 0), and c'' is linear in
+    time, so |z''| <= a = max(|c''_i|, |c''_{i+1}|) on the whole interval. The
+    interpolation error of the chord through z_i, z_{i+1} is z(t) - chord(t) =
+    -t (dt_i - t) / 2 z''(xi) for some xi in the interval, at most dt_i^2 / 8 * a in
+    size. Both ends lie in the support, an interval [rear, front] of x, so the chord
+    does too, and z(t) lies within dt_i^2 / 8 * a of it. At each node the rows bound
+    a: c'' = (c - z - kt theta'') / kc, where z lies between the rear sole's heel and
+    the front sole's toe (17), feet of the support whose ankles c is within l_max of
+    (15) (grounded feet at the intervals' ends, a landing foot at its touch-down), so
+    |c - z| <= l_max + max(|heel|, toe) (the soles' offsets from the ankle), and
+    |theta''| <= tau_max / j (14); hence a <= a_max = (l_max + max(|heel|, toe) + kt tau_max / j)
+    / kc, about 9.3 m/s^2 for Table I's body: intervals up to about 9.3 ms qualify.
+
+    Such a midpoint row adds at most dt_i^2 / 8 * |c''| (micrometres) to its end
+    rows: a solver that meets rows to a tolerance of that size would not enforce it.
+
+    Args:
+        body: the body (its reach, soles, hip torque and trunk inertia).
+        mpc: the horizon's options (`hip_strategy`).
+
+    Returns:
+        The interval length (s).
+    """
+    if not mpc.hip_strategy:
+        return 0.0
+    kc, kt = cop_coefficients(body)
+    a_max = (body.leg_reach_max_m
+             + max(abs(body.heel_from_ankle_m), abs(body.toe_from_ankle_m))
+             + kt * body.hip_torque_max_Nm / body.trunk_inertia_kgm2) / kc
+    return float(np.sqrt(8.0 * MIDPOINT_SAG_M / a_max))
 
 
 class CondensedLayout:

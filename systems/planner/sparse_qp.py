@@ -29,12 +29,10 @@ Constraints, at every node of the horizon:
          touch-down), (16) |f''| <= the bound, at PEAK_FRACTIONS of every swing,
     (17) the CoP inside the support: the stance foot's sole in single support, the
          hull of both soles in double support; also at every interval's midpoint, in
-         its support, which bounds the cubic's sag between nodes (but on the short
-         intervals where the nodes' rows imply it, `implied_midpoint_max_dt`). Each
-         node's CoP lies in the supports of both intervals it joins (their
-         intersection: the stance sole where a foot lifts off or lands), except at a
-         foot-to-foot transfer, where a swing lands as the next lifts off and the two
-         soles have nothing in common.
+         its support, which bounds the cubic's sag between nodes. Each node's CoP lies in the supports
+         of both intervals it joins (their intersection: the stance sole where a foot
+         lifts off or lands), except at a foot-to-foot transfer, where a swing lands
+         as the next lifts off and the two soles have nothing in common.
 
 The CoP is continuous (c'' is: the jerk is piecewise constant), and the measured state
 fixes it at the plan's start. A step from double support whose foot still carries it
@@ -60,53 +58,6 @@ from balance_mpc.systems.planner.supports import (LANDING_FREEZE_S,  # noqa: F40
                                                   UNLOADED_TOLERANCE_M, MeasuredState,
                                                   first_liftoff_waits, stance_foot_of,
                                                   supports)
-
-MIDPOINT_SAG_M = 1e-4
-"""The farthest (m) the CoP may lie outside its support on an interval whose midpoint
-rows (17) are left out as implied by its end rows (`implied_midpoint_max_dt`)."""
-
-
-def implied_midpoint_max_dt(body: BodyParameters, mpc: MpcParameters) -> float:
-    """The longest interval (s) whose midpoint CoP rows (17) its node rows imply, to
-    `MIDPOINT_SAG_M`; 0 without the trunk's rows (14) (`mpc.hip_strategy` False).
-
-    An interval i of length dt_i <= this, with the CoP at both its nodes bounded in
-    its support (not the plan's first interval, whose start is the measured CoP, nor
-    one starting with a foot-to-foot transfer; its end always is), gets no midpoint
-    rows: dt_i^2 / 8 * a_max <= MIDPOINT_SAG_M, with a_max the bound on |c''| below.
-
-    Proof. Under the constant jerks of the interval the CoP (8), z = c - kc c'' - kt
-    theta'', is a cubic with z'' = c'' (c = theta = 0), and c'' is linear in
-    time, so |z''| <= a = max(|c''_i|, |c''_{i+1}|) on the whole interval. The
-    interpolation error of the chord through z_i, z_{i+1} is z(t) - chord(t) =
-    -t (dt_i - t) / 2 z''(xi) for some xi in the interval, at most dt_i^2 / 8 * a in
-    size. Both ends lie in the support, an interval [rear, front] of x, so the chord
-    does too, and z(t) lies within dt_i^2 / 8 * a of it. At each node the rows bound
-    a: c'' = (c - z - kt theta'') / kc, where z lies between the rear sole's heel and
-    the front sole's toe (17), feet of the support whose ankles c is within l_max of
-    (15) (grounded feet at the intervals' ends, a landing foot at its touch-down), so
-    |c - z| <= l_max + max(|heel|, toe) (the soles' offsets from the ankle), and
-    |theta''| <= tau_max / j (14); hence a <= a_max = (l_max + max(|heel|, toe) + kt tau_max / j)
-    / kc, about 9.3 m/s^2 for Table I's body: intervals up to about 9.3 ms qualify.
-
-    Such a midpoint row adds at most dt_i^2 / 8 * |c''| (micrometres) to its end
-    rows: a solver that meets rows to a tolerance of that size would not enforce it.
-
-    Args:
-        body: the body (its reach, soles, hip torque and trunk inertia).
-        mpc: the horizon's options (`hip_strategy`).
-
-    Returns:
-        The interval length (s).
-    """
-    if not mpc.hip_strategy:
-        return 0.0
-    kc, kt = cop_coefficients(body)
-    a_max = (body.leg_reach_max_m
-             + max(abs(body.heel_from_ankle_m), abs(body.toe_from_ankle_m))
-             + kt * body.hip_torque_max_Nm / body.trunk_inertia_kgm2) / kc
-    return float(np.sqrt(8.0 * MIDPOINT_SAG_M / a_max))
-
 
 _FOOT_REGULARISATION = 1e-4  # residual weight on step lengths: makes F-bar unique (m^-1)
 _PADDING_REGULARISATION = 1e-3  # residual weight on padding variables (in no constraint)
@@ -333,7 +284,6 @@ class MpcProblem:
         self.body = body
         self.weights = weights
         self.mpc = mpc
-        self.midpoint_max_dt = implied_midpoint_max_dt(body, mpc)
         # The largest schedule: steps that fit in the horizon at the shortest duration
         # (plus the one in progress and one crossing the end), each adding a node at
         # its touch-down and one at its lift-off.
@@ -732,8 +682,6 @@ class MpcProblem:
                      np.where(free, -np.inf, lo), np.where(free, np.inf, hi))
         # The CoP is a cubic on each interval with z'' = c'': its midpoint is
         # (z_i + z_{i+1}) / 2 - dt_i^2 / 16 (c''_i + c''_{i+1}), over node states only.
-        # Not on intervals whose end rows imply it (`implied_midpoint_max_dt`).
-        implied = ~transfer & (ii > 0) & (dt <= self.midpoint_max_dt)
         q = dt ** 2 / 16.0
         m_cols = np.concatenate([L.state(np.repeat(ii, 3), np.tile([0, 2, 5], n)),
                                  L.state(np.repeat(ii + 1, 3), np.tile([0, 2, 5], n))])
@@ -747,8 +695,7 @@ class MpcProblem:
             has = edge >= 0
             rows.add(name, n, np.concatenate([m_rows, ii[has]]),
                      np.concatenate([m_cols, edge[has]]),
-                     np.concatenate([m_vals, -np.ones(int(has.sum()))]),
-                     np.where(implied, -np.inf, lo), np.where(implied, np.inf, hi))
+                     np.concatenate([m_vals, -np.ones(int(has.sum()))]), lo, hi)
         after_step = ~single & ((cols[:, 0] >= 0) | (cols[:, 1] >= 0))
         if np.any(after_step):
             i = int(np.flatnonzero(after_step)[-1])

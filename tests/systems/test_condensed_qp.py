@@ -434,7 +434,7 @@ def test_short_intervals_keep_the_cop_in_the_support_without_midpoint_rows(monke
     from balance_mpc.diagrams.scenario import Scenario
     from balance_mpc.models.parameters import PushParameters
     from balance_mpc.systems.planner import qp_solver
-    from balance_mpc.systems.planner.sparse_qp import MIDPOINT_SAG_M
+    from balance_mpc.systems.planner.condensed_qp import MIDPOINT_SAG_M
     solved = []
     solve = qp_solver.DenseQpSolver.solve
 
