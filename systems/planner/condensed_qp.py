@@ -251,8 +251,8 @@ class CondensedQp:
     def max_violation(self, z: np.ndarray) -> float:
         """The largest violation of l <= A z <= u at z (physical units)."""
         az = self.A @ z
-        return float(max(0.0, np.max(self.l - az, initial=0.0),
-                         np.max(az - self.u, initial=0.0)))
+        return float(max(0.0, (self.l - az).max(initial=0.0),
+                         (az - self.u).max(initial=0.0)))
 
     def jerks(self, z: np.ndarray):
         """(CoM jerks, trunk jerks) (n,) each (m/s^3, rad/s^3)."""
@@ -334,6 +334,11 @@ class CondensedQpBuilder:
         # The swing maps' value at D = 1 s (their columns scale as _POWERS say).
         self.midpoint_max_dt = implied_midpoint_max_dt(body, mpc)
         self._peak_map_1s = quintic.acceleration_map(quintic.PEAK_FRACTIONS, 1.0)
+        # Which peak points' x'' reads the landings [p0, pf], and the swing's start
+        # [v0, a0] (the others read 0 for a swing from rest: `_Pattern`'s (16)).
+        tol = 1e-9 * np.max(np.abs(self._peak_map_1s))
+        self._peak_reads_landings = np.abs(self._peak_map_1s[:, [0, 3]]).max(1) > tol
+        self._peak_reads_start = np.abs(self._peak_map_1s[:, 1:3]).max(1) > tol
         self._energy_map_1s = quintic.acceleration_energy_map(1.0)
         self._grids: dict = {}
         self._patterns: dict = {}
@@ -422,8 +427,9 @@ class _Pattern:
     Rows are stacked residuals (first `mr`) then constraints. Row i's node quantity is
     `GridMaps.W[src[i]]`, its weight wt_i = wcoef_i s[widx_i], its landing terms
     fcoef s[fsidx] at the flat positions `flin` of the stacked matrix, and its
-    constant terms `Lc @ p` (residuals: r_i = wt_i (quantity's free part + Lc_i p);
-    constraints: lo = Llo p, hi = Lhi p, infinite where `lo_inf`, `hi_inf` say), where
+    constant terms c, the sums of c_coef p[c_pidx] into the entries c_row (residual i:
+    r_i = wt_i (quantity's free part + c_i); constraint k of mc: lo = c[mr + k], hi =
+    c[mr + mc + k], infinite where `lo_inf`, `hi_inf` say), where
     s = [sqrt(dt / T) (n), 1, D_s^_POWERS per swing s] and p is the parameter vector
     of `_P_ONE`... (the state's feet and landings, the swings' free terms).
 
@@ -483,7 +489,6 @@ class _Pattern:
         p_fixed = _P_FROZEN + len(frozen)
         p_energy = p_fixed + len(fixed)
         p_peak = p_energy + S * Em.shape[0]
-        n_p = p_peak + S * Pm.shape[0]
         s_one, s_pow = n, n + 1
         self.energy_T, self.peak_T = ge[:, :3].T.copy(), Pm[:, :3].T.copy()
 
@@ -633,10 +638,9 @@ class _Pattern:
         # touch-down) reads |0| <= amax, never binding: it is not built.
         if S:
             mp, amax = Pm.shape[0], b.swing_acceleration_max_mps2
-            tol = 1e-9 * np.max(np.abs(Pm))
             moving = np.array([steps[j].in_progress for j in swing])
-            keep = (np.abs(Pm[:, [0, 3]]).max(1) > tol)[None, :] | (
-                moving[:, None] & (np.abs(Pm[:, 1:3]).max(1) > tol)[None, :])
+            keep = builder._peak_reads_landings[None, :] | (
+                moving[:, None] & builder._peak_reads_start[None, :])
             ss, mm = np.nonzero(keep)
             cc = (-1.0, p_peak + ss * mp + mm)
             k = con.add("swing_acceleration", "zero", np.zeros(ss.size, int), 1.0, s_one,
@@ -645,15 +649,23 @@ class _Pattern:
                             ss, mm)
 
         self.mr = res.count
-        res_a, con_a = res.arrays(n, n_p), con.arrays(n, n_p)
+        res_a, con_a = res.arrays(n), con.arrays(n)
         self.src, self.wcoef, self.widx = (np.concatenate([a, c]) for a, c in
                                            zip(res_a[:3], con_a[:3]))
         rf, cf = res_a[-1], con_a[-1]
         self.flin = np.concatenate([rf[0], cf[0] + self.mr]) * L.nx \
             + np.concatenate([rf[1], cf[1]])
         self.fcoef, self.fsidx = np.concatenate([rf[2], cf[2]]), np.concatenate([rf[3], cf[3]])
-        self.L = np.concatenate([res_a[3], con_a[3], con_a[4]])
-        self.lo_inf, self.hi_inf, self.sense = con_a[5], con_a[6], con_a[7]
+        # The constant terms coef * p[pidx] of the residuals' rows 0..mr-1, then the
+        # constraints' lower bounds (mr + k) and upper bounds (mr + mc + k).
+        mc = con.count
+        rt, ct = res_a[3], con_a[3]
+        rrow = rt[0][rt[0] < self.mr]   # residuals have lower-bound terms only
+        self.c_row = np.concatenate([rrow, ct[0] + self.mr])
+        self.c_pidx = np.concatenate([rt[1], ct[1]])
+        self.c_coef = np.concatenate([rt[2], ct[2]])
+        self.n_c = self.mr + 2 * mc
+        self.lo_inf, self.hi_inf, self.sense = con_a[4], con_a[5], con_a[6]
         self.row_names = con.names
         self.rear_col = np.where(rear_col >= 0, rear_col, L.nx)
         self.front_col = np.where(front_col >= 0, front_col, L.nx)
@@ -684,12 +696,13 @@ class _Pattern:
                              for f in self.frozen_feet],
                             [steps[j].fixed_landing_m for j in self.fixed], *tail])
         wt = self.wcoef * s[self.widx]
-        G = g.W[self.src]
-        rows = np.zeros((wt.size, L.nx))
-        rows[:, :nj] = G[:, :nj] * wt[:, None]
+        G = g.W.take(self.src, 0)
+        rows = np.empty((wt.size, L.nx))
+        np.multiply(G[:, :nj], wt[:, None], out=rows[:, :nj])
+        rows[:, nj:] = 0.0
         free = (G[:, nj:] @ np.concatenate([state.com, state.trunk])) * wt
         np.put(rows, self.flin, self.fcoef * s[self.fsidx])
-        c = self.L @ p
+        c = np.bincount(self.c_row, self.c_coef * p[self.c_pidx], self.n_c)
         m = wt.size
         R, r = rows[:mr], free[:mr] + wt[:mr] * c[:mr]
         return CondensedQp(
@@ -720,15 +733,11 @@ class _Pattern:
 def _expand(values, sizes, dtype=float) -> np.ndarray:
     """The concatenation of `values`, each a number repeated to its size in `sizes` or
     an array of that size."""
-    arrays = [isinstance(v, np.ndarray) for v in values]
-    out = np.repeat(np.array([0 if a else v for v, a in zip(values, arrays)], dtype),
-                    sizes)
-    if any(arrays):
-        start = 0
-        for v, a, size in zip(values, arrays, sizes):
-            if a:
-                out[start:start + size] = v
-            start += size
+    out = np.empty(int(np.sum(sizes)), dtype)
+    start = 0
+    for v, size in zip(values, sizes):
+        out[start:start + size] = v
+        start += size
     return out
 
 
@@ -765,36 +774,36 @@ class _Rows:
         for out, v in zip(self.f, (rows, rows.size, cols, coef, sidx)):
             out.append(v)
 
-    def arrays(self, n: int, n_p: int):
-        """(src, wcoef, widx, Llo, Lhi, lo_inf, hi_inf, sense, (feet rows, columns,
-        coefficients, scale indices)) of the rows on a grid of n intervals."""
+    def arrays(self, n: int):
+        """(src, wcoef, widx, (term rows, p indices, coefficients), lo_inf, hi_inf,
+        sense, (feet rows, columns, coefficients, scale indices)) of the rows on a grid
+        of n intervals; a constant term's row is k for a lower bound (or a residual) of
+        row k, count + k for an upper bound."""
         m = self.count
         kinds, nodes, wcoefs, widxs, los, his, eqs, starts = zip(*self.blocks)
         sizes = [v.size for v in nodes]
         src = np.concatenate(nodes) + np.repeat(np.asarray(kinds) * (n + 1), sizes)
         wcoef = _expand(wcoefs, sizes)
         widx = _expand(widxs, sizes, int)
-        inf = np.zeros((2, m))
-        sense = np.zeros(m, dtype=np.int32)
-        terms: tuple = ([], [], [], [], [])   # bound (0 lo, 1 hi), start, size, coef, pidx
-        for which, bounds in ((0, los), (1, his)):
+        lo_inf = np.repeat([-np.inf if v is None else 0.0 for v in los], sizes)
+        hi_inf = np.repeat([np.inf if v is None else 0.0 for v in his], sizes)
+        sense = np.repeat(np.array([EQUALITY if eq else 0 for eq in eqs], np.int32), sizes)
+        # The bounds' constant terms coef * p[pidx], summed per (bound, row, pidx).
+        which, size_, coefs, pidxs = [], [], [], []
+        for w_, bounds in ((0, los), (1, his)):
             for k, size, bound in zip(starts, sizes, bounds):
-                if bound is None:
-                    inf[which, k:k + size] = np.inf if which else -np.inf
-                    continue
-                for coef, pidx in bound:
-                    for out, v in zip(terms, (which, k, size, coef, pidx)):
-                        out.append(v)
-        for k, size, eq in zip(starts, sizes, eqs):
-            if eq:
-                sense[k:k + size] = EQUALITY
-        Lb = np.zeros((2, m, n_p))
-        if terms[0]:
-            np.add.at(Lb, (np.repeat(terms[0], terms[2]), _ranges(terms[1], terms[2]),
-                           _expand(terms[4], terms[2], int)),
-                      _expand(terms[3], terms[2]))
+                for coef, pidx in bound or ():
+                    which.append(w_ * m + k)
+                    size_.append(size)
+                    coefs.append(coef)
+                    pidxs.append(pidx)
+        if which:
+            terms = (_ranges(which, size_), _expand(pidxs, size_, int),
+                     _expand(coefs, size_))
+        else:
+            terms = (np.zeros(0, int), np.zeros(0, int), np.zeros(0))
         rows, fsizes, cols, coef, sidx = self.f
         feet = (np.concatenate(rows), _expand(cols, fsizes, int),
                 _expand(coef, fsizes), _expand(sidx, fsizes, int)) if rows else \
             (np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0, int))
-        return src, wcoef, widx, Lb[0], Lb[1], inf[0], inf[1], sense, feet
+        return src, wcoef, widx, terms, lo_inf, hi_inf, sense, feet
