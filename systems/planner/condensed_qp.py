@@ -24,10 +24,9 @@ A QP is then its pattern filled with the numbers in a fixed count of array opera
 (`_Pattern.evaluate`: one gather of the grid's rows, one product for the constants,
 R'R). Where a node's CoP has the same sole for its rear and front edge, the two bounds
 (17) are one two-sided row; so is the reach of two measured soles; a swing-foot bound
-(16) that reads 0 whatever the landings is not built; nor is the midpoint row (17) of
-a short interval, which its node rows imply to `MIDPOINT_SAG_M`
-(`implied_midpoint_max_dt`; the sparse form keeps every midpoint row, so that its
-rows do not change with the durations within a grid's cell).
+(16) that reads 0 whatever the landings is not built. A midpoint row (17) of a short
+interval is scaled (`midpoint_row_scale`): the same constraint, in units in which the
+solver's tolerance does not swallow it.
 
 The condensed QP's rows are dense over all 2 n jerks: its build and its dense solve
 grow as n^2 to n^3. A schedule of more than `SPARSE_ABOVE_INTERVALS` intervals is
@@ -60,51 +59,31 @@ EQUALITY = 5
 """daqp's sense of an equality row."""
 
 
-MIDPOINT_SAG_M = 1e-4
-"""The farthest (m) the CoP may lie outside its support on an interval whose midpoint
-rows (17) are left out as implied by its end rows (`implied_midpoint_max_dt`)."""
+MIDPOINT_ROW_SCALE_MAX = 1e3
+"""The largest factor `midpoint_row_scale` scales a midpoint row by."""
 
 
-def implied_midpoint_max_dt(body: BodyParameters, mpc: MpcParameters) -> float:
-    """The longest interval (s) whose midpoint CoP rows (17) its node rows imply, to
-    `MIDPOINT_SAG_M`; 0 without the trunk's rows (14) (`mpc.hip_strategy` False).
+def midpoint_row_scale(dt: np.ndarray, period_s: float) -> np.ndarray:
+    """The factor min((T / dt_i)^2, `MIDPOINT_ROW_SCALE_MAX`) (>= 1 for dt_i <= T) by
+    which the midpoint CoP row (17) of interval i (dt_i, s) is multiplied, its bounds
+    with it: the same constraint, in units of T^2 / dt_i^2 m.
 
-    An interval i of length dt_i <= this, with the CoP at both its nodes bounded in
-    its support (not the plan's first interval, whose start is the measured CoP, nor
-    one starting with a foot-to-foot transfer; its end always is), gets no midpoint
-    rows: dt_i^2 / 8 * a_max <= MIDPOINT_SAG_M, with a_max the bound on |c''| below.
-
-    Proof. Under the constant jerks of the interval the CoP (8), z = c - kc c'' - kt
-    theta'', is a cubic with z'' = c'' (c = theta = 0), and c'' is linear in
-    time, so |z''| <= a = max(|c''_i|, |c''_{i+1}|) on the whole interval. The
-    interpolation error of the chord through z_i, z_{i+1} is z(t) - chord(t) =
-    -t (dt_i - t) / 2 z''(xi) for some xi in the interval, at most dt_i^2 / 8 * a in
-    size. Both ends lie in the support, an interval [rear, front] of x, so the chord
-    does too, and z(t) lies within dt_i^2 / 8 * a of it. At each node the rows bound
-    a: c'' = (c - z - kt theta'') / kc, where z lies between the rear sole's heel and
-    the front sole's toe (17), feet of the support whose ankles c is within l_max of
-    (15) (grounded feet at the intervals' ends, a landing foot at its touch-down), so
-    |c - z| <= l_max + max(|heel|, toe) (the soles' offsets from the ankle), and
-    |theta''| <= tau_max / j (14); hence a <= a_max = (l_max + max(|heel|, toe) + kt tau_max / j)
-    / kc, about 9.3 m/s^2 for Table I's body: intervals up to about 9.3 ms qualify.
-
-    Such a midpoint row adds at most dt_i^2 / 8 * |c''| (micrometres) to its end
-    rows: a solver that meets rows to a tolerance of that size would not enforce it.
+    The CoP (8) is a cubic on the interval with z'' = c'', so its midpoint is the mean
+    of its ends less dt_i^2 / 8 times c'' at the midpoint: where the node rows (17) hold
+    the ends in the support, the midpoint row adds dt_i^2 / 8 |c''|, micrometres on the
+    short interval before a touch-down (3-6 ms). daqp meets a row to its primal
+    tolerance (1e-6 in the row's units), so in metres it left such a row violated by
+    up to that and returned a cost below the optimum (by up to 8e-7 relative on the
+    Fig 5 push's searches); scaled, the row's margin is that of a full period.
 
     Args:
-        body: the body (its reach, soles, hip torque and trunk inertia).
-        mpc: the horizon's options (`hip_strategy`).
+        dt: (k,) the intervals' lengths (s), > 0.
+        period_s: the grid's period T (s).
 
     Returns:
-        The interval length (s).
+        (k,) the factors.
     """
-    if not mpc.hip_strategy:
-        return 0.0
-    kc, kt = cop_coefficients(body)
-    a_max = (body.leg_reach_max_m
-             + max(abs(body.heel_from_ankle_m), abs(body.toe_from_ankle_m))
-             + kt * body.hip_torque_max_Nm / body.trunk_inertia_kgm2) / kc
-    return float(np.sqrt(8.0 * MIDPOINT_SAG_M / a_max))
+    return np.minimum((period_s / dt) ** 2, MIDPOINT_ROW_SCALE_MAX)
 
 
 class CondensedLayout:
@@ -198,7 +177,8 @@ class CondensedQp:
 
     Attributes:
         H, f, const: the cost; 1/2 z'Hz + f'z + const equals (21) = |R z + r|^2.
-        A, l, u, sense: the constraints, dense, every row with a finite bound.
+        A, l, u, sense: the constraints, dense, every row with a finite bound (the
+            midpoint CoP rows scaled by `midpoint_row_scale`).
         R, r: the cost's residual form.
         schedule: the schedule it was built for (with a weight shift if it has one).
         state: the measured state.
@@ -249,7 +229,8 @@ class CondensedQp:
         return float(res @ res)
 
     def max_violation(self, z: np.ndarray) -> float:
-        """The largest violation of l <= A z <= u at z (physical units)."""
+        """The largest violation of l <= A z <= u at z (physical units; the midpoint
+        CoP rows' in their scaled units, at least their metres)."""
         az = self.A @ z
         return float(max(0.0, (self.l - az).max(initial=0.0),
                          (az - self.u).max(initial=0.0)))
@@ -332,7 +313,6 @@ class CondensedQpBuilder:
         self.body, self.weights, self.mpc = body, weights, mpc
         self.kc, self.kt = cop_coefficients(body)
         # The swing maps' value at D = 1 s (their columns scale as _POWERS say).
-        self.midpoint_max_dt = implied_midpoint_max_dt(body, mpc)
         self._peak_map_1s = quintic.acceleration_map(quintic.PEAK_FRACTIONS, 1.0)
         # Which peak points' x'' reads the landings [p0, pf], and the swing's start
         # [v0, a0] (the others read 0 for a swing from rest: `_Pattern`'s (16)).
@@ -380,26 +360,23 @@ class CondensedQpBuilder:
             return self._sparse.build(state, schedule)
         if first_liftoff_waits(self.body, state, schedule):
             schedule = with_weight_shift(schedule)
-        times = schedule.node_times_s
-        dt = np.diff(times)
-        short = dt <= self.midpoint_max_dt
-        key = self._pattern_key(state, schedule, short)
+        key = self._pattern_key(state, schedule)
         pattern = self._patterns.get(key)
         if pattern is None:
-            pattern = _Pattern(self, state, schedule, short, *key[-2:])
+            pattern = _Pattern(self, state, schedule, *key[-2:])
             if len(self._patterns) >= self.MAX_PATTERNS:
                 del self._patterns[next(iter(self._patterns))]
             self._patterns[key] = pattern
+        times = schedule.node_times_s
+        dt = np.diff(times)
         return pattern.evaluate(self.grid_maps(times, dt), dt, state, schedule)
 
     @staticmethod
-    def _pattern_key(state: MeasuredState, schedule: Schedule, short: np.ndarray
-                     ) -> tuple:
+    def _pattern_key(state: MeasuredState, schedule: Schedule) -> tuple:
         """What fixes a schedule's row pattern: the grid's size, the steps' feet, links
         and kinds, where each step has landed (the interval from which `supports`
-        counts it), the swings, the touch-down nodes, the direction, the intervals
-        `short` enough for their midpoint rows to be implied, and the order of the
-        measured feet (which `supports` and the support changes compare)."""
+        counts it), the swings, the touch-down nodes, the direction, and the order
+        of the measured feet (which `supports` and the support changes compare)."""
         steps = schedule.steps
         landed = ()
         if steps:
@@ -413,7 +390,7 @@ class CondensedQpBuilder:
                 tuple(schedule.touchdown_node), support_direction(schedule, state),
                 tuple((s.foot, s.in_progress, s.previous_step,
                        s.fixed_landing_m is not None, _landing_frozen(s)) for s in steps),
-                short.tobytes(), x_left <= x_right, x_left == x_right)
+                x_left <= x_right, x_left == x_right)
 
 
 def _landing_frozen(step) -> bool:
@@ -437,15 +414,12 @@ class _Pattern:
         builder: the builder (body, weights, mpc, swing maps).
         state: a state of the pattern (only its discrete features are read).
         schedule: a schedule of the pattern.
-        short: (n,) whether each interval is short enough for the node rows to imply
-            its midpoint rows (`implied_midpoint_max_dt`).
         left_behind: whether the measured LEFT ankle's x <= the RIGHT one's.
         feet_level: whether the two measured ankles have the same x.
     """
 
     def __init__(self, builder: CondensedQpBuilder, state: MeasuredState,
-                 schedule: Schedule, short: np.ndarray, left_behind: bool,
-                 feet_level: bool):
+                 schedule: Schedule, left_behind: bool, feet_level: bool):
         b, w, mpc = builder.body, builder.weights, builder.mpc
         steps = schedule.steps
         n, M = schedule.n, len(steps)
@@ -552,17 +526,21 @@ class _Pattern:
 
         # (17) the CoP at the intervals' ends and midpoints, in the interval's support
         # (the midpoints bound the cubic's sag between nodes) ...
-        # (not where the end rows imply them: `implied_midpoint_max_dt`) ...
-        transfer = np.zeros(n, bool)
-        transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
-                                                   | ~same_x(cref[1:, 0], cref[:-1, 0]))
         cop_rows("cop", ii, nodes, end)
-        mid = ii[~(short & ~transfer & (ii > 0))]
-        cop_rows("cop_mid", mid, mid, (rear_col, rear_ref, front_col, front_ref),
+        cop_rows("cop_mid", ii, ii, (rear_col, rear_ref, front_col, front_ref),
                  kind="Zm")
+        # Where the midpoint rows are and whose interval each is (`midpoint_row_scale`).
+        mids = [(start, node) for kind, node, *_, start in con.blocks
+                if kind == _KIND["Zm"]]
+        self.mid_rows = np.concatenate([start + np.arange(node.size)
+                                        for start, node in mids])
+        self.mid_interval = np.concatenate([node for _, node in mids])
         # ... and at their starts where the support changes (see MpcProblem.build):
         # not at the plan's start (the measured CoP), not at a foot-to-foot transfer,
         # not where the edge is the previous interval's at its end.
+        transfer = np.zeros(n, bool)
+        transfer[1:] = single[1:] & single[:-1] & ((cols[1:, 0] != cols[:-1, 0])
+                                                   | ~same_x(cref[1:, 0], cref[:-1, 0]))
         starts = []
         for edge, ref, e_edge, e_ref in ((rear_col, rear_ref, end_rear_col, end_rear_ref),
                                          (front_col, front_ref, end_front_col,
@@ -705,9 +683,14 @@ class _Pattern:
         c = np.bincount(self.c_row, self.c_coef * p[self.c_pidx], self.n_c)
         m = wt.size
         R, r = rows[:mr], free[:mr] + wt[:mr] * c[:mr]
+        A = rows[mr:]
+        lo, hi = c[mr:m] + self.lo_inf - free[mr:], c[m:] + self.hi_inf - free[mr:]
+        scale = midpoint_row_scale(dt[self.mid_interval], self.T)
+        A[self.mid_rows] *= scale[:, None]
+        lo[self.mid_rows] *= scale
+        hi[self.mid_rows] *= scale
         return CondensedQp(
-            H=2.0 * (R.T @ R), f=2.0 * (R.T @ r), const=float(r @ r), A=rows[mr:],
-            l=c[mr:m] + self.lo_inf - free[mr:], u=c[m:] + self.hi_inf - free[mr:],
+            H=2.0 * (R.T @ R), f=2.0 * (R.T @ r), const=float(r @ r), A=A, l=lo, u=hi,
             sense=self.sense.copy(), R=R, r=r, schedule=schedule, state=state, layout=L,
             row_names=self.row_names,
             support=(self.rear_col, p[self.rear_ref] + self.heel, self.front_col,
