@@ -24,7 +24,9 @@ A QP is then its pattern filled with the numbers in a fixed count of array opera
 (`_Pattern.evaluate`: one gather of the grid's rows, one product for the constants,
 R'R). Where a node's CoP has the same sole for its rear and front edge, the two bounds
 (17) are one two-sided row; so is the reach of two measured soles; a swing-foot bound
-(16) that reads 0 whatever the landings is not built.
+(16) that reads 0 whatever the landings is not built. A midpoint row (17) of a short
+interval is scaled (`midpoint_row_scale`): the same constraint, in units in which the
+solver's tolerance does not swallow it.
 
 The condensed QP's rows are dense over all 2 n jerks: its build and its dense solve
 grow as n^2 to n^3. A schedule of more than `SPARSE_ABOVE_INTERVALS` intervals is
@@ -55,6 +57,33 @@ FOOT_REGULARISATION = 1e-4
 
 EQUALITY = 5
 """daqp's sense of an equality row."""
+
+
+MIDPOINT_ROW_SCALE_MAX = 1e3
+"""The largest factor `midpoint_row_scale` scales a midpoint row by."""
+
+
+def midpoint_row_scale(dt: np.ndarray, period_s: float) -> np.ndarray:
+    """The factor min((T / dt_i)^2, `MIDPOINT_ROW_SCALE_MAX`) (>= 1 for dt_i <= T) by
+    which the midpoint CoP row (17) of interval i (dt_i, s) is multiplied, its bounds
+    with it: the same constraint, in units of T^2 / dt_i^2 m.
+
+    The CoP (8) is a cubic on the interval with z'' = c'', so its midpoint is the mean
+    of its ends less dt_i^2 / 8 times c'' at the midpoint: where the node rows (17) hold
+    the ends in the support, the midpoint row adds dt_i^2 / 8 |c''|, micrometres on the
+    short interval before a touch-down (3-6 ms). daqp meets a row to its primal
+    tolerance (1e-6 in the row's units), so in metres it left such a row violated by
+    up to that and returned a cost below the optimum (by up to 8e-7 relative on the
+    Fig 5 push's searches); scaled, the row's margin is that of a full period.
+
+    Args:
+        dt: (k,) the intervals' lengths (s), > 0.
+        period_s: the grid's period T (s).
+
+    Returns:
+        (k,) the factors.
+    """
+    return np.minimum((period_s / dt) ** 2, MIDPOINT_ROW_SCALE_MAX)
 
 
 class CondensedLayout:
@@ -148,7 +177,8 @@ class CondensedQp:
 
     Attributes:
         H, f, const: the cost; 1/2 z'Hz + f'z + const equals (21) = |R z + r|^2.
-        A, l, u, sense: the constraints, dense, every row with a finite bound.
+        A, l, u, sense: the constraints, dense, every row with a finite bound (the
+            midpoint CoP rows scaled by `midpoint_row_scale`).
         R, r: the cost's residual form.
         schedule: the schedule it was built for (with a weight shift if it has one).
         state: the measured state.
@@ -199,10 +229,11 @@ class CondensedQp:
         return float(res @ res)
 
     def max_violation(self, z: np.ndarray) -> float:
-        """The largest violation of l <= A z <= u at z (physical units)."""
+        """The largest violation of l <= A z <= u at z (physical units; the midpoint
+        CoP rows' in their scaled units, at least their metres)."""
         az = self.A @ z
-        return float(max(0.0, np.max(self.l - az, initial=0.0),
-                         np.max(az - self.u, initial=0.0)))
+        return float(max(0.0, (self.l - az).max(initial=0.0),
+                         (az - self.u).max(initial=0.0)))
 
     def jerks(self, z: np.ndarray):
         """(CoM jerks, trunk jerks) (n,) each (m/s^3, rad/s^3)."""
@@ -283,6 +314,11 @@ class CondensedQpBuilder:
         self.kc, self.kt = cop_coefficients(body)
         # The swing maps' value at D = 1 s (their columns scale as _POWERS say).
         self._peak_map_1s = quintic.acceleration_map(quintic.PEAK_FRACTIONS, 1.0)
+        # Which peak points' x'' reads the landings [p0, pf], and the swing's start
+        # [v0, a0] (the others read 0 for a swing from rest: `_Pattern`'s (16)).
+        tol = 1e-9 * np.max(np.abs(self._peak_map_1s))
+        self._peak_reads_landings = np.abs(self._peak_map_1s[:, [0, 3]]).max(1) > tol
+        self._peak_reads_start = np.abs(self._peak_map_1s[:, 1:3]).max(1) > tol
         self._energy_map_1s = quintic.acceleration_energy_map(1.0)
         self._grids: dict = {}
         self._patterns: dict = {}
@@ -368,8 +404,9 @@ class _Pattern:
     Rows are stacked residuals (first `mr`) then constraints. Row i's node quantity is
     `GridMaps.W[src[i]]`, its weight wt_i = wcoef_i s[widx_i], its landing terms
     fcoef s[fsidx] at the flat positions `flin` of the stacked matrix, and its
-    constant terms `Lc @ p` (residuals: r_i = wt_i (quantity's free part + Lc_i p);
-    constraints: lo = Llo p, hi = Lhi p, infinite where `lo_inf`, `hi_inf` say), where
+    constant terms c, the sums of c_coef p[c_pidx] into the entries c_row (residual i:
+    r_i = wt_i (quantity's free part + c_i); constraint k of mc: lo = c[mr + k], hi =
+    c[mr + mc + k], infinite where `lo_inf`, `hi_inf` say), where
     s = [sqrt(dt / T) (n), 1, D_s^_POWERS per swing s] and p is the parameter vector
     of `_P_ONE`... (the state's feet and landings, the swings' free terms).
 
@@ -426,7 +463,6 @@ class _Pattern:
         p_fixed = _P_FROZEN + len(frozen)
         p_energy = p_fixed + len(fixed)
         p_peak = p_energy + S * Em.shape[0]
-        n_p = p_peak + S * Pm.shape[0]
         s_one, s_pow = n, n + 1
         self.energy_T, self.peak_T = ge[:, :3].T.copy(), Pm[:, :3].T.copy()
 
@@ -493,6 +529,12 @@ class _Pattern:
         cop_rows("cop", ii, nodes, end)
         cop_rows("cop_mid", ii, ii, (rear_col, rear_ref, front_col, front_ref),
                  kind="Zm")
+        # Where the midpoint rows are and whose interval each is (`midpoint_row_scale`).
+        mids = [(start, node) for kind, node, *_, start in con.blocks
+                if kind == _KIND["Zm"]]
+        self.mid_rows = np.concatenate([start + np.arange(node.size)
+                                        for start, node in mids])
+        self.mid_interval = np.concatenate([node for _, node in mids])
         # ... and at their starts where the support changes (see MpcProblem.build):
         # not at the plan's start (the measured CoP), not at a foot-to-foot transfer,
         # not where the edge is the previous interval's at its end.
@@ -574,10 +616,9 @@ class _Pattern:
         # touch-down) reads |0| <= amax, never binding: it is not built.
         if S:
             mp, amax = Pm.shape[0], b.swing_acceleration_max_mps2
-            tol = 1e-9 * np.max(np.abs(Pm))
             moving = np.array([steps[j].in_progress for j in swing])
-            keep = (np.abs(Pm[:, [0, 3]]).max(1) > tol)[None, :] | (
-                moving[:, None] & (np.abs(Pm[:, 1:3]).max(1) > tol)[None, :])
+            keep = builder._peak_reads_landings[None, :] | (
+                moving[:, None] & builder._peak_reads_start[None, :])
             ss, mm = np.nonzero(keep)
             cc = (-1.0, p_peak + ss * mp + mm)
             k = con.add("swing_acceleration", "zero", np.zeros(ss.size, int), 1.0, s_one,
@@ -586,15 +627,23 @@ class _Pattern:
                             ss, mm)
 
         self.mr = res.count
-        res_a, con_a = res.arrays(n, n_p), con.arrays(n, n_p)
+        res_a, con_a = res.arrays(n), con.arrays(n)
         self.src, self.wcoef, self.widx = (np.concatenate([a, c]) for a, c in
                                            zip(res_a[:3], con_a[:3]))
         rf, cf = res_a[-1], con_a[-1]
         self.flin = np.concatenate([rf[0], cf[0] + self.mr]) * L.nx \
             + np.concatenate([rf[1], cf[1]])
         self.fcoef, self.fsidx = np.concatenate([rf[2], cf[2]]), np.concatenate([rf[3], cf[3]])
-        self.L = np.concatenate([res_a[3], con_a[3], con_a[4]])
-        self.lo_inf, self.hi_inf, self.sense = con_a[5], con_a[6], con_a[7]
+        # The constant terms coef * p[pidx] of the residuals' rows 0..mr-1, then the
+        # constraints' lower bounds (mr + k) and upper bounds (mr + mc + k).
+        mc = con.count
+        rt, ct = res_a[3], con_a[3]
+        rrow = rt[0][rt[0] < self.mr]   # residuals have lower-bound terms only
+        self.c_row = np.concatenate([rrow, ct[0] + self.mr])
+        self.c_pidx = np.concatenate([rt[1], ct[1]])
+        self.c_coef = np.concatenate([rt[2], ct[2]])
+        self.n_c = self.mr + 2 * mc
+        self.lo_inf, self.hi_inf, self.sense = con_a[4], con_a[5], con_a[6]
         self.row_names = con.names
         self.rear_col = np.where(rear_col >= 0, rear_col, L.nx)
         self.front_col = np.where(front_col >= 0, front_col, L.nx)
@@ -625,17 +674,23 @@ class _Pattern:
                              for f in self.frozen_feet],
                             [steps[j].fixed_landing_m for j in self.fixed], *tail])
         wt = self.wcoef * s[self.widx]
-        G = g.W[self.src]
-        rows = np.zeros((wt.size, L.nx))
-        rows[:, :nj] = G[:, :nj] * wt[:, None]
+        G = g.W.take(self.src, 0)
+        rows = np.empty((wt.size, L.nx))
+        np.multiply(G[:, :nj], wt[:, None], out=rows[:, :nj])
+        rows[:, nj:] = 0.0
         free = (G[:, nj:] @ np.concatenate([state.com, state.trunk])) * wt
         np.put(rows, self.flin, self.fcoef * s[self.fsidx])
-        c = self.L @ p
+        c = np.bincount(self.c_row, self.c_coef * p[self.c_pidx], self.n_c)
         m = wt.size
         R, r = rows[:mr], free[:mr] + wt[:mr] * c[:mr]
+        A = rows[mr:]
+        lo, hi = c[mr:m] + self.lo_inf - free[mr:], c[m:] + self.hi_inf - free[mr:]
+        scale = midpoint_row_scale(dt[self.mid_interval], self.T)
+        A[self.mid_rows] *= scale[:, None]
+        lo[self.mid_rows] *= scale
+        hi[self.mid_rows] *= scale
         return CondensedQp(
-            H=2.0 * (R.T @ R), f=2.0 * (R.T @ r), const=float(r @ r), A=rows[mr:],
-            l=c[mr:m] + self.lo_inf - free[mr:], u=c[m:] + self.hi_inf - free[mr:],
+            H=2.0 * (R.T @ R), f=2.0 * (R.T @ r), const=float(r @ r), A=A, l=lo, u=hi,
             sense=self.sense.copy(), R=R, r=r, schedule=schedule, state=state, layout=L,
             row_names=self.row_names,
             support=(self.rear_col, p[self.rear_ref] + self.heel, self.front_col,
@@ -661,15 +716,11 @@ class _Pattern:
 def _expand(values, sizes, dtype=float) -> np.ndarray:
     """The concatenation of `values`, each a number repeated to its size in `sizes` or
     an array of that size."""
-    arrays = [isinstance(v, np.ndarray) for v in values]
-    out = np.repeat(np.array([0 if a else v for v, a in zip(values, arrays)], dtype),
-                    sizes)
-    if any(arrays):
-        start = 0
-        for v, a, size in zip(values, arrays, sizes):
-            if a:
-                out[start:start + size] = v
-            start += size
+    out = np.empty(int(np.sum(sizes)), dtype)
+    start = 0
+    for v, size in zip(values, sizes):
+        out[start:start + size] = v
+        start += size
     return out
 
 
@@ -706,36 +757,36 @@ class _Rows:
         for out, v in zip(self.f, (rows, rows.size, cols, coef, sidx)):
             out.append(v)
 
-    def arrays(self, n: int, n_p: int):
-        """(src, wcoef, widx, Llo, Lhi, lo_inf, hi_inf, sense, (feet rows, columns,
-        coefficients, scale indices)) of the rows on a grid of n intervals."""
+    def arrays(self, n: int):
+        """(src, wcoef, widx, (term rows, p indices, coefficients), lo_inf, hi_inf,
+        sense, (feet rows, columns, coefficients, scale indices)) of the rows on a grid
+        of n intervals; a constant term's row is k for a lower bound (or a residual) of
+        row k, count + k for an upper bound."""
         m = self.count
         kinds, nodes, wcoefs, widxs, los, his, eqs, starts = zip(*self.blocks)
         sizes = [v.size for v in nodes]
         src = np.concatenate(nodes) + np.repeat(np.asarray(kinds) * (n + 1), sizes)
         wcoef = _expand(wcoefs, sizes)
         widx = _expand(widxs, sizes, int)
-        inf = np.zeros((2, m))
-        sense = np.zeros(m, dtype=np.int32)
-        terms: tuple = ([], [], [], [], [])   # bound (0 lo, 1 hi), start, size, coef, pidx
-        for which, bounds in ((0, los), (1, his)):
+        lo_inf = np.repeat([-np.inf if v is None else 0.0 for v in los], sizes)
+        hi_inf = np.repeat([np.inf if v is None else 0.0 for v in his], sizes)
+        sense = np.repeat(np.array([EQUALITY if eq else 0 for eq in eqs], np.int32), sizes)
+        # The bounds' constant terms coef * p[pidx], summed per (bound, row, pidx).
+        which, size_, coefs, pidxs = [], [], [], []
+        for w_, bounds in ((0, los), (1, his)):
             for k, size, bound in zip(starts, sizes, bounds):
-                if bound is None:
-                    inf[which, k:k + size] = np.inf if which else -np.inf
-                    continue
-                for coef, pidx in bound:
-                    for out, v in zip(terms, (which, k, size, coef, pidx)):
-                        out.append(v)
-        for k, size, eq in zip(starts, sizes, eqs):
-            if eq:
-                sense[k:k + size] = EQUALITY
-        Lb = np.zeros((2, m, n_p))
-        if terms[0]:
-            np.add.at(Lb, (np.repeat(terms[0], terms[2]), _ranges(terms[1], terms[2]),
-                           _expand(terms[4], terms[2], int)),
-                      _expand(terms[3], terms[2]))
+                for coef, pidx in bound or ():
+                    which.append(w_ * m + k)
+                    size_.append(size)
+                    coefs.append(coef)
+                    pidxs.append(pidx)
+        if which:
+            terms = (_ranges(which, size_), _expand(pidxs, size_, int),
+                     _expand(coefs, size_))
+        else:
+            terms = (np.zeros(0, int), np.zeros(0, int), np.zeros(0))
         rows, fsizes, cols, coef, sidx = self.f
         feet = (np.concatenate(rows), _expand(cols, fsizes, int),
                 _expand(coef, fsizes), _expand(sidx, fsizes, int)) if rows else \
             (np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0, int))
-        return src, wcoef, widx, Lb[0], Lb[1], inf[0], inf[1], sense, feet
+        return src, wcoef, widx, terms, lo_inf, hi_inf, sense, feet

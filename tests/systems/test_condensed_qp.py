@@ -404,3 +404,4 @@ def test_a_long_horizon_plans_a_push():
         assert plan.steps and plan.steps[0].position_m > 0.05
         t += core.mpc.period_s
         com = plan.com_at(t)
+
