@@ -15,7 +15,11 @@ Drake's IpoptSolver.
 The matrices of a d come from `core.problem.build` on `core.schedule_for`; their
 derivatives in d are central finite differences (step `FD_STEP_S`), and those in x are
 exact. The cost and constraint functions take float or AutoDiffXd arrays and chain
-these derivatives with the input's own.
+these derivatives with the input's own. They hold the matrices sparse, and the
+constraint rows that do not depend on d in a cell (the initial state, the CoP at the
+nodes, the trunk, the reach: most of them) are given to Ipopt as a
+linear constraint instead, so that the function Ipopt calls with AutoDiffXd carries
+only the rows that depend on d.
 
 The QP's shape (which rows and variables are in use, and their pattern) is a
 piecewise-constant function of d: it changes where a node of the time grid appears or
@@ -48,6 +52,7 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
+import scipy.sparse as sp
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, \
     InitializeAutoDiff
 from pydrake.solvers import ClarabelSolver, IpoptSolver, MathematicalProgram, \
@@ -150,7 +155,9 @@ class IpoptReference:
 @dataclass
 class _Matrices:
     """A cell's QP at one d, or a derivative of it: the cost's P, q, const, and the
-    rows in use A, b (the constraint function is sign * (A x - b); see `_Cell`)."""
+    rows in use A, b (the constraint function is sign * (A x - b); see `_Cell`). P and
+    A are data arrays over their cell's fixed sparse structures (`_Cell.P`, `_Cell.A`).
+    """
 
     P: np.ndarray
     q: np.ndarray
@@ -167,6 +174,11 @@ class _Matrices:
 
 class _Cell:
     """One cell of d: a fixed QP shape; the QP's matrices and their d-derivatives there.
+
+    The matrices are kept sparse, as data arrays over structures fixed per cell: P
+    symmetric (both triangles) from the QP's upper-triangle data, A the rows in use
+    with the entries nonzero around the cell's centre. Every build is checked to have
+    no nonzero outside them.
 
     Args:
         problem: the problem.
@@ -185,20 +197,108 @@ class _Cell:
         self.eq = qp.l == qp.u
         self.lo = np.isfinite(qp.l) & ~self.eq
         self.hi = np.isfinite(qp.u) & ~self.eq
+        n_eq, n_lo = int(self.eq.sum()), int(self.lo.sum())
         self._rows_A = np.concatenate([np.flatnonzero(self.eq), np.flatnonzero(self.lo),
                                        np.flatnonzero(self.hi)])
-        self._sign = np.concatenate([np.ones(int(self.eq.sum() + self.lo.sum())),
-                                     -np.ones(int(self.hi.sum()))])
+        # b is gathered from [l; u]; the function's rows are sign * (A x - b).
+        self._b_gather = np.concatenate([self._rows_A[:n_eq + n_lo],
+                                         qp.l.size + np.flatnonzero(self.hi)])
+        self._sign = np.concatenate([np.ones(n_eq + n_lo), -np.ones(int(self.hi.sum()))])
+        self._is_eq = np.arange(self._rows_A.size) < n_eq
         self._cache: "OrderedDict[tuple, dict]" = OrderedDict()
         # The constraint Jacobian's pattern in x: A's nonzeros around the centre (its
         # zeros are structural: checked at every build).
-        mask = qp.A != 0
+        pat = qp.pattern
+        qps = [qp]
         for k in range(2):
             for sign in (1.0, -1.0):
                 e = np.zeros(2)
                 e[k] = sign * 10 * FD_STEP_S
-                mask |= self._build(center + e).A != 0
-        self.pattern = mask[self._rows_A]
+                qps.append(self._build(center + e))
+        nonzero = np.any([q.A_data != 0 for q in qps], axis=0)
+        self.num_varying = self._rows_A.size
+        self._structures(pat, nonzero)
+        # Rows whose A and b are the same at all these builds (to rounding, `_same`) do
+        # not depend on d in the cell (checked at every build: `_matrices`): they go to
+        # Ipopt as a linear constraint (`fixed_rows`), with their values at the centre,
+        # and the constraint function keeps the others.
+        ms = [self._gather(q) for q in qps]
+        moved_A = np.any([~_same(m.A, ms[0].A) for m in ms[1:]], axis=0)
+        moved = np.any([~_same(m.b, ms[0].b) for m in ms[1:]], axis=0) | (np.bincount(
+            self._A_rowof, weights=moved_A, minlength=self._rows_A.size) > 0)
+        order = np.concatenate([np.flatnonzero(moved), np.flatnonzero(~moved)])
+        self._rows_A, self._sign = self._rows_A[order], self._sign[order]
+        self._b_gather, self._is_eq = self._b_gather[order], self._is_eq[order]
+        self.num_varying = int(moved.sum())
+        self._structures(pat, nonzero)
+        m0 = self._gather(qp)
+        self._fixed_A = m0.A[self._A_indptr[self.num_varying]:]
+        self._fixed_b = m0.b[self.num_varying:]
+
+    def _structures(self, pat, nonzero: np.ndarray) -> None:
+        """The sparse structures of P (symmetric) and of the rows in use of A, as
+        gathers from the QP's data arrays (`sparse_qp.QpPattern`)."""
+        nx = pat.nx
+        # P: every upper entry at (r, c), and its mirror (c, r) off the diagonal.
+        upper = np.arange(pat.p_nnz)
+        off = pat.p_rows != pat.p_cols
+        rows = np.concatenate([pat.p_rows, pat.p_cols[off]])
+        cols = np.concatenate([pat.p_cols, pat.p_rows[off]])
+        src = np.concatenate([upper, upper[off]])
+        order = np.lexsort((cols, rows))
+        self._P_gather = src[order]
+        self._P_indices = cols[order].astype(np.int32)
+        self._P_indptr = np.concatenate([[0], np.cumsum(np.bincount(rows,
+                                                                    minlength=nx))])
+        # A: row k of the rows in use is the QP's row _rows_A[k] (a row bounded on
+        # both sides appears twice); its entries those nonzero around the centre.
+        by_row = np.lexsort((pat.a_cols, pat.a_rows))
+        starts = np.concatenate([[0], np.cumsum(np.bincount(pat.a_rows,
+                                                            minlength=pat.nc))])
+        gather, outside, counts = [], [], []
+        for r in self._rows_A:
+            entries = by_row[starts[r]:starts[r + 1]]
+            gather.append(entries[nonzero[entries]])
+            outside.append(entries[~nonzero[entries]])
+            counts.append(gather[-1].size)
+        self._A_gather = np.concatenate(gather).astype(np.int64)
+        self._A_outside = np.concatenate(outside).astype(np.int64)
+        self._A_indices = pat.a_cols[self._A_gather].astype(np.int32)
+        self._A_indptr = np.concatenate([[0], np.cumsum(counts)])
+        self._A_rowof = np.repeat(np.arange(len(counts)), counts)
+        self._shape_A = (self._rows_A.size, nx)
+        self.pattern = np.zeros(self._shape_A, bool)
+        self.pattern[self._A_rowof, self._A_indices] = True
+        # The Jacobian's x part, sign * A * x_scale, entry by entry (varying rows).
+        self._nnz_varying = int(self._A_indptr[self.num_varying])
+        v = slice(0, self._nnz_varying)
+        self._J_rows, self._J_cols = self._A_rowof[v], 2 + self._A_indices[v]
+        self._J_factor = self._sign[self._J_rows] * self.x_scale[self._A_indices[v]]
+
+    def P(self, m: _Matrices) -> sp.csr_matrix:
+        """The symmetric P of matrices m (CSR)."""
+        return sp.csr_matrix((m.P, self._P_indices, self._P_indptr),
+                             shape=(self.layout.nx, self.layout.nx))
+
+    def A(self, m: _Matrices) -> sp.csr_matrix:
+        """The rows of A of matrices m that depend on d (CSR)."""
+        nnz = self._nnz_varying
+        return sp.csr_matrix((m.A[:nnz], self._A_indices[:nnz],
+                              self._A_indptr[:self.num_varying + 1]),
+                             shape=(self.num_varying, self.layout.nx))
+
+    def fixed_rows(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, lower, upper): the rows that do not depend on d in the cell, as
+        lower <= M y <= upper in the program's y = x / x_scale (`pack`)."""
+        nv, nnz = self.num_varying, self._nnz_varying
+        n = self._rows_A.size - nv
+        A = sp.csr_matrix((self._fixed_A, self._A_indices[nnz:],
+                           self._A_indptr[nv:] - nnz),
+                          shape=(n, self.layout.nx)).toarray()
+        sign = self._sign[nv:]
+        M = sign[:, None] * A * self.x_scale
+        lower = sign * self._fixed_b
+        return M, lower, np.where(self._is_eq[nv:], lower, np.inf)
 
     # ---- matrices at one d -------------------------------------------------------------
     def _build(self, d: np.ndarray):
@@ -213,17 +313,24 @@ class _Cell:
         self.builds += 1
         return self.problem.core.problem.build(self.problem.state, sch)
 
+    def _gather(self, qp) -> _Matrices:
+        return _Matrices(qp.P_data[self._P_gather], qp.q, qp.const,
+                         qp.A_data[self._A_gather],
+                         np.concatenate([qp.l, qp.u])[self._b_gather])
+
     def _matrices(self, d: np.ndarray) -> _Matrices:
         qp = self._build(d)
+        m = self._gather(qp)
+        nv, nnz = self.num_varying, self._nnz_varying
         if not (np.array_equal(qp.l == qp.u, self.eq)
                 and np.array_equal(np.isfinite(qp.l) & ~self.eq, self.lo)
                 and np.array_equal(np.isfinite(qp.u) & ~self.eq, self.hi)
-                and not np.any(qp.A[self._rows_A][~self.pattern])):
+                and not np.any(qp.A_data[self._A_outside])
+                and np.all(_same(m.A[nnz:], self._fixed_A))
+                and np.all(_same(m.b[nv:], self._fixed_b))):
             raise SolverError(f"the QP's rows at d = {np.asarray(d).tolist()} s differ "
                               f"from its cell's")
-        rows = self._rows_A
-        return _Matrices(qp.P, qp.q, qp.const, qp.A[rows],
-                         np.concatenate([qp.l[self.eq], qp.l[self.lo], qp.u[self.hi]]))
+        return m
 
     def inside(self, d: np.ndarray) -> Tuple[np.ndarray, bool]:
         """(the point where the segment from the centre to d leaves the cell, True), or
@@ -297,18 +404,19 @@ class _Cell:
         zv, dz = _split(z)
         d, x = _D_SCALE_S * zv[:2], self.x_scale * zv[2:]
         m, grads = self.at(d, dz is not None)
-        Px = m.P @ x
+        Px = self.P(m) @ x
         value = 0.5 * x @ Px + m.q @ x + m.const
         if dz is None:
             return value
         grad = np.empty(zv.size)
         for i, g in enumerate(grads):
-            grad[i] = _D_SCALE_S * (0.5 * x @ (g.P @ x) + g.q @ x + g.const)
+            grad[i] = _D_SCALE_S * (0.5 * x @ (self.P(g) @ x) + g.q @ x + g.const)
         grad[2:] = self.x_scale * (Px + m.q)
         return AutoDiffXd(value, _chain(grad[None, :], dz)[0])
 
     def constraint_function(self, z):
-        """[A_eq x - l_eq; A_lo x - l_lo; u_hi - A_hi x] at z (= 0, >= 0, >= 0)."""
+        """The rows that depend on d, each A_eq x - l_eq (= 0), A_lo x - l_lo (>= 0) or
+        u_hi - A_hi x (>= 0) (`bounds`), at z; float or AutoDiffXd."""
         zv, dz = _split(z)
         d, x = _D_SCALE_S * zv[:2], self.x_scale * zv[2:]
         m, grads = self.at(d, dz is not None)
@@ -318,23 +426,39 @@ class _Cell:
         J = np.empty((value.size, zv.size))
         for i, g in enumerate(grads):
             J[:, i] = _D_SCALE_S * self._rows(g, x)
-        J[:, 2:] = (self._sign[:, None] * m.A) * self.x_scale
+        J[:, 2:] = 0.0
+        J[self._J_rows, self._J_cols] = self._J_factor * m.A[:self._nnz_varying]
         return InitializeAutoDiff(value[:, None], _chain(J, dz)).ravel()
 
     def _rows(self, m: _Matrices, x: np.ndarray) -> np.ndarray:
-        return self._sign * (m.A @ x - m.b)
+        nv = self.num_varying
+        return self._sign[:nv] * (self.A(m) @ x - m.b[:nv])
 
-    @property
-    def num_rows(self) -> Tuple[int, int]:
-        """(equality rows, inequality rows) of the constraint function."""
-        return int(self.eq.sum()), int(self.lo.sum() + self.hi.sum())
+    def bounds(self) -> Tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of the constraint function's rows: 0 <= row, = 0 for an
+        equality."""
+        eq = self._is_eq[:self.num_varying]
+        return np.zeros(eq.size), np.where(eq, 0.0, np.inf)
 
     def sparsity(self) -> List[Tuple[int, int]]:
-        """(row, variable) pairs of the constraint's Jacobian that may be nonzero."""
-        rows, cols = np.nonzero(self.pattern)
+        """(row, variable) pairs of the constraint function's Jacobian that may be
+        nonzero."""
+        rows, cols = np.nonzero(self.pattern[:self.num_varying])
         pairs = [(int(r), int(c) + 2) for r, c in zip(rows, cols)]
-        pairs += [(r, k) for r in range(self.pattern.shape[0]) for k in (0, 1)]
+        pairs += [(r, k) for r in range(self.num_varying) for k in (0, 1)]
         return sorted(pairs)
+
+
+_ROUNDING = 1e-12
+"""Relative difference below which two builds' entries are the same number: a constant
+entry computed from d differs between builds by rounding alone (an interval's length
+d-independent as the difference of two d-dependent node times, ~1e-17), an entry that
+depends on d by ~1e-5 between the builds 1e-5 s apart of `_Cell`."""
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Entry by entry: a and b equal to `_ROUNDING` relative (of max(1, |b|))."""
+    return np.abs(a - b) <= _ROUNDING * np.maximum(1.0, np.abs(b))
 
 
 def _jacobi_scale(qp) -> np.ndarray:
@@ -354,7 +478,8 @@ def _jacobi_scale(qp) -> np.ndarray:
 
 def _chain(J: np.ndarray, dz: np.ndarray) -> np.ndarray:
     """J @ dz, skipping the product when dz is the identity (Drake's usual input)."""
-    if dz.shape[0] == dz.shape[1] and np.array_equal(dz, np.eye(dz.shape[0])):
+    n = dz.shape[0]
+    if dz.shape[1] == n and np.count_nonzero(dz) == n and np.all(np.diagonal(dz) == 1.0):
         return J
     return J @ dz
 
@@ -621,10 +746,10 @@ class _Problem:
             prog.AddLinearConstraint(cell.G * _D_SCALE_S, np.full(cell.h.size, -np.inf),
                                      cell.h, d)
         prog.AddCost(cell.cost_function, z)
-        n_eq, n_in = cell.num_rows
-        binding = prog.AddConstraint(
-            cell.constraint_function, np.zeros(n_eq + n_in),
-            np.concatenate([np.zeros(n_eq), np.full(n_in, np.inf)]), z)
+        M, lower, upper = cell.fixed_rows()
+        if lower.size:
+            prog.AddLinearConstraint(M, lower, upper, y)
+        binding = prog.AddConstraint(cell.constraint_function, *cell.bounds(), z)
         binding.evaluator().SetGradientSparsityPattern(cell.sparsity())
         prog.SetInitialGuess(z, cell.pack(d0, _rest_guess(self, cell, d0)
                                           if x_start is None else x_start))

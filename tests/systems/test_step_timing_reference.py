@@ -158,6 +158,37 @@ def test_cell_polygon_holds_one_qp_shape():
     assert crossed >= 1
 
 
+def test_cell_rows_are_the_qp_constraints_at_every_point():
+    """At points spread over a cell, the cell's rows, those of its constraint function
+    (which depend on d) and its linear rows (which do not: fixed at the cell's
+    centre), are together the QP's constraints at that point: one row per finite bound
+    of the QP, valued A x less the lower bound or the upper bound less A x (to 1e-9),
+    as many equalities as the QP has; and the linear rows are at least a third."""
+    _, state, gait, t = CASES["rest_1.0"]
+    problem, cell, point = Cell("rest_1.0", (0.18, 0.205))
+    M, lower, upper = cell.fixed_rows()
+    f_lower, f_upper = cell.bounds()
+    assert lower.size >= (lower.size + f_lower.size) / 3
+    rng = np.random.default_rng(1)
+    checked = 0
+    for _ in range(40):
+        d = point + rng.uniform(-0.02, 0.02, 2)
+        if not np.all(cell.G @ d <= cell.h):
+            continue
+        checked += 1
+        qp = problem.core.problem.build(state, problem.schedule(d))
+        x = rng.normal(size=cell.layout.nx) * cell.x_scale
+        ax = qp.constraint_values(x)
+        lo, hi = np.isfinite(qp.l), np.isfinite(qp.u) & (qp.l != qp.u)
+        expected = np.sort(np.concatenate([ax[lo] - qp.l[lo], qp.u[hi] - ax[hi]]))
+        rows = np.concatenate([cell.constraint_function(cell.pack(d, x)),
+                               M @ (x / cell.x_scale) - lower])
+        np.testing.assert_allclose(np.sort(rows), expected, atol=1e-9, rtol=1e-9)
+        assert (np.sum(f_upper == f_lower) + np.sum(upper == lower)
+                == np.sum(qp.l == qp.u))
+    assert checked >= 5
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_reference_x_is_the_qp_optimum_at_its_durations(name):
     """Ipopt succeeds, its durations are within the bounds, and its x is the QP's
@@ -228,8 +259,8 @@ def test_wall_time_ratio(name, capsys):
     ratio = ref.wall_time_s / run.production_time_s
     with capsys.disabled():
         print(f"\n{name}: production D = ({p.d1:.4f}, {p.d2:.4f}) s, cost {p.cost:.6f}, "
-              f"{run.production_time_s:.2f} s | Ipopt D = ({ref.d1:.4f}, {ref.d2:.4f}) s, "
-              f"cost {ref.cost:.6f}, {ref.wall_time_s:.1f} s ({ref.ipopt_solves} Ipopt "
+              f"{run.production_time_s:.2f} s | Ipopt D = ({ref.d1:.6f}, {ref.d2:.6f}) s, "
+              f"cost {ref.cost:.9f}, {ref.wall_time_s:.1f} s ({ref.ipopt_solves} Ipopt "
               f"solves) | dD = ({p.d1 - ref.d1:+.4f}, {p.d2 - ref.d2:+.4f}) s, dcost "
               f"{(p.cost - ref.cost) / ref.cost:+.2e} | time ratio {ratio:.0f}")
     assert math.isfinite(ratio) and ratio > 1.0
