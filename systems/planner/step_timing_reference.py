@@ -730,7 +730,8 @@ class _Problem:
     def solve_cell(self, cell: _Cell, d_start: np.ndarray,
                    x_start: Optional[np.ndarray] = None) -> CellResult:
         """Ipopt on one cell, from d_start (brought into the cell) and x_start (by
-        default the motion with zero jerks)."""
+        default the QP's optimum at that d, by Clarabel; the motion with zero jerks
+        when that QP has none)."""
         start = time.perf_counter()
         d0, _ = cell.inside(np.asarray(d_start, float))
         d0 = 0.99 * d0 + 0.01 * cell.center      # strictly inside
@@ -751,8 +752,16 @@ class _Problem:
             prog.AddLinearConstraint(M, lower, upper, y)
         binding = prog.AddConstraint(cell.constraint_function, *cell.bounds(), z)
         binding.evaluator().SetGradientSparsityPattern(cell.sparsity())
-        prog.SetInitialGuess(z, cell.pack(d0, _rest_guess(self, cell, d0)
-                                          if x_start is None else x_start))
+        if x_start is None:
+            # The QP's optimum at d0 by Clarabel (not the production solver): Ipopt
+            # then moves d and x together from a point that is optimal in x, in about
+            # a tenth of the evaluations the zero-jerk motion takes (rest_0.8's start
+            # cell: 857 against 8527, the same cell optimum to 1e-12).
+            _, x_start = exact_qp_solution(self.core.problem.build(
+                self.state, self.schedule(d0)))
+            if x_start is None:  # no QP optimum at d0: the zero-jerk motion
+                x_start = _rest_guess(self, cell, d0)
+        prog.SetInitialGuess(z, cell.pack(d0, x_start))
         options = SolverOptions()
         for k, v in _IPOPT_OPTIONS:
             options.SetOption(IpoptSolver.id(), k, v)
