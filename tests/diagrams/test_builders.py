@@ -234,18 +234,21 @@ def test_whole_body_defaults_are_the_ones_that_recover():
     the humanoid recovers the Fig 4 push stepping forward (the first step over 0.3 m;
     two or three steps), the trunk within 1.25 rad (the body overshoots the planner's
     0.6 rad bound by up to 0.41 rad around this push: test_whole_body's Fig 4 tests);
-    with plain MpcParameters() (the
-    reduced model's 0.15 s shortest step) it does not: within 2 s it falls or folds
-    the trunk past 1.2 rad (with the daqp controller on Python 3.11 / drake 1.51.1:
-    1.58 rad at 2 s, a first step of 0.16 m, and the trunk low by 3.15 s; before
-    daqp it fell at 1.45 s there and folded to 1.84 rad on 3.12 / drake 1.58), which
-    is why they are not the default."""
-    fall, steps, trunk_peak = _push_humanoid()
+    with plain MpcParameters() (the reduced model's 0.15 s shortest step) it does not:
+    its first step is short (under 0.25 m) and within 3.2 s it falls or is still
+    stepping, at least three steps more than with the defaults. Measured with the
+    swing weight 50 (3.2 s): defaults 3 steps, the first 0.47 m (3.11) / 0.43 m
+    (3.12); plain, 3.11: a first step of 0.16 m, 6 steps, a fall (the trunk to 2.7
+    rad); 3.12: 0.20 m, 9 steps, no fall. Which of fall and endless stepping the
+    plain settings end in varies with the library's last digits; that they do not
+    recover as the defaults do does not."""
+    fall, steps, trunk_peak = _push_humanoid(duration_s=3.2)
     assert fall == ""
     assert len(steps) >= 1 and steps[0].position_m > 0.3
     assert trunk_peak < 1.25
-    fall, _, trunk_peak = _push_humanoid(MpcParameters())
-    assert fall != "" or trunk_peak > 1.2
+    fall, plain_steps, _ = _push_humanoid(MpcParameters(), duration_s=3.2)
+    assert plain_steps[0].position_m < 0.25
+    assert fall != "" or len(plain_steps) >= len(steps) + 3, (fall, len(plain_steps))
 
 
 def test_second_robot_model_differs_from_the_humanoid():
