@@ -638,8 +638,8 @@ class _Pattern:
         # constraints' lower bounds (mr + k) and upper bounds (mr + mc + k).
         mc = con.count
         rt, ct = res_a[3], con_a[3]
-        rrow = rt[0][rt[0] < self.mr]   # residuals have lower-bound terms only
-        self.c_row = np.concatenate([rrow, ct[0] + self.mr])
+        # A residual's constant terms are its lower-bound ones: rows < mr.
+        self.c_row = np.concatenate([rt[0], ct[0] + self.mr])
         self.c_pidx = np.concatenate([rt[1], ct[1]])
         self.c_coef = np.concatenate([rt[2], ct[2]])
         self.n_c = self.mr + 2 * mc
